@@ -1,0 +1,138 @@
+"""Image loading with EXIF orientation applied and clear errors for bad files.
+
+Intrinsics reported by wildcam are for the image *as displayed*: the EXIF orientation tag is
+applied (rotating/mirroring the stored pixels) before anything else, as ``cv2.imread`` and
+most viewers do. :class:`LoadedImage` records the tag and the stored size so callers can say so.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from PIL import Image, ImageOps, UnidentifiedImageError
+
+__all__ = ["ImageLoadError", "LoadedImage", "load_image", "DEFAULT_MAX_PIXELS"]
+
+DEFAULT_MAX_PIXELS = 80_000_000
+"""Images with more pixels than this are refused (decompression-bomb guard)."""
+
+_EXIF_ORIENTATION = 0x0112
+_EXIF_IFD = 0x8769
+_EXIF_TAGS = {
+    0x920A: "focal_length_mm",
+    0xA405: "focal_length_35mm",
+    0xA20E: "focal_plane_x_resolution",
+    0xA20F: "focal_plane_y_resolution",
+    0xA210: "focal_plane_resolution_unit",
+    0xA002: "exif_width",
+    0xA003: "exif_height",
+}
+
+
+class ImageLoadError(ValueError):
+    """A file could not be read as an image; the message says why and names the file."""
+
+
+@dataclass(frozen=True)
+class LoadedImage:
+    """A decoded image.
+
+    Attributes:
+        pixels: ``(H, W, 3)`` uint8 RGB, EXIF orientation applied.
+        path: where it came from.
+        orientation: the EXIF orientation tag (1 = none; 5-8 swap width and height).
+        stored_size: ``(width, height)`` of the pixels as stored in the file.
+        exif: camera metadata when present: ``make``, ``model``, ``focal_length_mm``,
+            ``focal_length_35mm``, focal-plane resolution tags.
+    """
+
+    pixels: np.ndarray
+    path: Path
+    orientation: int = 1
+    stored_size: tuple[int, int] = (0, 0)
+    exif: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """``(width, height)`` as displayed."""
+        return int(self.pixels.shape[1]), int(self.pixels.shape[0])
+
+
+def _to_rgb8(image: Image.Image) -> np.ndarray:
+    if image.mode in ("I;16", "I;16B", "I;16L", "I", "F"):
+        values = np.asarray(image, dtype=np.float64)
+        top = float(np.nanmax(values)) if values.size else 0.0
+        grey = np.clip(values / top * 255.0 if top > 0 else values, 0, 255).astype(np.uint8)
+        return np.repeat(grey[..., None], 3, axis=2)
+    return np.asarray(image.convert("RGB"), dtype=np.uint8)
+
+
+def _exif_metadata(image: Image.Image) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    try:
+        exif = image.getexif()
+        if not exif:
+            return out
+        for tag, name in ((0x010F, "make"), (0x0110, "model")):
+            if tag in exif:
+                out[name] = str(exif[tag]).strip("\x00 ").strip()
+        sub = exif.get_ifd(_EXIF_IFD)
+        for tag, name in _EXIF_TAGS.items():
+            if tag in sub:
+                try:
+                    out[name] = float(sub[tag])
+                except (TypeError, ValueError, ZeroDivisionError):
+                    continue
+    except Exception:  # noqa: BLE001 - malformed EXIF must never stop the image from loading
+        return out
+    return out
+
+
+def load_image(path: str | Path, *, max_pixels: int = DEFAULT_MAX_PIXELS) -> LoadedImage:
+    """Decode ``path`` to RGB uint8 with its EXIF orientation applied.
+
+    Raises:
+        ImageLoadError: missing, a directory, empty, not an image, truncated, or larger than
+            ``max_pixels``. The message starts with the path.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise ImageLoadError(f"{path}: no such file")
+    if not path.is_file():
+        raise ImageLoadError(f"{path}: not a regular file")
+    if path.stat().st_size == 0:
+        raise ImageLoadError(f"{path}: the file is empty")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", Image.DecompressionBombWarning)
+            with Image.open(path) as image:
+                width, height = image.size
+                if width <= 0 or height <= 0:
+                    raise ImageLoadError(f"{path}: the image has zero size ({width}x{height})")
+                if width * height > max_pixels:
+                    raise ImageLoadError(
+                        f"{path}: {width}x{height} is {width * height / 1e6:.0f} MP, over the limit of "
+                        f"{max_pixels / 1e6:.0f} MP"
+                    )
+                image.load()
+                orientation = int(image.getexif().get(_EXIF_ORIENTATION, 1) or 1)
+                exif = _exif_metadata(image)
+                upright = ImageOps.exif_transpose(image)
+                pixels = _to_rgb8(upright)
+    except ImageLoadError:
+        raise
+    except (Image.DecompressionBombError, Image.DecompressionBombWarning):
+        raise ImageLoadError(f"{path}: the image is too large to decode safely") from None
+    except UnidentifiedImageError:
+        raise ImageLoadError(f"{path}: not an image file (or an unsupported format)") from None
+    except OSError as exc:
+        raise ImageLoadError(f"{path}: cannot decode the image ({exc})") from None
+    except (ValueError, SyntaxError, MemoryError) as exc:
+        raise ImageLoadError(f"{path}: cannot decode the image ({type(exc).__name__}: {exc})") from None
+    if pixels.ndim != 3 or pixels.shape[0] == 0 or pixels.shape[1] == 0:
+        raise ImageLoadError(f"{path}: decoded to an empty image")
+    return LoadedImage(pixels=pixels, path=path, orientation=orientation, stored_size=(width, height), exif=exif)
