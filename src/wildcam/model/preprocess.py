@@ -1,0 +1,214 @@
+"""Network input preparation and the intrinsics of the network's output grid.
+
+A photo of ``W x H`` pixels is resized to ``w_r x h_r = round(W s) x round(H s)`` with
+``s = long_side / max(W, H)`` (aspect kept; the exact per-axis factors are ``w_r / W`` and
+``h_r / H``), ImageNet-normalised, and zero-padded at the bottom/right to ``Wp x Hp``, multiples
+of ``multiple``. A stride-``k`` network output of ``Wp / k x Hp / k`` cells is that canvas
+resized by ``1 / k``: cell ``(j, i)`` is centred on canvas pixel ``((j + 0.5) k - 0.5,
+(i + 0.5) k - 0.5)``. Each step is an edit from :mod:`wildcam.camera` (resize, pad, resize), so
+the output grid's intrinsics and their inverse are exact affine maps of K.
+
+>>> import numpy as np
+>>> from wildcam.camera import Intrinsics
+>>> prep = prepare_image(np.zeros((376, 1241, 3), np.uint8))
+>>> prep.resized_size, prep.padded_size, tuple(prep.tensor.shape)
+((320, 97), (320, 128), (3, 128, 320))
+>>> cam = Intrinsics(718.856, 718.856, 607.1928, 185.2157, 1241, 376)
+>>> grid = output_grid_intrinsics(prep, cam, stride=4)
+>>> grid.size, valid_output_size(prep, stride=4)
+((80, 32), (80, 24))
+>>> back = intrinsics_to_original(prep, grid, stride=4)
+>>> bool(np.allclose(back.K, cam.K, rtol=0, atol=1e-9))
+True
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import torch
+
+from wildcam.camera import Intrinsics, resize_transform
+
+__all__ = [
+    "IMAGENET_MEAN",
+    "IMAGENET_STD",
+    "ImageLayout",
+    "PreparedImage",
+    "image_layout",
+    "prepare_image",
+    "stack_prepared",
+    "output_size",
+    "valid_output_size",
+    "output_grid_transform",
+    "output_grid_intrinsics",
+    "intrinsics_to_original",
+]
+
+#: ImageNet RGB mean and standard deviation, for images scaled to [0, 1].
+IMAGENET_MEAN: tuple[float, float, float] = (0.485, 0.456, 0.406)
+IMAGENET_STD: tuple[float, float, float] = (0.229, 0.224, 0.225)
+
+
+@dataclass(frozen=True)
+class ImageLayout:
+    """Sizes ``(width, height)`` in pixels of an image on its way into the network.
+
+    Attributes:
+        original_size: the photo, ``(W, H)``.
+        resized_size: after the aspect-keeping resize, ``(w_r, h_r)``.
+        padded_size: the canvas after bottom/right zero padding, ``(Wp, Hp)``.
+    """
+
+    original_size: tuple[int, int]
+    resized_size: tuple[int, int]
+    padded_size: tuple[int, int]
+
+    @property
+    def scale(self) -> tuple[float, float]:
+        """Exact per-axis resize factors ``(w_r / W, h_r / H)``."""
+        (w, h), (wr, hr) = self.original_size, self.resized_size
+        return wr / w, hr / h
+
+
+@dataclass(frozen=True, eq=False)
+class PreparedImage(ImageLayout):
+    """An :class:`ImageLayout` with its network input.
+
+    Attributes:
+        tensor: ``(3, Hp, Wp)`` float32, ImageNet-normalised RGB; zeros in the padding.
+    """
+
+    tensor: torch.Tensor
+
+    # Identity semantics: two prepared images are not "equal" just because their sizes are.
+    __eq__ = object.__eq__
+    __hash__ = object.__hash__
+
+    @property
+    def layout(self) -> ImageLayout:
+        """The sizes alone, as a plain (comparable, hashable) :class:`ImageLayout`."""
+        return ImageLayout(self.original_size, self.resized_size, self.padded_size)
+
+
+def image_layout(width: int, height: int, long_side: int = 320, multiple: int = 32) -> ImageLayout:
+    """The sizes :func:`prepare_image` gives a ``width x height`` photo (no pixels needed)."""
+    if width <= 0 or height <= 0:
+        raise ValueError(f"image size must be positive, got {width}x{height}")
+    if long_side <= 0 or multiple <= 0:
+        raise ValueError(f"long_side and multiple must be positive, got {long_side}, {multiple}")
+    s = long_side / max(width, height)
+    wr, hr = max(1, round(width * s)), max(1, round(height * s))
+    wp, hp = -(-wr // multiple) * multiple, -(-hr // multiple) * multiple
+    return ImageLayout((int(width), int(height)), (wr, hr), (wp, hp))
+
+
+def prepare_image(
+    image: np.ndarray,
+    long_side: int = 320,
+    multiple: int = 32,
+    *,
+    mean: Sequence[float] = IMAGENET_MEAN,
+    std: Sequence[float] = IMAGENET_STD,
+) -> PreparedImage:
+    """Resize, normalise and pad one photo for the network.
+
+    Args:
+        image: ``(H, W, 3)`` uint8 RGB.
+        long_side: target length in pixels of the longer side.
+        multiple: the padded width and height are multiples of this (32 for the encoder).
+        mean, std: per-channel normalisation of ``image / 255``.
+
+    Returns:
+        :class:`PreparedImage` with ``tensor`` ``(3, Hp, Wp)``. Resizing uses ``INTER_AREA``
+        when shrinking and ``INTER_LINEAR`` when enlarging; both follow the pixel-centre
+        convention of :mod:`wildcam.camera`.
+    """
+    image = np.asarray(image)
+    if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
+        raise ValueError(f"image must be (H, W, 3) uint8 RGB, got {image.dtype} array of shape {image.shape}")
+    h, w = image.shape[:2]
+    layout = image_layout(w, h, long_side, multiple)
+    (wr, hr), (wp, hp) = layout.resized_size, layout.padded_size
+    interp = cv2.INTER_AREA if wr < w or hr < h else cv2.INTER_LINEAR
+    resized = image if (wr, hr) == (w, h) else cv2.resize(image, (wr, hr), interpolation=interp)
+    mean_a = np.asarray(mean, dtype=np.float32).reshape(1, 1, 3)
+    std_a = np.asarray(std, dtype=np.float32).reshape(1, 1, 3)
+    canvas = np.zeros((hp, wp, 3), dtype=np.float32)
+    canvas[:hr, :wr] = (resized.astype(np.float32) / 255.0 - mean_a) / std_a
+    tensor = torch.from_numpy(np.ascontiguousarray(canvas.transpose(2, 0, 1)))
+    return PreparedImage(layout.original_size, layout.resized_size, layout.padded_size, tensor)
+
+
+def stack_prepared(prepared: Sequence[PreparedImage]) -> torch.Tensor:
+    """Stack prepared images of one padded size into a ``(B, 3, Hp, Wp)`` batch."""
+    if not prepared:
+        raise ValueError("need at least one prepared image")
+    sizes = {p.padded_size for p in prepared}
+    if len(sizes) != 1:
+        raise ValueError(f"prepared images must share one padded size to be stacked, got {sorted(sizes)}")
+    return torch.stack([p.tensor for p in prepared])
+
+
+def _check_stride(layout: ImageLayout, stride: int) -> None:
+    wp, hp = layout.padded_size
+    if stride <= 0 or wp % stride or hp % stride:
+        raise ValueError(f"padded size {wp}x{hp} is not divisible by stride {stride}")
+
+
+def output_size(layout: ImageLayout, stride: int) -> tuple[int, int]:
+    """``(Wp / stride, Hp / stride)``: the network output grid's size in cells."""
+    _check_stride(layout, stride)
+    wp, hp = layout.padded_size
+    return wp // stride, hp // stride
+
+
+def valid_output_size(layout: ImageLayout, stride: int) -> tuple[int, int]:
+    """``(wo, ho)``: the top-left block of output cells whose centres lie inside the resized image.
+
+    Cell ``j`` is centred on ``(j + 0.5) stride - 0.5``; it counts when that is strictly left of
+    the image's right edge ``w_r - 0.5``, i.e. ``(2 j + 1) stride < 2 w_r`` (likewise for rows).
+    """
+    _check_stride(layout, stride)
+    wr, hr = layout.resized_size
+    return (2 * wr + stride - 1) // (2 * stride), (2 * hr + stride - 1) // (2 * stride)
+
+
+def output_grid_transform(layout: ImageLayout, stride: int) -> np.ndarray:
+    """3x3 map from original-photo pixels to output-grid cells (``x_cell = T @ x_photo``).
+
+    The composition resize ``(w_r / W, h_r / H)`` -> pad bottom/right (no shift) -> resize
+    ``1 / stride``.
+    """
+    _check_stride(layout, stride)
+    sx, sy = layout.scale
+    return resize_transform(1.0 / stride, 1.0 / stride) @ resize_transform(sx, sy)
+
+
+def output_grid_intrinsics(layout: ImageLayout, intr_original: Intrinsics, stride: int) -> Intrinsics:
+    """Intrinsics of the stride-``stride`` output grid of a photo with intrinsics ``intr_original``.
+
+    ``incidence_field(result)[i, j]`` is the ray of output cell ``(j, i)``, which the network
+    is trained to predict. The result's size is :func:`output_size`.
+    """
+    if intr_original.size != layout.original_size:
+        raise ValueError(f"intrinsics are for a {intr_original.size} image, the layout for {layout.original_size}")
+    (wr, hr), (wp, hp) = layout.resized_size, layout.padded_size
+    wo, ho = output_size(layout, stride)
+    return intr_original.resized(wr, hr).padded(right=wp - wr, bottom=hp - hr).resized(wo, ho)
+
+
+def intrinsics_to_original(layout: ImageLayout, intr_on_output_grid: Intrinsics, stride: int) -> Intrinsics:
+    """Map intrinsics of the output grid back to the original photo: inverse of
+    :func:`output_grid_intrinsics`."""
+    if intr_on_output_grid.size != output_size(layout, stride):
+        raise ValueError(
+            f"intrinsics are for a {intr_on_output_grid.size} grid, the stride-{stride} output grid is "
+            f"{output_size(layout, stride)}"
+        )
+    (w, h), (wr, hr) = layout.original_size, layout.resized_size
+    inverse = resize_transform(stride * w / wr, stride * h / hr)
+    return intr_on_output_grid.transformed(inverse, w, h)

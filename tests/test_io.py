@@ -1,0 +1,79 @@
+"""Image loading: EXIF orientation, formats, and a clear error for every kind of bad file."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from wildcam.io import ImageLoadError, load_image
+
+
+def write_jpeg(path, array, orientation=None):
+    image = Image.fromarray(array)
+    exif = image.getexif()
+    if orientation is not None:
+        exif[0x0112] = orientation
+    image.save(path, exif=exif.tobytes())
+    return path
+
+
+def test_plain_rgb(tmp_path):
+    array = np.zeros((30, 40, 3), np.uint8)
+    array[:, :20] = 255
+    loaded = load_image(write_jpeg(tmp_path / "a.jpg", array))
+    assert loaded.pixels.shape == (30, 40, 3) and loaded.pixels.dtype == np.uint8
+    assert loaded.size == (40, 30) and loaded.orientation == 1
+
+
+def test_exif_rotation_is_applied(tmp_path):
+    """Orientation 6 (rotate 90 CW to display): a 40x30 stored image displays as 30x40."""
+    array = np.zeros((30, 40, 3), np.uint8)
+    array[:5, :5] = 255  # bright top-left corner as stored
+    loaded = load_image(write_jpeg(tmp_path / "r.jpg", array, orientation=6))
+    assert loaded.size == (30, 40) and loaded.stored_size == (40, 30) and loaded.orientation == 6
+    # rotating 90 degrees clockwise moves the stored top-left corner to the top-right
+    assert loaded.pixels[:5, -5:].mean() > 200 and loaded.pixels[:5, :5].mean() < 50
+
+
+def test_grey_and_16_bit_png(tmp_path):
+    Image.fromarray(np.full((10, 12), 7, np.uint8)).save(tmp_path / "g.png")
+    assert load_image(tmp_path / "g.png").pixels.shape == (10, 12, 3)
+    Image.fromarray(np.arange(120, dtype=np.uint16).reshape(10, 12) * 500).save(tmp_path / "d.png")
+    assert load_image(tmp_path / "d.png").pixels.max() == 255
+
+
+def test_rgba_png(tmp_path):
+    Image.fromarray(np.zeros((10, 12, 4), np.uint8)).save(tmp_path / "a.png")
+    assert load_image(tmp_path / "a.png").pixels.shape == (10, 12, 3)
+
+
+@pytest.mark.parametrize(
+    "make, message",
+    [
+        (lambda p: p / "missing.jpg", "no such file"),
+        (lambda p: p, "not a regular file"),
+        (lambda p: (p / "empty.jpg").write_bytes(b"") or p / "empty.jpg", "empty"),  # write_bytes returns 0
+        (lambda p: (p / "text.jpg").write_bytes(b"hello, not an image") and p / "text.jpg", "not an image"),
+    ],
+    ids=["missing", "directory", "empty", "text"],
+)
+def test_bad_files_raise_clear_errors(tmp_path, make, message):
+    with pytest.raises(ImageLoadError, match=message):
+        load_image(make(tmp_path))
+
+
+def test_truncated_jpeg(tmp_path):
+    rng = np.random.default_rng(0)
+    path = write_jpeg(tmp_path / "t.jpg", rng.integers(0, 255, (200, 200, 3), dtype=np.uint8))
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 3])
+    with pytest.raises(ImageLoadError, match="cannot decode"):
+        load_image(path)
+
+
+def test_huge_image_refused_before_decoding(tmp_path):
+    path = tmp_path / "big.png"
+    Image.new("L", (3000, 3000)).save(path)
+    with pytest.raises(ImageLoadError, match="over the limit"):
+        load_image(path, max_pixels=1_000_000)
