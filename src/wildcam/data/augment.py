@@ -1,0 +1,245 @@
+"""Augmentations of calibrated images that keep their intrinsics exact.
+
+Every geometric edit returns ``(image, intr, T)``: the edited ``(H', W', C)`` uint8 image, its
+:class:`~wildcam.camera.Intrinsics`, and the ``(3, 3)`` map ``T`` of pixel coordinates
+(``x' = T @ [x, y, 1]``, OpenCV pixel centres). For resizes and crops ``K' = T @ K`` (the
+paper's Eq. 8), so the incidence field is invariant: ``V'(x') = V(T^-1 x')``. A horizontal flip
+also mirrors the scene: ``K' = T @ K @ diag(-1, 1, 1)`` and ``V'(x') = diag(-1, 1, 1) V(T^-1 x')``.
+Randomness comes only from the ``np.random.Generator`` passed in.
+
+Why there is no "shrink": the paper's resize-then-crop (per-axis resize by ``U(1, 2)``, crop back
+to the original size) can only *lengthen* the focal length, i.e. narrow the field of view.
+Widening it would need content outside the photo; resizing down and padding is not a real view
+(the network would learn the border), so it is deliberately not offered. Wide views come from
+panorama rendering (:mod:`wildcam.data.panorama`), whose FoV range reaches 120 degrees.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ..camera import Intrinsics, crop_transform, resize_transform
+
+__all__ = [
+    "AugmentConfig",
+    "PhotometricConfig",
+    "augment_image",
+    "crop",
+    "hflip",
+    "photometric_jitter",
+    "random_hflip",
+    "random_resize_crop",
+    "resize_image",
+    "resize_long_side",
+    "resize_to",
+    "train_resize_crop",
+]
+
+Edit = tuple[np.ndarray, Intrinsics, np.ndarray]
+
+
+def _check(image: np.ndarray, intr: Intrinsics) -> None:
+    if image.ndim not in (2, 3) or image.shape[:2] != (intr.height, intr.width):
+        raise ValueError(f"image of shape {image.shape} does not match intrinsics {intr.width}x{intr.height}")
+
+
+# ---------------------------------------------------------------------------------------- geometry
+def resize_image(image: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Resize to exactly ``width x height`` with OpenCV (pixel-centre aligned, matching
+    :func:`~wildcam.camera.resize_transform`): area averaging when shrinking both axes, else
+    bilinear."""
+    h, w = image.shape[:2]
+    if (w, h) == (width, height):
+        return image.copy()
+    interp = cv2.INTER_AREA if width <= w and height <= h else cv2.INTER_LINEAR
+    return cv2.resize(image, (int(width), int(height)), interpolation=interp)
+
+
+def resize_to(image: np.ndarray, intr: Intrinsics, width: int, height: int) -> Edit:
+    """Resize to exactly ``width x height`` (the aspect ratio may change: ``fy / fx`` then does)."""
+    _check(image, intr)
+    T = resize_transform(width / intr.width, height / intr.height)
+    return resize_image(image, width, height), intr.resized(width, height), T
+
+
+def resize_long_side(image: np.ndarray, intr: Intrinsics, long_side: int) -> Edit:
+    """Resize keeping the aspect ratio so that the longer side is ``long_side`` pixels.
+
+    The short side is rounded to an integer, and K uses the exact per-axis factors of the integer
+    sizes (so ``fy / fx`` may move by up to ``0.5 / short_side``).
+
+    >>> img = np.zeros((480, 640, 3), np.uint8)
+    >>> out, cam, T = resize_long_side(img, Intrinsics.from_fov(60, 640, 480), 320)
+    >>> out.shape, cam.cx, cam.cy
+    ((240, 320, 3), 159.5, 119.5)
+    """
+    s = long_side / max(intr.width, intr.height)
+    width, height = max(1, round(intr.width * s)), max(1, round(intr.height * s))
+    return resize_to(image, intr, width, height)
+
+
+def crop(image: np.ndarray, intr: Intrinsics, x0: int, y0: int, width: int, height: int) -> Edit:
+    """Keep the ``width x height`` window with top-left pixel ``(x0, y0)``; it must lie inside
+    the image (no padding)."""
+    _check(image, intr)
+    if x0 < 0 or y0 < 0 or x0 + width > intr.width or y0 + height > intr.height:
+        raise ValueError(f"crop {width}x{height}+{x0}+{y0} leaves the {intr.width}x{intr.height} image")
+    out = image[y0 : y0 + height, x0 : x0 + width].copy()
+    return out, intr.cropped(x0, y0, width, height), crop_transform(x0, y0)
+
+
+def random_resize_crop(image: np.ndarray, intr: Intrinsics, rng: np.random.Generator,
+                       scale_range: tuple[float, float] = (1.0, 2.0)) -> Edit:
+    """The paper's augmentation: resize each axis independently by ``U(*scale_range)``, then crop
+    back to the original size at a uniformly random integer offset.
+
+    The factors applied are those of the integer sizes, ``round(w * sx) / w``. ``scale_range``
+    must start at ``>= 1`` (the crop must stay inside the image; see the module docstring on why
+    there is no shrinking).
+    """
+    _check(image, intr)
+    lo, hi = scale_range
+    if not 1.0 <= lo <= hi:
+        raise ValueError(f"scale_range must satisfy 1 <= lo <= hi, got {scale_range}; wide views come "
+                         "from panorama rendering, not from shrinking and padding")
+    w, h = intr.width, intr.height
+    big_w = max(w, round(w * rng.uniform(lo, hi)))
+    big_h = max(h, round(h * rng.uniform(lo, hi)))
+    x0 = int(rng.integers(0, big_w - w + 1))
+    y0 = int(rng.integers(0, big_h - h + 1))
+    big, big_intr, t_resize = resize_to(image, intr, big_w, big_h)
+    out, out_intr, t_crop = crop(big, big_intr, x0, y0, w, h)
+    return out, out_intr, t_crop @ t_resize
+
+
+def train_resize_crop(image: np.ndarray, intr: Intrinsics, rng: np.random.Generator, long_side: int = 320,
+                      scale_range: tuple[float, float] = (1.0, 2.0)) -> Edit:
+    """:func:`resize_long_side` to the training size, then :func:`random_resize_crop`."""
+    small, small_intr, t1 = resize_long_side(image, intr, long_side)
+    out, out_intr, t2 = random_resize_crop(small, small_intr, rng, scale_range)
+    return out, out_intr, t2 @ t1
+
+
+def hflip(image: np.ndarray, intr: Intrinsics) -> Edit:
+    """Mirror left-right: ``x' = w - 1 - x``, ``cx' = w - 1 - cx``.
+
+    ``T`` is the pixel map; the rays are mirrored too (``K' = T K diag(-1, 1, 1)``).
+    """
+    _check(image, intr)
+    T = np.array([[-1.0, 0.0, intr.width - 1.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    return np.ascontiguousarray(image[:, ::-1]), intr.flipped_horizontally(), T
+
+
+def random_hflip(image: np.ndarray, intr: Intrinsics, rng: np.random.Generator, p: float = 0.5) -> Edit:
+    """:func:`hflip` with probability ``p``, else an unchanged copy and ``T = I``."""
+    if rng.random() < p:
+        return hflip(image, intr)
+    _check(image, intr)
+    return image.copy(), intr, np.eye(3)
+
+
+# ---------------------------------------------------------------------------------------- photometric
+@dataclass(frozen=True)
+class PhotometricConfig:
+    """Colour and quality jitter; none of it touches geometry.
+
+    Attributes:
+        brightness, contrast, saturation: factors drawn from ``U(1 - a, 1 + a)``.
+        gamma: log-uniform range of the gamma exponent.
+        p_gray: probability of converting to grey (3 equal channels), e.g. KITTI-like frames.
+        p_blur / blur_sigma: probability and range (pixels) of a Gaussian blur.
+        p_noise / noise_sigma: probability and range (grey levels) of Gaussian noise.
+        p_jpeg / jpeg_quality: probability and quality range of JPEG re-compression.
+    """
+
+    brightness: float = 0.25
+    contrast: float = 0.25
+    saturation: float = 0.3
+    gamma: tuple[float, float] = (0.75, 1.35)
+    p_gray: float = 0.05
+    p_blur: float = 0.2
+    blur_sigma: tuple[float, float] = (0.3, 1.2)
+    p_noise: float = 0.2
+    noise_sigma: tuple[float, float] = (1.0, 5.0)
+    p_jpeg: float = 0.3
+    jpeg_quality: tuple[int, int] = (30, 90)
+
+
+def photometric_jitter(image: np.ndarray, rng: np.random.Generator,
+                       config: PhotometricConfig | None = None) -> np.ndarray:
+    """Random brightness, contrast, saturation, gamma, grey, blur, noise and JPEG artefacts.
+
+    Args:
+        image: ``(H, W, 3)`` uint8 RGB.
+
+    Returns:
+        ``(H, W, 3)`` uint8; the same draws from ``rng`` give the same image.
+    """
+    cfg = config or PhotometricConfig()
+    if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
+        raise ValueError(f"expected (H, W, 3) uint8, got {image.shape} {image.dtype}")
+    x = image.astype(np.float32) / 255.0
+    x = x * rng.uniform(1 - cfg.brightness, 1 + cfg.brightness)
+    mean = float(x.mean())
+    x = (x - mean) * rng.uniform(1 - cfg.contrast, 1 + cfg.contrast) + mean
+    gray = x @ np.array([0.299, 0.587, 0.114], dtype=np.float32)
+    x = (x - gray[..., None]) * rng.uniform(1 - cfg.saturation, 1 + cfg.saturation) + gray[..., None]
+    if rng.random() < cfg.p_gray:
+        x = np.repeat((x @ np.array([0.299, 0.587, 0.114], dtype=np.float32))[..., None], 3, axis=2)
+    gamma = math.exp(rng.uniform(math.log(cfg.gamma[0]), math.log(cfg.gamma[1])))
+    x = np.clip(x, 0.0, 1.0) ** gamma
+    if rng.random() < cfg.p_blur:
+        x = cv2.GaussianBlur(x, (0, 0), sigmaX=float(rng.uniform(*cfg.blur_sigma)))
+    if rng.random() < cfg.p_noise:
+        sigma = float(rng.uniform(*cfg.noise_sigma)) / 255.0
+        x = x + rng.normal(0.0, sigma, size=x.shape).astype(np.float32)
+    out = np.clip(np.rint(x * 255.0), 0, 255).astype(np.uint8)
+    if rng.random() < cfg.p_jpeg:
+        quality = int(rng.integers(cfg.jpeg_quality[0], cfg.jpeg_quality[1] + 1))
+        ok, buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, quality])
+        if ok:
+            out = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+    return out
+
+
+# ---------------------------------------------------------------------------------------- pipeline
+@dataclass(frozen=True)
+class AugmentConfig:
+    """The training pipeline of :func:`augment`.
+
+    Attributes:
+        long_side: images are first resized (aspect kept) to this long side.
+        p_resize_crop: probability of :func:`random_resize_crop` (paper: always).
+        scale_range: its per-axis factor range (``>= 1``).
+        p_flip: probability of a horizontal flip.
+        photometric: jitter settings, or None for none.
+    """
+
+    long_side: int = 320
+    p_resize_crop: float = 1.0
+    scale_range: tuple[float, float] = (1.0, 2.0)
+    p_flip: float = 0.5
+    photometric: PhotometricConfig | None = PhotometricConfig()
+
+
+def augment_image(image: np.ndarray, intr: Intrinsics, rng: np.random.Generator,
+            config: AugmentConfig | None = None) -> Edit:
+    """Resize to ``config.long_side`` keeping aspect, random resize-crop, flip, photometric jitter.
+
+    Returns ``(image, intr, T)`` with ``T`` the composed pixel map (see the module docstring for
+    the flip's mirrored rays).
+    """
+    cfg = config or AugmentConfig()
+    out, out_intr, T = resize_long_side(image, intr, cfg.long_side)
+    if rng.random() < cfg.p_resize_crop:
+        out, out_intr, t = random_resize_crop(out, out_intr, rng, cfg.scale_range)
+        T = t @ T
+    out, out_intr, t = random_hflip(out, out_intr, rng, cfg.p_flip)
+    T = t @ T
+    if cfg.photometric is not None:
+        out = photometric_jitter(out, rng, cfg.photometric)
+    return out, out_intr, T
