@@ -28,10 +28,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from PIL import Image, ImageOps
+from PIL import Image
 from torch.utils.data import Dataset
 
 from ..camera import Intrinsics
+from ..io import load_image as read_image
 from .augment import AugmentConfig, augment_image, resize_long_side
 
 __all__ = [
@@ -328,10 +329,11 @@ def load_shared_sources(root: str | Path, *, include_distorted: bool = False,
 # ---------------------------------------------------------------------------------------- dataset
 def load_image(path: str | Path, *, exif_transpose: bool = True) -> np.ndarray:
     """``(H, W, 3)`` uint8 RGB of an image file, EXIF orientation applied by default (so the
-    array is the image as displayed; grey images get three equal channels)."""
+    array is the image as displayed; grey images get three equal channels). Uses the one image
+    loader of :mod:`wildcam.io` (errors are :class:`wildcam.io.ImageLoadError`)."""
+    if exif_transpose:
+        return read_image(path).pixels
     with Image.open(path) as im:
-        if exif_transpose:
-            im = ImageOps.exif_transpose(im)
         return np.array(im.convert("RGB"))
 
 

@@ -1,0 +1,359 @@
+"""Vanishing-point focal estimator: closed forms, synthetic Manhattan scenes, real photos."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from wildcam import Intrinsics
+from wildcam.cues.lines import detect_line_segments, segment_lengths
+from wildcam.cues.vanishing import (
+    VanishingPointOptions,
+    detect_vanishing_points,
+    estimate_from_segments,
+    estimate_from_vanishing_points,
+    fit_vanishing_point,
+    focal_from_orthogonal_vps,
+    orthocentre_and_focal,
+    segment_vp_residuals,
+)
+
+DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "calibrated"  # as in conftest.py
+W, H = 640, 480
+
+
+# ---------------------------------------------------------------------------- scene helpers
+def rotation(yaw: float, pitch: float, roll: float) -> np.ndarray:
+    """Camera-from-world rotation ``R_z(roll) R_x(pitch) R_y(yaw)`` (radians)."""
+    cy, sy, cp, sp, cr, sr = (f(a) for a in (yaw, pitch, roll) for f in (math.cos, math.sin))
+    ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    rx = np.array([[1, 0, 0], [0, cp, -sp], [0, sp, cp]])
+    rz = np.array([[cr, -sr, 0], [sr, cr, 0], [0, 0, 1]])
+    return rz @ rx @ ry
+
+
+def box_scene_segments(
+    K: np.ndarray, R: np.ndarray, rng: np.random.Generator, *, n_boxes: int = 8, noise: float = 0.0,
+    clutter: int = 0, width: int = W, height: int = H,
+) -> np.ndarray:
+    """``(N, 4)`` image segments of the edges of random world-axis-aligned boxes in front of a
+    camera ``x = K R X`` (edges clipped to the image), plus ``clutter`` random segments."""
+    segs = []
+    for _ in range(n_boxes):
+        centre = R.T @ rng.uniform([-4, -3, 4], [4, 3, 12])
+        half = rng.uniform(0.3, 1.5, 3)
+        corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * half + centre
+        for i in range(8):
+            for j in range(i + 1, 8):
+                if np.count_nonzero(corners[i] != corners[j]) != 1:
+                    continue
+                pts = corners[i] + np.linspace(0, 1, 400)[:, None] * (corners[j] - corners[i])
+                cam = pts @ R.T
+                ok = cam[:, 2] > 0.1
+                pix = cam @ K.T
+                pix = pix[:, :2] / np.where(ok, pix[:, 2], 1.0)[:, None]
+                ok &= (pix[:, 0] >= 0) & (pix[:, 0] <= width - 1) & (pix[:, 1] >= 0) & (pix[:, 1] <= height - 1)
+                idx = np.flatnonzero(ok)
+                if len(idx) < 2:
+                    continue
+                runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
+                run = max(runs, key=len)
+                if len(run) >= 2:
+                    segs.append([*pix[run[0]], *pix[run[-1]]])
+    segs = np.array(segs).reshape(-1, 4)
+    segs = segs[segment_lengths(segs) > 15]
+    segs = segs + rng.normal(0.0, noise, segs.shape) if noise else segs
+    if clutter:
+        p = rng.uniform([0, 0], [width, height], (clutter, 2))
+        a = rng.uniform(0, math.pi, clutter)
+        length = rng.uniform(15, 80, clutter)
+        segs = np.vstack([segs, np.hstack([p, p + length[:, None] * np.stack([np.cos(a), np.sin(a)], 1)])])
+    return segs
+
+
+def camera(f: float, cx: float = (W - 1) / 2, cy: float = (H - 1) / 2) -> np.ndarray:
+    return np.array([[f, 0.0, cx], [0.0, f, cy], [0.0, 0.0, 1.0]])
+
+
+def vp_angle_deg(a: np.ndarray, b: np.ndarray, K: np.ndarray) -> float:
+    """Angle between the 3D directions of two homogeneous pixel VPs."""
+    da, db = np.linalg.solve(K, a), np.linalg.solve(K, b)
+    c = abs(da @ db) / (np.linalg.norm(da) * np.linalg.norm(db))
+    return math.degrees(math.acos(min(1.0, c)))
+
+
+# ---------------------------------------------------------------------------- closed forms
+@settings(max_examples=60, deadline=None)
+@given(
+    f=st.floats(200.0, 3000.0),
+    angles=st.tuples(st.floats(-1.4, 1.4), st.floats(-1.4, 1.4), st.floats(-3.1, 3.1)),
+    c=st.tuples(st.floats(-200.0, 200.0), st.floats(-200.0, 200.0)),
+)
+def test_focal_from_two_orthogonal_vps_is_exact(f, angles, c):
+    K = camera(f, 320.0 + c[0], 240.0 + c[1])
+    R = rotation(*angles)
+    v = (K @ R).T  # rows: the VPs of the three world axes
+    for i, j in ((0, 1), (0, 2), (1, 2)):
+        if min(abs(v[i, 2]), abs(v[j, 2])) < 1e-3:  # a VP (nearly) at infinity: f undetermined
+            continue
+        got = focal_from_orthogonal_vps(v[i] * 3.7, -v[j], K[:2, 2])  # any homogeneous scale
+        assert got == pytest.approx(f, rel=1e-6)
+
+
+def test_focal_from_vps_at_infinity_or_obtuse_is_nan():
+    c = np.array([320.0, 240.0])
+    assert math.isnan(focal_from_orthogonal_vps(np.array([1.0, 0.0, 0.0]), np.array([500.0, 240.0, 1.0]), c))
+    # both VPs on the same side of the principal point: f^2 < 0
+    assert math.isnan(focal_from_orthogonal_vps(np.array([900.0, 240.0]), np.array([1200.0, 240.0]), c))
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    f=st.floats(200.0, 1500.0),
+    angles=st.tuples(st.floats(0.3, 1.2), st.floats(0.3, 1.2), st.floats(-3.1, 3.1)),
+    c=st.tuples(st.floats(-100.0, 100.0), st.floats(-100.0, 100.0)),
+)
+def test_orthocentre_recovers_principal_point_and_focal(f, angles, c):
+    K = camera(f, 320.0 + c[0], 240.0 + c[1])
+    v = (K @ rotation(*angles)).T
+    if np.min(np.abs(v[:, 2])) < 0.05:  # keep the triangle finite and well conditioned
+        return
+    pp, got = orthocentre_and_focal(*v)
+    np.testing.assert_allclose(pp, K[:2, 2], atol=1e-6 * f)
+    assert got == pytest.approx(f, rel=1e-6)
+
+
+def test_orthocentre_declines_with_a_vp_at_infinity():
+    pp, f = orthocentre_and_focal(np.array([1.0, 0.0, 0.0]), np.array([0.0, 500.0]), np.array([10.0, -300.0]))
+    assert np.all(np.isnan(pp)) and math.isnan(f)
+
+
+def test_fit_vanishing_point_finite_and_at_infinity():
+    rng = np.random.default_rng(1)
+    vp = np.array([900.0, -150.0])
+    starts = rng.uniform(0, 600, (6, 2))
+    segs = np.hstack([starts, starts + 0.3 * (vp - starts)])
+    v = fit_vanishing_point(segs)
+    np.testing.assert_allclose(v[:2] / v[2], vp, rtol=1e-8)
+    parallel = np.hstack([starts, starts + np.array([100.0, 50.0])])
+    v = fit_vanishing_point(parallel)
+    assert abs(v[2]) < 1e-9 and abs(v[0] * 50.0 - v[1] * 100.0) < 1e-9
+
+
+def test_segment_residuals_handle_infinity_and_vp_inside_segment():
+    seg = np.array([[0.0, 0.0, 100.0, 0.0]])
+    r = segment_vp_residuals(seg, np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [500.0, 0.0, 1.0], [50.0, 0.0, 1.0]]))
+    assert r[0, 0] == pytest.approx(0.0, abs=1e-12)  # parallel to a VP at infinity
+    assert r[0, 1] == pytest.approx(50.0)  # perpendicular: (L / 2) sin 90
+    assert r[0, 2] == pytest.approx(0.0, abs=1e-12)
+    assert np.isinf(r[0, 3])  # a VP inside the segment cannot be its vanishing point
+
+
+# ---------------------------------------------------------------------------- synthetic scenes
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_noise_free_scene_recovers_exact_vps_and_focal(seed):
+    rng = np.random.default_rng(seed)
+    f = rng.uniform(350, 1100)
+    K, R = camera(f), rotation(rng.uniform(0.3, 0.7), rng.uniform(-0.4, -0.2), rng.uniform(-0.15, 0.15))
+    segs = box_scene_segments(K, R, rng)
+    res = estimate_from_segments(segs, W, H, seed=0)
+    assert res.intrinsics is not None and res.intrinsics.is_simple()
+    assert res.focal == pytest.approx(f, rel=1e-4)
+    assert res.confidence > 0.7, res.reason
+    true_vps = (K @ R).T
+    for v in res.vanishing_points:  # each recovered VP is one of the true ones
+        assert min(vp_angle_deg(v, t, K) for t in true_vps) < 0.01
+    # labels refer to rows of vanishing_points
+    r = segment_vp_residuals(res.segments, res.vanishing_points)
+    lab = res.labels >= 0
+    assert np.all(r[lab, res.labels[lab]] < 2.0 / 320 * W)
+    assert res.n_inliers == lab.sum() == len(segs)
+
+
+def test_noisy_scenes_with_clutter_recover_focal_within_one_percent():
+    errors = []
+    for seed in range(8):
+        rng = np.random.default_rng(100 + seed)
+        f = rng.uniform(300, 1200)
+        K = camera(f)
+        R = rotation(rng.uniform(-0.8, 0.8), rng.uniform(-0.4, 0.4), rng.uniform(-0.2, 0.2))
+        res = estimate_from_segments(box_scene_segments(K, R, rng, noise=0.5, clutter=20), W, H, seed=0)
+        if res.confidence > 0.5:
+            errors.append(abs(res.focal - f) / f)
+    assert len(errors) >= 6
+    assert np.median(errors) < 0.01
+    assert max(errors) < 0.05
+
+
+def test_rendered_line_drawing_recovers_focal():
+    rng = np.random.default_rng(7)
+    f = 520.0
+    K, R = camera(f), rotation(0.6, -0.3, 0.05)
+    segs = box_scene_segments(K, R, rng, n_boxes=10)
+    image = np.full((H, W, 3), 255, np.uint8)
+    for x1, y1, x2, y2 in segs:
+        p1 = (round(x1 * 16), round(y1 * 16))
+        p2 = (round(x2 * 16), round(y2 * 16))
+        cv2.line(image, p1, p2, (0, 0, 0), 1, cv2.LINE_AA, shift=4)  # sub-pixel end points
+    res = estimate_from_vanishing_points(image, seed=0)
+    assert res.intrinsics is not None
+    assert abs(res.focal - f) / f < 0.02
+    assert res.confidence > 0.5, res.reason
+
+
+def test_fronto_parallel_view_does_not_pretend():
+    """Looking straight at a facade: two VPs at infinity, the third at the principal point;
+    f is unobservable, so the answer must be declined or carry a low confidence."""
+    rng = np.random.default_rng(3)
+    K = camera(600.0)
+    res = estimate_from_segments(box_scene_segments(K, np.eye(3), rng, noise=0.3), W, H, seed=0)
+    assert res.intrinsics is None or res.confidence < 0.3, (res.focal, res.confidence)
+    assert res.reason
+
+
+def test_one_vp_at_infinity_still_gives_focal():
+    """Level camera turned about the vertical: the vertical VP is at infinity, the two horizontal
+    ones are finite and fix f."""
+    rng = np.random.default_rng(4)
+    f = 700.0
+    K, R = camera(f), rotation(0.7, 0.0, 0.0)
+    res = estimate_from_segments(box_scene_segments(K, R, rng, noise=0.3, n_boxes=10), W, H, seed=0)
+    assert abs(res.focal - f) / f < 0.02
+    assert res.confidence > 0.5
+    assert np.min(np.abs(res.vanishing_points[:, 2])) < 1e-6  # reported as a point at infinity
+
+
+def test_unstructured_images_get_low_confidence():
+    rng = np.random.default_rng(0)
+    noise = rng.integers(0, 256, (H, W, 3), dtype=np.uint8)
+    gradient = np.tile(np.linspace(0, 255, W, dtype=np.uint8)[None, :, None], (H, 1, 3))
+    blobs = cv2.GaussianBlur(noise, (0, 0), 6)
+    for image in (noise, gradient, blobs, np.zeros((H, W), np.uint8)):
+        res = estimate_from_vanishing_points(image, seed=0)
+        assert res.confidence < 0.2, res
+        if res.intrinsics is None:
+            assert res.reason and math.isnan(res.focal)
+    res = estimate_from_segments(np.zeros((0, 4)), W, H)
+    assert res.intrinsics is None and res.n_segments == 0 and "too few" in res.reason
+
+
+def test_random_segments_get_low_confidence():
+    rng = np.random.default_rng(5)
+    p = rng.uniform([0, 0], [W, H], (150, 2))
+    a = rng.uniform(0, math.pi, 150)
+    segs = np.hstack([p, p + rng.uniform(20, 120, (150, 1)) * np.stack([np.cos(a), np.sin(a)], 1)])
+    assert estimate_from_segments(segs, W, H, seed=0).confidence < 0.2
+
+
+def test_seeded_and_pure():
+    rng = np.random.default_rng(9)
+    K, R = camera(800.0), rotation(0.5, -0.2, 0.1)
+    segs = box_scene_segments(K, R, rng, noise=0.5, clutter=30)
+    a = estimate_from_segments(segs, W, H, seed=3)
+    b = estimate_from_segments(segs.copy(), W, H, seed=3)
+    assert a.focal == b.focal and a.confidence == b.confidence
+    np.testing.assert_array_equal(a.labels, b.labels)
+    state = np.random.get_state()[1].copy()
+    estimate_from_segments(segs, W, H, seed=4)
+    np.testing.assert_array_equal(np.random.get_state()[1], state)  # global RNG untouched
+
+
+def test_options_are_validated():
+    with pytest.raises(ValueError, match="valid options"):
+        estimate_from_segments(np.zeros((0, 4)), W, H, not_an_option=1)
+    with pytest.raises(ValueError):
+        estimate_from_segments(np.zeros((3, 3)), W, H)
+    assert VanishingPointOptions().replace(max_side=320).max_side == 320
+
+
+def test_detect_vanishing_points_finds_the_scene_vps():
+    rng = np.random.default_rng(2)
+    K, R = camera(600.0), rotation(0.5, -0.3, 0.1)
+    segs = box_scene_segments(K, R, rng, noise=0.3)
+    vps, inliers = detect_vanishing_points(segs, W, H, seed=0)
+    assert len(vps) >= 3 and len(inliers) == len(vps)
+    true_vps = (K @ R).T
+    for t in true_vps:
+        assert min(vp_angle_deg(v, t, K) for v in vps[:3]) < 0.5
+
+
+# ---------------------------------------------------------------------------- line segments
+def test_segments_are_reported_in_original_pixels():
+    """A filled rectangle in a 1600x1200 image: its edges are at y = 299.5 and 899.5 whatever
+    the detection scale (pixel (0, 0) is the centre of the top-left pixel)."""
+    image = np.zeros((1200, 1600), np.uint8)
+    image[300:900, 400:1200] = 255
+    segs = detect_line_segments(image)  # detected at 640 x 480
+    horizontal = segs[np.abs(segs[:, 1] - segs[:, 3]) < 1]
+    ys = np.sort(horizontal[:, [1, 3]].mean(axis=1))
+    np.testing.assert_allclose(ys[[0, -1]], [299.5, 899.5], atol=0.3)
+    vertical = segs[np.abs(segs[:, 0] - segs[:, 2]) < 1]
+    xs = np.sort(vertical[:, [0, 2]].mean(axis=1))
+    np.testing.assert_allclose(xs[[0, -1]], [399.5, 1199.5], atol=0.3)
+
+
+def test_short_and_border_segments_are_dropped():
+    image = np.zeros((480, 640), np.uint8)
+    image[100:105, 100:110] = 255  # tiny
+    image[:, :3] = 255  # image frame (e.g. padding)
+    image[200:400, 200:500] = 255
+    segs = detect_line_segments(image)
+    assert len(segs) == 4
+    assert np.all(segment_lengths(segs) > 100)
+    assert detect_line_segments(np.zeros((50, 60, 3), np.uint8)).shape == (0, 4)
+
+
+# ---------------------------------------------------------------------------- real photos
+def _real_images(folder: str, count: int) -> list[tuple[np.ndarray, dict]]:
+    from PIL import Image, ImageOps
+
+    path = DATA / folder
+    if not (path / "manifest.json").exists():
+        pytest.skip(f"{path} is absent")
+    entries = json.loads((path / "manifest.json").read_text())["images"]
+    names = sorted(entries)
+    names = [names[i] for i in np.linspace(0, len(names) - 1, count).round().astype(int)]
+    out = []
+    for name in names:
+        with Image.open(path / name) as im:
+            out.append((np.asarray(ImageOps.exif_transpose(im).convert("RGB")), entries[name]))
+    return out
+
+
+@pytest.mark.parametrize("folder,count", [("strecha_mvs", 8), ("tum_fr3_long_office", 6), ("eth3d_office", 6)])
+def test_real_structured_photos(folder, count):
+    errors, confident = [], []
+    for image, entry in _real_images(folder, count):
+        res = estimate_from_vanishing_points(image, seed=0)
+        assert 0.0 <= res.confidence <= 1.0
+        if res.intrinsics is None:
+            continue
+        assert isinstance(res.intrinsics, Intrinsics) and res.intrinsics.size == (entry["width"], entry["height"])
+        e = max(abs(res.focal - entry["fx"]) / entry["fx"], abs(res.focal - entry["fy"]) / entry["fy"])
+        errors.append(e)
+        if res.confidence >= 0.5:
+            confident.append(e)
+    assert len(errors) >= count - 1
+    assert np.median(errors) < 0.15
+    if confident:
+        assert np.mean(confident) < 0.10
+
+
+def test_three_finite_vps_give_the_principal_point():
+    """Three-point perspective, noise-free: the orthocentre is well determined and reported;
+    the centred variant is kept."""
+    rng = np.random.default_rng(11)
+    f, cx, cy = 450.0, 339.5, 224.5
+    K, R = camera(f, cx, cy), rotation(0.6, -0.5, 0.1)
+    res = estimate_from_segments(box_scene_segments(K, R, rng, n_boxes=12), W, H, seed=0)
+    assert res.intrinsics is not None and res.intrinsics_centred is not None
+    assert (res.intrinsics.cx, res.intrinsics.cy) == pytest.approx((cx, cy), abs=0.5)
+    assert res.focal == pytest.approx(f, rel=1e-3)
+    assert res.intrinsics_centred.is_simple()
