@@ -180,3 +180,11 @@ def test_depth_normal_rejects_a_single_frontal_plane():
     normal = np.tile([0.0, 0.0, 1.0], (40, 50, 1))
     with pytest.raises(CalibrationError):
         solve_from_depth_normal(depth, normal)
+
+
+@pytest.mark.parametrize("solver", [solve_4dof, solve_1dof])
+def test_nearly_constant_field_fails_instead_of_a_huge_focal(solver):
+    """An untrained network's field (rays almost parallel) must not yield a 'calibration'."""
+    cam = Intrinsics.from_fov(0.2, 64, 48)
+    with pytest.raises(CalibrationError):
+        solver(incidence_field(cam))

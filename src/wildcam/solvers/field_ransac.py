@@ -119,6 +119,18 @@ def _inlier_counts(
     return (residual.abs() < threshold).sum(dim=1)
 
 
+_MIN_FOV_DEG = 1.0
+
+
+def _check_field_of_view(intr: Intrinsics) -> None:
+    """Reject a near-constant field: rays that barely spread imply a field of view under 1 degree."""
+    if min(intr.fov_x, intr.fov_y) < _MIN_FOV_DEG:
+        raise CalibrationError(
+            f"the rays barely spread across the image (field of view {intr.fov_x:.2g} x {intr.fov_y:.2g} degrees): "
+            "the field is (nearly) constant"
+        )
+
+
 def _check_inliers(ratio_x: float, ratio_y: float, min_inlier_ratio: float, what: str) -> None:
     if not (ratio_x >= min_inlier_ratio and ratio_y >= min_inlier_ratio):
         raise CalibrationError(
@@ -198,6 +210,7 @@ def solve_4dof(
     _check_inliers(ratio_x, ratio_y, min_inlier_ratio, "4-DoF")
     fx, fy = 1.0 / ax, 1.0 / ay
     intr = Intrinsics(fx, fy, -cxo * fx, -cyo * fy, width, height)
+    _check_field_of_view(intr)
     return SolverResult(
         intrinsics=intr,
         camera_model="full",
@@ -285,6 +298,11 @@ def solve_1dof(
     if counts.max() == counts.min():
         raise CalibrationError("every focal candidate scores the same: the field does not determine the focal length")
     f = 1.0 / a_best
+    if not f_min / 1.05 <= f <= f_max * 1.05:
+        raise CalibrationError(
+            f"the refined focal length {f:.4g} px is outside the searched range {f_min:.4g}-{f_max:.4g} px "
+            f"(field of view {lo:g}-{hi:g} degrees)"
+        )
     rx, ry = a_best * ux - samples.tx, a_best * uy - samples.ty
     sigma_x = _window_rms(rx, (rx.abs() < threshold).to(rx.dtype))
     sigma_y = _window_rms(ry, (ry.abs() < threshold).to(ry.dtype))

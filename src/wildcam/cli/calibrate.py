@@ -1,0 +1,92 @@
+"""``wildcam calibrate IMAGE...``: intrinsics of each photo, one line (or JSON object) each."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from .common import EXIT_OK, EXIT_SOME_FAILED, emit_json, fail
+
+__all__ = ["add_parser"]
+
+
+def add_parser(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "calibrate",
+        help="estimate fx, fy, cx, cy of photos",
+        description="Estimate the intrinsics of each photo from its content. K is reported for the image as "
+        "displayed (EXIF orientation applied).",
+    )
+    p.add_argument("images", nargs="+", metavar="IMAGE", help="photo files (JPEG, PNG, ...)")
+    p.add_argument("--camera", choices=("auto", "simple", "full"), default="auto",
+                   help="simple: fx = fy and centred principal point (1-DoF); full: 4-DoF; auto (default): "
+                   "decided from the field")
+    p.add_argument("--json", action="store_true", help="print one JSON object per image")
+    p.add_argument("--save-field", metavar="PNG", type=Path,
+                   help="draw the predicted incidence field over the image (several images: the image name is "
+                   "appended to the file name)")
+    p.add_argument("--weights", type=Path, help="weights file (default: the shipped model)")
+    p.add_argument("--device", default="cpu", help="cpu or cuda (default: cpu)")
+    p.add_argument("--long-side", type=int, help="network input long side in pixels (default: the model's)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the robust solvers")
+    p.set_defaults(run=run)
+
+
+def field_path(template: Path, image: Path, many: bool) -> Path:
+    """Where ``--save-field`` writes the drawing of ``image``."""
+    if not many:
+        return template
+    suffix = template.suffix or ".png"
+    return template.with_name(f"{template.stem}_{image.stem}{suffix}")
+
+
+def _describe(record: dict[str, Any]) -> str:
+    return (
+        f"{record['image']}: fx={record['fx']:.2f} fy={record['fy']:.2f} cx={record['cx']:.2f} cy={record['cy']:.2f} "
+        f"({record['width']}x{record['height']}, {record['camera']} camera, FoV {record['fov_x']:.1f}x"
+        f"{record['fov_y']:.1f} deg, inliers {record['inlier_ratio']:.2f})"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..calibrator import Calibrator
+    from ..io import ImageLoadError, load_image
+    from ..model.weights import WeightsError
+    from ..solvers import CalibrationError
+    from ..visualize import draw_field, save_image_atomic
+
+    if args.long_side is not None and not 32 <= args.long_side <= 4096:
+        return fail(f"--long-side must be within 32-4096, got {args.long_side}")
+    try:
+        calibrator = Calibrator(args.weights, device=args.device, long_side=args.long_side)
+    except (WeightsError, RuntimeError, ValueError) as exc:
+        return fail(str(exc))
+
+    failed = 0
+    many = len(args.images) > 1
+    for name in args.images:
+        path = Path(name)
+        try:
+            loaded = load_image(path)
+            result = calibrator.calibrate(loaded, args.camera, seed=args.seed)
+        except (ImageLoadError, CalibrationError) as exc:
+            failed += 1
+            fail(str(exc) if str(exc).startswith(str(path)) else f"{path}: {exc}", code=EXIT_SOME_FAILED)
+            continue
+        record = {"image": str(path), **result.to_dict(), "k_for": "displayed image (EXIF orientation applied)",
+                  "exif_orientation": loaded.orientation}
+        if args.save_field is not None:
+            target = field_path(args.save_field, path, many)
+            try:
+                drawing = draw_field(loaded.pixels, result.field, result.cell_to_pixel, estimate=result.intrinsics)
+                save_image_atomic(target, drawing)
+                record["field_image"] = str(target)
+            except (OSError, ValueError) as exc:
+                failed += 1
+                fail(f"{target}: cannot write the field drawing ({exc})", code=EXIT_SOME_FAILED)
+        if args.json:
+            emit_json(record)
+        else:
+            print(_describe(record), flush=True)
+    return EXIT_SOME_FAILED if failed else EXIT_OK

@@ -1,0 +1,42 @@
+"""Helpers shared by the sub-commands: error lines, JSON lines, safe output files."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from typing import Any
+
+__all__ = ["EXIT_OK", "EXIT_SOME_FAILED", "EXIT_USAGE", "fail", "warn", "emit_json", "jsonable"]
+
+EXIT_OK = 0
+EXIT_SOME_FAILED = 1
+EXIT_USAGE = 2
+
+
+def fail(message: str, code: int = EXIT_USAGE) -> int:
+    """Print ``wildcam: error: message`` on stderr and return ``code``."""
+    print(f"wildcam: error: {message}", file=sys.stderr, flush=True)
+    return code
+
+
+def warn(message: str) -> None:
+    print(f"wildcam: warning: {message}", file=sys.stderr, flush=True)
+
+
+def jsonable(value: Any) -> Any:
+    """Plain-JSON version of numpy scalars/arrays, tuples and non-finite floats (-> None)."""
+    if hasattr(value, "tolist"):
+        value = value.tolist()
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def emit_json(record: dict[str, Any]) -> None:
+    """One JSON object per line on stdout, flushed at once (so nothing printed is lost)."""
+    print(json.dumps(jsonable(record)), flush=True)
