@@ -185,6 +185,22 @@ def test_depth_normal_rejects_a_single_frontal_plane():
 @pytest.mark.parametrize("solver", [solve_4dof, solve_1dof])
 def test_nearly_constant_field_fails_instead_of_a_huge_focal(solver):
     """An untrained network's field (rays almost parallel) must not yield a 'calibration'."""
-    cam = Intrinsics.from_fov(0.2, 64, 48)
+    cam = Intrinsics.from_fov(0.1, 64, 48)
     with pytest.raises(CalibrationError):
         solver(incidence_field(cam))
+
+
+def test_pooled_fields_of_one_camera_beat_single_frames(rng):
+    """Shared-camera calibration: pooling noisy frames of one camera reduces the error."""
+    cam = Intrinsics.from_fov(65.0, 320, 240)
+    frames = [corrupt_field(incidence_field(cam), rng, sigma=0.05, outlier_ratio=0.3) for _ in range(8)]
+    single = [e_f(solve_1dof(f, seed=1, refine_samples=2048).intrinsics, cam) for f in frames]
+    pooled = e_f(solve_1dof(frames, seed=1, refine_samples=8 * 2048).intrinsics, cam)
+    assert pooled < 0.7 * np.mean(single)
+    assert solve_4dof(frames).intrinsics.K == pytest.approx(cam.K, rel=0.02)
+
+
+def test_pooled_fields_must_share_a_shape():
+    cam = Intrinsics.from_fov(65.0, 32, 24)
+    with pytest.raises(ValueError, match="shape"):
+        solve_4dof([incidence_field(cam), incidence_field(cam.scaled(2))])

@@ -20,15 +20,29 @@ import numpy as np
 import torch
 
 from .camera import Intrinsics
+from .cues.vanishing import estimate_from_vanishing_points
+from .exif import focal_from_exif
+from .fusion import (
+    VP_SIGMA_CONFIDENT,
+    FocalEvidence,
+    exif_evidence,
+    field_evidence,
+    fuse_focal,
+    prior_evidence,
+    vanishing_point_evidence,
+)
 from .io import LoadedImage, load_image
 from .model.network import IncidenceNet
 from .model.preprocess import ImageLayout, output_grid_transform, prepare_image, stack_prepared, valid_output_size
 from .model.weights import load_network
 from .solvers import CalibrationError, SolverResult, solve_1dof, solve_4dof
 
-__all__ = ["Calibrator", "Calibration", "CAMERA_MODELS", "choose_camera_model"]
+__all__ = ["Calibrator", "Calibration", "CAMERA_MODELS", "METHODS", "choose_camera_model"]
 
 CAMERA_MODELS = ("auto", "simple", "full")
+METHODS = ("fused", "field", "vp")
+#: log-focal error of the learned field when the weights' card does not record one
+DEFAULT_FIELD_SIGMA = 0.3
 
 
 @dataclass(frozen=True)
@@ -42,18 +56,25 @@ class Calibration:
         inlier_ratio: the chosen solve's smaller per-axis inlier ratio (threshold 0.02).
         field: ``(h, w, 3)`` float32 predicted unit rays on the network's output grid.
         cell_to_pixel: 3x3 map from grid cell ``(col, row)`` to image pixel.
-        full: the 4-DoF solve (None if it failed).
+        full: the 4-DoF solve (None if it failed or the field was not used).
         simple: the 1-DoF solve (None if it failed or was not asked for).
+        method: ``"fused"``, ``"field"`` or ``"vp"``.
+        evidence: each focal estimate considered (focal, sigma, weight, used), by name.
+        focal_sigma: log-space standard deviation of the focal length (a confidence: 0.05 is
+            about +-5 %); NaN when unknown.
     """
 
     intrinsics: Intrinsics
     camera_model: str
     requested: str
     inlier_ratio: float
-    field: np.ndarray
-    cell_to_pixel: np.ndarray
+    field: np.ndarray | None
+    cell_to_pixel: np.ndarray | None
     full: SolverResult | None
     simple: SolverResult | None
+    method: str = "field"
+    evidence: dict[str, dict[str, Any]] | None = None
+    focal_sigma: float = math.nan
 
     def to_dict(self) -> dict[str, Any]:
         """Flat JSON-ready summary (no field)."""
@@ -66,9 +87,12 @@ class Calibration:
             "cx": k.cx,
             "cy": k.cy,
             "camera": self.camera_model,
+            "method": self.method,
             "inlier_ratio": self.inlier_ratio,
+            "focal_sigma": self.focal_sigma,
             "fov_x": k.fov_x,
             "fov_y": k.fov_y,
+            "evidence": self.evidence or {},
         }
 
 
@@ -118,12 +142,16 @@ class Calibrator:
         network: IncidenceNet | None = None,
     ) -> None:
         self.device = torch.device(device)
+        meta: dict[str, Any] = {}
         if network is None:
             network, meta = load_network(weights, device=self.device)
-            default_long_side = int(meta.get("long_side", 320))
-        else:
-            default_long_side = 320
         self.network = network
+        self.meta = meta
+        fusion = dict(meta.get("fusion", {}))
+        self.field_sigma = float(fusion.get("field_sigma", DEFAULT_FIELD_SIGMA))
+        self.vp_sigma = float(fusion.get("vp_sigma", VP_SIGMA_CONFIDENT))
+        self.vp_power = float(fusion.get("vp_power", 1.0))
+        default_long_side = int(meta.get("long_side", 320))
         self.long_side = int(long_side or default_long_side)
         self.stride = int(network.stride)
 
@@ -195,31 +223,175 @@ class Calibrator:
         return chosen, full, simple
 
     # -------------------------------------------------------------- public API
-    def calibrate(self, image: Any, camera: str = "auto", *, seed: int = 0) -> Calibration:
+    def calibrate(
+        self, image: Any, camera: str = "auto", *, method: str = "fused", use_exif: bool = False, seed: int = 0
+    ) -> Calibration:
         """Calibrate one image: a path, a :class:`~wildcam.io.LoadedImage` or an ``(H, W, 3)``
         uint8 RGB array. See :meth:`calibrate_batch`."""
-        return self.calibrate_batch([image], camera, seed=seed)[0]
+        return self.calibrate_batch([image], camera, method=method, use_exif=use_exif, seed=seed)[0]
 
-    def calibrate_batch(self, images: Sequence[Any], camera: str = "auto", *, seed: int = 0) -> list[Calibration]:
+    def calibrate_batch(
+        self,
+        images: Sequence[Any],
+        camera: str = "auto",
+        *,
+        method: str = "fused",
+        use_exif: bool = False,
+        seed: int = 0,
+    ) -> list[Calibration]:
         """Calibrate several images (network batched where sizes allow).
 
+        Args:
+            images: paths, :class:`~wildcam.io.LoadedImage` or RGB uint8 arrays.
+            camera: ``"auto"`` (decided from the field), ``"simple"`` or ``"full"``.
+            method: ``"field"`` (the learned field and the solvers), ``"vp"`` (vanishing points
+                only, simple camera) or ``"fused"`` (default: field, vanishing points, EXIF if
+                ``use_exif``, and a FoV-60 prior combined by :func:`wildcam.fusion.fuse_focal`;
+                only for a simple camera — an edited photo chosen as ``full`` keeps the field's
+                4-DoF answer).
+            use_exif: add the EXIF focal of loaded images as evidence (fused) .
+            seed: seed of every random draw.
+
         Raises:
-            CalibrationError: for the first image whose field gives no consistent camera.
+            CalibrationError: ``method="field"`` and the field gives no consistent camera.
             wildcam.io.ImageLoadError: for an unreadable path.
         """
         if camera not in CAMERA_MODELS:
             raise ValueError(f"camera must be one of {CAMERA_MODELS}, got {camera!r}")
-        arrays = [_as_rgb(image) for image in images]
-        results = []
-        for array, (field, cell_to_pixel) in zip(arrays, self.predict_fields(arrays), strict=True):
-            size = (array.shape[1], array.shape[0])
-            chosen, full, simple = self.solve_field(field, cell_to_pixel, size, camera, seed=seed)
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        loaded = [_as_loaded(image) for image in images]
+        arrays = [item.pixels for item in loaded]
+        fields = self.predict_fields(arrays) if method != "vp" else [(None, None)] * len(arrays)
+        return [
+            self.calibrate_with_field(item, field, cell_to_pixel, camera, method=method, use_exif=use_exif, seed=seed)
+            for item, (field, cell_to_pixel) in zip(loaded, fields, strict=True)
+        ]
+
+    def calibrate_shared(self, images: Sequence[Any], camera: str = "auto", *, seed: int = 0) -> Calibration:
+        """One camera for all ``images`` (frames of a video, a photo series at one size): their
+        predicted fields are pooled into one robust solve, which averages out the per-frame
+        errors of the field. The frames must share one size.
+
+        Raises:
+            ValueError: the images differ in size.
+            CalibrationError: the pooled fields give no consistent camera.
+        """
+        loaded = [_as_loaded(image) for image in images]
+        if not loaded:
+            raise ValueError("need at least one image")
+        sizes = {item.size for item in loaded}
+        if len(sizes) != 1:
+            raise ValueError(f"shared-camera images must have one size, got {sorted(sizes)}")
+        fields = self.predict_fields([item.pixels for item in loaded])
+        cell_to_pixel = fields[0][1]
+        size = loaded[0].size
+        chosen, full, simple = self.solve_field([f for f, _ in fields], cell_to_pixel, size, camera, seed=seed)
+        solve = full if chosen == "full" else simple
+        assert solve is not None
+        evidence = {"field": {"focal": solve.intrinsics.fx, "frames": len(loaded), "used": True, "weight": 1.0}}
+        return Calibration(
+            solve.intrinsics,
+            chosen,
+            camera,
+            solve.inlier_ratio,
+            fields[0][0],
+            cell_to_pixel,
+            full,
+            simple,
+            "field",
+            evidence,
+            math.nan,
+        )
+
+    def calibrate_with_field(
+        self,
+        item: LoadedImage,
+        field: np.ndarray | None,
+        cell_to_pixel: np.ndarray | None,
+        camera: str = "auto",
+        *,
+        method: str = "fused",
+        use_exif: bool = False,
+        seed: int = 0,
+    ) -> Calibration:
+        """Calibrate ``item`` from its already predicted field (see :meth:`predict_fields`; None
+        with ``method="vp"``), so several methods can share one network pass."""
+        width, height = item.size
+        chosen, full, simple, field_error = "simple", None, None, None
+        if field is not None:
+            try:
+                chosen, full, simple = self.solve_field(field, cell_to_pixel, (width, height), camera, seed=seed)
+            except CalibrationError as exc:
+                if method == "field":
+                    raise
+                field_error = str(exc)
+        if method == "field":
             solve = full if chosen == "full" else simple
             assert solve is not None
-            results.append(
-                Calibration(solve.intrinsics, chosen, camera, solve.inlier_ratio, field, cell_to_pixel, full, simple)
+            sigma = self.field_sigma if chosen == "simple" else math.nan
+            evidence = {"field": {"focal": solve.intrinsics.fx, "sigma": sigma, "used": True, "weight": 1.0}}
+            return Calibration(
+                solve.intrinsics,
+                chosen,
+                camera,
+                solve.inlier_ratio,
+                field,
+                cell_to_pixel,
+                full,
+                simple,
+                method,
+                evidence,
+                sigma,
             )
-        return results
+        if chosen == "full" and full is not None:  # an edited photo: VP, EXIF and prior assume a genuine one
+            evidence = {"field": {"focal": full.intrinsics.fx, "sigma": math.nan, "used": True, "weight": 1.0}}
+            return Calibration(
+                full.intrinsics,
+                "full",
+                camera,
+                full.inlier_ratio,
+                field,
+                cell_to_pixel,
+                full,
+                simple,
+                method,
+                evidence,
+                math.nan,
+            )
+
+        pieces: list[FocalEvidence] = [prior_evidence(width, height)]
+        if simple is not None:
+            pieces.append(field_evidence(simple.intrinsics.fx, simple.inlier_ratio, self.field_sigma))
+        vp = estimate_from_vanishing_points(item.pixels, seed=seed)
+        if vp.intrinsics is not None and vp.confidence > 0:
+            pieces.append(vanishing_point_evidence(vp.focal, vp.confidence, self.vp_sigma, self.vp_power))
+        if use_exif:
+            found = focal_from_exif(item.exif, width, height)
+            if found is not None:
+                pieces.append(exif_evidence(*found))
+        if method == "vp":
+            pieces = [p for p in pieces if p.name in ("prior", "vanishing_points")]
+        fused = fuse_focal(pieces)
+        evidence = dict(fused.evidence)
+        if field_error is not None:
+            evidence["field"] = {"used": False, "error": field_error}
+        if vp.intrinsics is None:
+            evidence["vanishing_points"] = {"used": False, "reason": vp.reason}
+        f = fused.focal
+        intr = Intrinsics(f, f, (width - 1) / 2.0, (height - 1) / 2.0, width, height)
+        ratio = simple.inlier_ratio if simple is not None else math.nan
+        return Calibration(
+            intr, "simple", camera, ratio, field, cell_to_pixel, full, simple, method, evidence, fused.sigma
+        )
+
+
+def _as_loaded(image: Any) -> LoadedImage:
+    if isinstance(image, LoadedImage):
+        return image
+    if isinstance(image, (str, Path)):
+        return load_image(image)
+    return LoadedImage(pixels=_as_rgb(image), path=Path("<array>"))
 
 
 def _as_rgb(image: Any) -> np.ndarray:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 from typing import Any
 
@@ -19,13 +20,37 @@ def add_parser(subparsers: Any) -> None:
         "displayed (EXIF orientation applied).",
     )
     p.add_argument("images", nargs="+", metavar="IMAGE", help="photo files (JPEG, PNG, ...)")
-    p.add_argument("--camera", choices=("auto", "simple", "full"), default="auto",
-                   help="simple: fx = fy and centred principal point (1-DoF); full: 4-DoF; auto (default): "
-                   "decided from the field")
+    p.add_argument(
+        "--camera",
+        choices=("auto", "simple", "full"),
+        default="auto",
+        help="simple: fx = fy and centred principal point (1-DoF); full: 4-DoF; auto (default): decided from the field",
+    )
+    p.add_argument(
+        "--method",
+        choices=("fused", "field", "vp"),
+        default="fused",
+        help="fused (default): learned field + vanishing points (+ EXIF with --exif) + a FoV prior; "
+        "field: the learned field alone; vp: vanishing points alone",
+    )
+    p.add_argument(
+        "--exif",
+        action="store_true",
+        help="use the EXIF focal length as evidence and report whether the content agrees with it",
+    )
+    p.add_argument(
+        "--shared",
+        action="store_true",
+        help="the images are frames of one camera: calibrate them jointly (pooled field)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object per image")
-    p.add_argument("--save-field", metavar="PNG", type=Path,
-                   help="draw the predicted incidence field over the image (several images: the image name is "
-                   "appended to the file name)")
+    p.add_argument(
+        "--save-field",
+        metavar="PNG",
+        type=Path,
+        help="draw the predicted incidence field over the image (several images: the image name is "
+        "appended to the file name)",
+    )
     p.add_argument("--weights", type=Path, help="weights file (default: the shipped model)")
     p.add_argument("--device", default="cpu", help="cpu or cuda (default: cpu)")
     p.add_argument("--long-side", type=int, help="network input long side in pixels (default: the model's)")
@@ -63,20 +88,28 @@ def run(args: argparse.Namespace) -> int:
     except (WeightsError, RuntimeError, ValueError) as exc:
         return fail(str(exc))
 
+    if args.shared:
+        return _run_shared(args, calibrator)
     failed = 0
     many = len(args.images) > 1
     for name in args.images:
         path = Path(name)
         try:
             loaded = load_image(path)
-            result = calibrator.calibrate(loaded, args.camera, seed=args.seed)
+            result = calibrator.calibrate(loaded, args.camera, method=args.method, use_exif=args.exif, seed=args.seed)
         except (ImageLoadError, CalibrationError) as exc:
             failed += 1
             fail(str(exc) if str(exc).startswith(str(path)) else f"{path}: {exc}", code=EXIT_SOME_FAILED)
             continue
-        record = {"image": str(path), **result.to_dict(), "k_for": "displayed image (EXIF orientation applied)",
-                  "exif_orientation": loaded.orientation}
-        if args.save_field is not None:
+        record = {
+            "image": str(path),
+            **result.to_dict(),
+            "k_for": "displayed image (EXIF orientation applied)",
+            "exif_orientation": loaded.orientation,
+        }
+        if args.exif:
+            record["exif_check"] = exif_agreement(result)
+        if args.save_field is not None and result.field is not None:
             target = field_path(args.save_field, path, many)
             try:
                 drawing = draw_field(loaded.pixels, result.field, result.cell_to_pixel, estimate=result.intrinsics)
@@ -89,4 +122,55 @@ def run(args: argparse.Namespace) -> int:
             emit_json(record)
         else:
             print(_describe(record), flush=True)
+    return EXIT_SOME_FAILED if failed else EXIT_OK
+
+
+def exif_agreement(result: Any) -> dict[str, Any]:
+    """Does the image content agree with its EXIF focal? A mismatch suggests an edit (crop or
+    resize) or wrong metadata: the paper's "broader impact" use."""
+    exif = (result.evidence or {}).get("exif")
+    if not exif:
+        return {"available": False}
+    others = {k: v for k, v in (result.evidence or {}).items() if k not in ("exif", "prior") and v.get("used")}
+    if not others:
+        return {"available": True, "agrees": None, "reason": "no content evidence to compare with"}
+
+    content = others.get("field") or others.get("vanishing_points")
+    gap = abs(math.log(exif["focal"] / content["focal"]))
+    tolerance = 3.0 * math.hypot(exif["sigma"], content["sigma"])
+    return {
+        "available": True,
+        "agrees": bool(exif.get("used") and gap <= tolerance),
+        "log_ratio": math.log(exif["focal"] / content["focal"]),
+        "tolerance": tolerance,
+    }
+
+
+def _run_shared(args: argparse.Namespace, calibrator: Any) -> int:
+    from ..io import ImageLoadError, load_image
+    from ..solvers import CalibrationError
+
+    loaded, failed = [], 0
+    for name in args.images:
+        try:
+            loaded.append(load_image(name))
+        except ImageLoadError as exc:
+            failed += 1
+            fail(str(exc), code=EXIT_SOME_FAILED)
+    if not loaded:
+        return fail("no readable image to calibrate", code=EXIT_SOME_FAILED)
+    try:
+        result = calibrator.calibrate_shared(loaded, args.camera, seed=args.seed)
+    except (ValueError, CalibrationError) as exc:
+        return fail(f"shared calibration failed: {exc}", code=EXIT_SOME_FAILED)
+    record = {
+        "images": [str(item.path) for item in loaded],
+        "frames": len(loaded),
+        **result.to_dict(),
+        "k_for": "displayed images (EXIF orientation applied)",
+    }
+    if args.json:
+        emit_json(record)
+    else:
+        print(_describe({**record, "image": f"{len(loaded)} frames"}), flush=True)
     return EXIT_SOME_FAILED if failed else EXIT_OK

@@ -11,8 +11,9 @@ solvers
    enumeration of focal lengths over a field-of-view range for 1-DoF;
 3. refine the best one on a larger sample by iterated least squares of the *tangents on the
    pixel coordinates* (the noise lives in the rays, so this regression is unbiased, whereas
-   the two-point estimate and a regression of pixels on rays are not), shrinking the inlier
-   window to three robust standard deviations.
+   the two-point estimate and a regression of pixels on rays are not), inside a window of
+   three robust standard deviations of the residuals (which may be wider than the scoring
+   threshold when the field is noisier than it).
 
 Both accept numpy arrays or torch tensors (CPU or CUDA) and are pure: the only randomness is a
 local ``torch.Generator`` seeded by ``seed``.
@@ -43,8 +44,34 @@ def _image_size(field: torch.Tensor, cell_to_pixel: Any, image_size: tuple[int, 
 
 
 def _draw(field: Any, n: int, seed: int, mask: Any, cell_to_pixel: Any) -> tuple[torch.Tensor, FieldSamples]:
-    tensor = as_field_tensor(field)
+    """Sample one field, or a list of fields of one camera (pooled: ``n`` draws shared evenly);
+    returns the (first) field tensor and the samples."""
     generator = torch.Generator(device="cpu").manual_seed(int(seed))
+    if isinstance(field, (list, tuple)):
+        if not field:
+            raise ValueError("need at least one field")
+        tensors = [as_field_tensor(f) for f in field]
+        if len({tuple(t.shape) for t in tensors}) != 1:
+            raise ValueError("pooled fields must share one shape (frames of one camera at one size)")
+        per_field = max(1, -(-n // len(tensors)))
+        parts = []
+        for tensor in tensors:
+            try:
+                parts.append(sample_field(tensor, per_field, generator, mask=mask, cell_to_pixel=cell_to_pixel))
+            except CalibrationError:
+                continue  # an unusable frame does not spoil the pool
+        if not parts:
+            raise CalibrationError("none of the pooled fields has usable rays")
+        samples = FieldSamples(
+            *(torch.cat([getattr(p, k) for p in parts]) for k in ("x", "y", "tx", "ty")),
+            valid_fraction=sum(p.valid_fraction for p in parts) / len(parts),
+        )
+        # interleave so that any prefix (the scoring sample) mixes all frames
+        order = torch.randperm(len(samples), generator=generator).to(samples.x.device)
+        samples = FieldSamples(samples.x[order], samples.y[order], samples.tx[order], samples.ty[order],
+                               samples.valid_fraction)
+        return tensors[0], samples
+    tensor = as_field_tensor(field)
     return tensor, sample_field(tensor, n, generator, mask=mask, cell_to_pixel=cell_to_pixel)
 
 
@@ -74,11 +101,30 @@ def _window_rms(residual: torch.Tensor, w: torch.Tensor) -> float:
     return math.sqrt(float((w * residual * residual).sum()) / sw) if sw > 0 else math.nan
 
 
+_MAX_WINDOW_FACTOR = 10.0
+
+
+def _initial_window(residual: torch.Tensor, threshold: float) -> float:
+    """Three robust standard deviations of the residuals to a hypothesis, from their median
+    absolute value within ``10 * threshold``; clamped to ``(0, 10 * threshold]``.
+
+    The inlier threshold decides which hypothesis wins, but refining inside it would truncate a
+    field noisier than the threshold and pin the fit to the hypothesis; the window follows the
+    noise instead.
+    """
+    cap = _MAX_WINDOW_FACTOR * threshold
+    near = residual.abs()
+    near = near[near < cap]
+    if near.numel() < 8:
+        return threshold
+    return min(cap, max(3.0 * 1.4826 * float(near.median()), 1e-9))
+
+
 def _refine_axis(
     u: torch.Tensor, t: torch.Tensor, a: float, c: float, threshold: float, iterations: int
 ) -> tuple[float, float, float, float]:
     """Iterated inlier least squares of one axis; returns ``(a, c, sigma, rel_std_f)``."""
-    window = threshold
+    window = _initial_window(a * u + c - t, threshold)
     sigma, var_a = math.nan, math.nan
     for _ in range(iterations):
         w = ((a * u + c - t).abs() < window).to(u.dtype)
@@ -89,7 +135,7 @@ def _refine_axis(
             raise CalibrationError("the inlier rays do not grow across the image: no positive focal length fits")
         a, c = a_new, c_new
         sigma = _window_rms(a * u + c - t, w)
-        window = min(threshold, max(3.0 * sigma, 1e-9))
+        window = min(_MAX_WINDOW_FACTOR * threshold, max(3.0 * sigma, 1e-9))
     rel_std = math.sqrt(var_a) * sigma / a if math.isfinite(var_a) and math.isfinite(sigma) else math.nan
     return a, c, sigma, rel_std
 
@@ -119,11 +165,11 @@ def _inlier_counts(
     return (residual.abs() < threshold).sum(dim=1)
 
 
-_MIN_FOV_DEG = 1.0
+_MIN_FOV_DEG = 0.25
 
 
 def _check_field_of_view(intr: Intrinsics) -> None:
-    """Reject a near-constant field: rays that barely spread imply a field of view under 1 degree."""
+    """Reject a near-constant field: rays that barely spread imply a field of view under a quarter of a degree."""
     if min(intr.fov_x, intr.fov_y) < _MIN_FOV_DEG:
         raise CalibrationError(
             f"the rays barely spread across the image (field of view {intr.fov_x:.2g} x {intr.fov_y:.2g} degrees): "
@@ -156,7 +202,8 @@ def solve_4dof(
     """Recover ``fx, fy, cx, cy`` from an incidence field.
 
     Args:
-        field: ``(H, W, 3)`` rays (numpy or torch, any positive scale per ray).
+        field: ``(H, W, 3)`` rays (numpy or torch, any positive scale per ray), or a list of
+            such fields of one camera (frames of a video): their rays are pooled in one solve.
         threshold: inlier threshold on tangent residuals (the paper's 0.02).
         seed: seed of the local random generator.
         hypotheses: two-point hypotheses per axis.
@@ -279,7 +326,7 @@ def solve_1dof(
 
     u = torch.cat([ux, uy])
     t = torch.cat([samples.tx, samples.ty])
-    window, sigma, var_a = threshold, math.nan, math.nan
+    window, sigma, var_a = _initial_window(a_best * u - t, threshold), math.nan, math.nan
     for _ in range(refine_iterations):
         w = ((a_best * u - t).abs() < window).to(u.dtype)
         uu = float((w * u * u).sum())
@@ -290,7 +337,7 @@ def solve_1dof(
             raise CalibrationError("the inlier rays do not grow away from the centre: no positive focal length fits")
         a_best, var_a = a_new, 1.0 / uu
         sigma = _window_rms(a_best * u - t, w)
-        window = min(threshold, max(3.0 * sigma, 1e-9))
+        window = min(_MAX_WINDOW_FACTOR * threshold, max(3.0 * sigma, 1e-9))
 
     ratio_x = float(((a_best * ux - samples.tx).abs() < threshold).double().mean())
     ratio_y = float(((a_best * uy - samples.ty).abs() < threshold).double().mean())

@@ -1,0 +1,238 @@
+"""Calibration benchmark on real photos of cameras not used for training (the paper's Table 2 style).
+
+Run: ``python benchmarks/bench_calibration.py [--weights W] [--max-per-source N]``.
+
+For every undistorted source of ``../shared/data/calibrated`` except the training sources
+(``cubefaces`` by default), per image:
+
+* genuine photo: e_f of ``--method field`` with ``--camera simple`` / ``full`` / ``auto``, of the
+  vanishing points alone, of ``fused`` (the default), and of the FoV-60 baseline (60 degrees
+  across the long side, centred principal point);
+* edited photo (the paper's protocol: each axis resized by U(1, 2), cropped back to the original
+  size, seeded per image): e_f and e_b of ``full`` and of the baseline.
+
+Prints per-source means, their average over sources (each source counts once), the signed
+median f_hat / f, and the end-to-end time per 640x480 photo. The fusion's confidence
+parameters are fitted leave-one-source-out: each source's fused row uses parameters fitted on
+the other sources only; the parameters fitted on all sources are printed (and written with
+``--json``) for the weights' card. ``exif_consumer``'s ground truth
+is its EXIF focal, so EXIF is never used as evidence here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import resource
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from wildcam.calibrator import Calibrator, choose_camera_model
+from wildcam.camera import Intrinsics
+from wildcam.cues.vanishing import estimate_from_vanishing_points
+from wildcam.data.augment import random_resize_crop
+from wildcam.data.datasets import load_shared_sources
+from wildcam.fusion import field_evidence, fuse_focal, prior_evidence, vanishing_point_evidence
+from wildcam.io import LoadedImage, load_image
+from wildcam.metrics import e_b, e_f
+from wildcam.solvers import CalibrationError
+
+REPO = Path(__file__).resolve().parents[1]
+GENUINE = ("simple", "full", "auto", "vp", "fused", "fov60")
+EDITED = ("full", "fused", "fov60")
+#: fusion parameters searched (leave-one-source-out) for the fused rows
+GRID = {
+    "field_sigma": (0.1, 0.15, 0.2, 0.3, 0.5, 1.0, 3.0),
+    "vp_sigma": (0.03, 0.05, 0.08),
+    "vp_power": (1.0, 2.0),
+}
+
+
+def fov60(width: int, height: int) -> Intrinsics:
+    return Intrinsics.from_fov(60.0, width, height)
+
+
+def collect(cal: Calibrator, item: LoadedImage, truth: Intrinsics, seed: int) -> dict:
+    """Everything the variants need from one image: the field's solves and the VP estimate."""
+    w, h = item.size
+    field, c2p = cal.predict_fields([item.pixels])[0]
+    out = {"truth": truth, "size": (w, h), "full": None, "simple": None, "ratio": None, "vp": None}
+    for camera in ("full", "simple"):
+        try:
+            _, full, simple = Calibrator.solve_field(field, c2p, (w, h), camera, seed=seed)
+        except CalibrationError:
+            continue
+        solve = full if camera == "full" else simple
+        out[camera] = solve
+    vp = estimate_from_vanishing_points(item.pixels, seed=seed)
+    if vp.intrinsics is not None and vp.confidence > 0:
+        out["vp"] = (vp.focal, vp.confidence)
+    return out
+
+
+def fused_focal(rec: dict, params: dict, use_field: bool = True) -> float:
+    w, h = rec["size"]
+    pieces = [prior_evidence(w, h)]
+    if use_field and rec["simple"] is not None:
+        pieces.append(field_evidence(rec["simple"].intrinsics.fx, rec["simple"].inlier_ratio, params["field_sigma"]))
+    if rec["vp"] is not None:
+        pieces.append(vanishing_point_evidence(*rec["vp"], params["vp_sigma"], params["vp_power"]))
+    return fuse_focal(pieces).focal
+
+
+def variant(rec: dict, name: str, params: dict) -> tuple[Intrinsics, bool]:
+    """``(K, field_failed)`` of one variant; a failed field solve is scored as the FoV-60 guess."""
+    w, h = rec["size"]
+    centred = lambda f: Intrinsics(f, f, (w - 1) / 2, (h - 1) / 2, w, h)  # noqa: E731
+    if name == "fov60":
+        return fov60(w, h), False
+    if name in ("simple", "full"):
+        solve = rec[name]
+        return (solve.intrinsics, False) if solve is not None else (fov60(w, h), True)
+    chosen = choose_camera_model(rec["full"], rec["simple"]) if rec["full"] or rec["simple"] else "simple"
+    if name == "auto":
+        solve = rec[chosen]
+        return (solve.intrinsics, False) if solve is not None else (fov60(w, h), True)
+    if name == "vp":
+        return centred(fused_focal(rec, params, use_field=False)), False
+    if chosen == "full" and rec["full"] is not None:  # "fused": the product's default
+        return rec["full"].intrinsics, False
+    return centred(fused_focal(rec, params)), False
+
+
+def per_source_error(records: list[dict], name: str, params: dict, key: str = "genuine") -> tuple[float, float]:
+    rows = [variant(r[key], name, params)[0] for r in records]
+    truths = [r[key]["truth"] for r in records]
+    return float(np.mean([e_f(k, t) for k, t in zip(rows, truths, strict=True)])), float(
+        np.mean([e_b(k, t) for k, t in zip(rows, truths, strict=True)])
+    )
+
+
+def fit_params(data: dict[str, list[dict]]) -> dict:
+    """Fusion parameters minimising the mean over sources of the fused genuine e_f."""
+    best, best_score = None, float("inf")
+    for values in itertools.product(*GRID.values()):
+        params = dict(zip(GRID, values, strict=True))
+        score = np.mean([per_source_error(recs, "fused", params)[0] for recs in data.values()])
+        if score < best_score:
+            best, best_score = params, score
+    return best
+
+
+def timing(cal: Calibrator, repeats: int) -> dict[str, float]:
+    path = REPO / "assets" / "sample.jpg"
+    out = {}
+    for method in ("field", "fused"):
+        times = []
+        for _ in range(repeats + 1):  # the first run is a warm-up
+            start = time.perf_counter()
+            try:
+                cal.calibrate(load_image(path), method=method)
+            except CalibrationError:
+                pass
+            times.append(time.perf_counter() - start)
+        out[method] = statistics.median(times[1:]) * 1e3
+    return out
+
+
+def cli_peak_memory(weights: str | None) -> float:
+    """Peak resident memory (MB) of ``wildcam calibrate`` on the sample, in a fresh process."""
+    command = [sys.executable, "-m", "wildcam.cli", "calibrate", str(REPO / "assets" / "sample.jpg"), "--json"]
+    if weights:
+        command += ["--weights", weights]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    subprocess.run(command, check=False, capture_output=True)
+    return max(before, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss) / 1024
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--weights", help="weights file (default: shipped model)")
+    parser.add_argument("--root", default=str(REPO.parent / "shared" / "data" / "calibrated"))
+    parser.add_argument("--train-sources", nargs="*", default=["cubefaces"])
+    parser.add_argument("--max-per-source", type=int, default=12)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", help="write the fitted fusion parameters and the table here")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    cal = Calibrator(args.weights)
+    sources = {k: v for k, v in load_shared_sources(args.root).items() if k.split("/")[0] not in args.train_sources}
+
+    data: dict[str, list[dict]] = {}
+    for name, records in sorted(sources.items()):
+        picks = np.linspace(0, len(records) - 1, min(args.max_per_source, len(records))).round().astype(int)
+        for index in sorted(set(picks.tolist())):
+            record = records[index]
+            item = load_image(record.path)
+            rng = np.random.default_rng([args.seed, index])
+            pixels, truth_edit, _ = random_resize_crop(item.pixels, record.intr, rng, (1.0, 2.0))
+            edited = LoadedImage(pixels=pixels, path=item.path)
+            data.setdefault(name, []).append(
+                {
+                    "genuine": collect(cal, item, record.intr, args.seed),
+                    "edited": collect(cal, edited, truth_edit, args.seed),
+                }
+            )
+
+    shipped = fit_params(data)
+    loso = {name: fit_params({k: v for k, v in data.items() if k != name}) for name in data}
+    print(f"weights: {args.weights or 'shipped'}  meta: {json.dumps(cal.meta)}")
+    print(f"fusion parameters fitted on all sources: {shipped}")
+    print("fused rows use parameters fitted on the OTHER sources (leave-one-source-out)\n")
+    print(
+        f"{'source':44} {'n':>3} | genuine e_f: "
+        + " ".join(f"{v:>6}" for v in GENUINE)
+        + " | edited e_f/e_b: "
+        + " ".join(f"{v:>13}" for v in EDITED)
+        + " | f/f fused  vp-answered"
+    )
+    table: dict[str, dict] = {}
+    for name, recs in data.items():
+        params = loso[name]
+        genuine = {v: per_source_error(recs, v, params) for v in GENUINE}
+        edited = {v: per_source_error(recs, v, params, "edited") for v in EDITED}
+        ratio = np.median([variant(r["genuine"], "fused", params)[0].fx / r["genuine"]["truth"].fx for r in recs])
+        answered = np.mean([r["genuine"]["vp"] is not None for r in recs])
+        fails = sum(variant(r["genuine"], "simple", params)[1] for r in recs)
+        table[name] = {"n": len(recs), "genuine": genuine, "edited": edited, "ratio": ratio, "field_failed": fails}
+        print(
+            f"{name[:44]:44} {len(recs):3d} | genuine e_f: "
+            + " ".join(f"{genuine[v][0]:6.3f}" for v in GENUINE)
+            + " | edited e_f/e_b: "
+            + " ".join(f"{edited[v][0]:6.3f}/{edited[v][1]:6.3f}" for v in EDITED)
+            + f" | {ratio:9.3f}  {answered:5.2f}"
+        )
+    print("\nmean over sources (each source once):")
+    for kind, variants in (("genuine", GENUINE), ("edited", EDITED)):
+        for v in variants:
+            ef = np.mean([t[kind][v][0] for t in table.values()])
+            eb = np.mean([t[kind][v][1] for t in table.values()])
+            print(f"  {kind:8} {v:7} e_f {ef:.3f}  e_b {eb:.3f}")
+    fails = sum(t["field_failed"] for t in table.values())
+    total = sum(t["n"] for t in table.values())
+    print(f"  the field's 1-DoF solve failed on {fails}/{total} genuine photos (scored as FoV-60 there)")
+    worst = max(table.items(), key=lambda kv: kv[1]["genuine"]["fused"][0] - kv[1]["genuine"]["fov60"][0])
+    print(
+        f"  worst source for fused vs FoV-60: {worst[0]} ({worst[1]['genuine']['fused'][0]:.3f} vs "
+        f"{worst[1]['genuine']['fov60'][0]:.3f})"
+    )
+    speed = timing(cal, 10)
+    print(
+        f"\nend to end per 640x480 photo (decode + network + solver), {args.threads} threads: "
+        f"field {speed['field']:.0f} ms, fused {speed['fused']:.0f} ms"
+    )
+    print(f"peak memory of `wildcam calibrate` on the sample: {cli_peak_memory(args.weights):.0f} MB")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"fusion": shipped, "table": table}, indent=1))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,135 @@
+"""Crop & resize detection and restoration benchmark: the paper's Table 5 protocol.
+
+Per source folder of ``shared/data/calibrated`` (distorted images skipped; ``cubefaces`` left
+out: it is a training source; sub-sources such as ``exif_consumer/<camera>`` are pooled into
+their folder) up to ``--max-per-source`` images are drawn with a seeded rng, and half of them,
+chosen by the same rng, are edited with the paper's protocol
+(:func:`wildcam.data.augment.random_resize_crop`: per-axis resize by ``U(1, 2)``, crop back to
+the original size at a random offset); the other half stay genuine. Images are first brought
+to a long side of at most ``--long-side`` pixels (aspect kept, K exact): that is the "original".
+
+Each image is calibrated (the learned field, 4-DoF camera), then
+
+* **Case 1** (the true original K given): mIoU of the restored box (the edited image's corners
+  through ``delta_K^-1``) against the true crop box, over the edited images;
+* **Case 2** (K unknown): accuracy of "edited" vs "genuine" over all images.
+
+Next to it: the baseline that always answers "genuine, full frame" (mIoU of the whole frame
+against the true box; accuracy = the genuine share) and an oracle that is given the exact K'
+(mIoU 1; its accuracy is the ceiling of the Case 2 rule itself: it cannot see aspect-keeping
+resizes or centred crops, and flags genuine photos whose principal point is off centre). An
+image whose field gives no 4-DoF camera counts as "genuine, full frame" (column ``fail``).
+Averages are over sources, as in the paper.
+
+Run: ``python benchmarks/bench_restore.py [--weights PATH] [--max-per-source 10]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+import zlib
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from wildcam.apps.restore import box_iou, edit_box, frame_box, restore_known, restore_unknown
+from wildcam.calibrator import Calibrator
+from wildcam.data.augment import random_resize_crop, resize_long_side
+from wildcam.data.datasets import ImageRecord, load_image, load_shared_sources
+from wildcam.solvers import CalibrationError
+
+ROOT = Path(__file__).resolve().parents[2] / "shared" / "data" / "calibrated"
+EXCLUDED = ("cubefaces",)
+
+
+def grouped_sources(root: Path) -> dict[str, list[ImageRecord]]:
+    """Undistorted records per top-level folder, training sources excluded."""
+    groups: dict[str, list[ImageRecord]] = {}
+    for source, records in load_shared_sources(root).items():
+        folder = source.split("/")[0]
+        if folder not in EXCLUDED:
+            groups.setdefault(folder, []).extend(records)
+    return {name: sorted(recs, key=lambda r: str(r.path)) for name, recs in sorted(groups.items())}
+
+
+def evaluate_source(name: str, records: list[ImageRecord], calibrator: Calibrator, args: argparse.Namespace) -> dict:
+    """Per-image Case 1 IoU / Case 2 verdicts of ours, the baseline and the oracle."""
+    key = zlib.crc32(name.encode())
+    rng = np.random.default_rng([args.seed, key])
+    n = min(args.max_per_source, len(records))
+    chosen = sorted(rng.choice(len(records), size=n, replace=False).tolist())
+    edited_flags = rng.permutation(n) < (n + 1) // 2
+    rows = {"iou": [], "iou_base": [], "iou_oracle": [], "correct": [], "correct_base": [], "correct_oracle": [],
+            "fail": 0}
+    for i, (index, edited) in enumerate(zip(chosen, edited_flags, strict=True)):
+        record = records[index]
+        image, intr, _ = resize_long_side(load_image(record.path), record.intr, min(args.long_side,
+                                                                                   max(record.intr.size)))
+        if edited:
+            image, truth, T = random_resize_crop(image, intr, np.random.default_rng([args.seed, key, i]))
+        else:
+            truth, T = intr, np.eye(3)
+        try:
+            estimate = calibrator.calibrate(image, "full", method="field", seed=args.seed).intrinsics
+        except CalibrationError:
+            estimate = None
+            rows["fail"] += 1
+        true_box = edit_box(T, truth.size)
+        if edited:
+            box = frame_box(*intr.size) if estimate is None else restore_known(estimate, intr).box
+            rows["iou"].append(box_iou(box, true_box))
+            rows["iou_base"].append(box_iou(frame_box(*intr.size), true_box))
+            rows["iou_oracle"].append(box_iou(restore_known(truth, intr).box, true_box))
+        said_edited = False if estimate is None else restore_unknown(estimate).edited
+        rows["correct"].append(said_edited == bool(edited))
+        rows["correct_base"].append(not edited)
+        rows["correct_oracle"].append(restore_unknown(truth).edited == bool(edited))
+    rows["n"], rows["n_edited"] = n, int(edited_flags.sum())
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--weights", type=Path, help="weights file (default: the shipped model)")
+    parser.add_argument("--max-per-source", type=int, default=10, help="images per source folder (default 10)")
+    parser.add_argument("--root", type=Path, default=ROOT, help="the calibrated folders")
+    parser.add_argument("--long-side", type=int, default=640, help="originals are downsized to this (default 640)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    calibrator = Calibrator(args.weights)
+    groups = grouped_sources(args.root)
+    start = time.perf_counter()
+
+    def mean(values: list) -> float:
+        return float(np.mean(values)) if values else math.nan
+
+    print(f"weights: {args.weights or 'shipped'}; {args.max_per_source} images per source, seed {args.seed}")
+    header = (f"{'source':<22} {'n':>3} {'edit':>4} {'fail':>4} | {'mIoU':>6} {'base':>6} {'oracle':>6} | "
+              f"{'acc':>6} {'base':>6} {'oracle':>6}")
+    print(header)
+    print("-" * len(header))
+    table, fails, total = [], 0, 0
+    for name, records in groups.items():
+        r = evaluate_source(name, records, calibrator, args)
+        row = (mean(r["iou"]), mean(r["iou_base"]), mean(r["iou_oracle"]), mean(r["correct"]),
+               mean(r["correct_base"]), mean(r["correct_oracle"]))
+        table.append(row)
+        fails, total = fails + r["fail"], total + r["n"]
+        print(f"{name:<22} {r['n']:>3} {r['n_edited']:>4} {r['fail']:>4} | {row[0]:6.3f} {row[1]:6.3f} {row[2]:6.3f} | "
+              f"{row[3]:6.3f} {row[4]:6.3f} {row[5]:6.3f}", flush=True)
+    avg = np.nanmean(np.array(table), axis=0)
+    print("-" * len(header))
+    print(f"{'average (of sources)':<22} {total:>3} {'':>4} {fails:>4} | {avg[0]:6.3f} {avg[1]:6.3f} {avg[2]:6.3f} | "
+          f"{avg[3]:6.3f} {avg[4]:6.3f} {avg[5]:6.3f}")
+    print(f"targets: mIoU >= 0.75 (baseline ~0.52), accuracy >= 0.85; {time.perf_counter() - start:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

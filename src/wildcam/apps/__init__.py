@@ -1,0 +1,11 @@
+"""Applications of a calibrated camera (paper Sec. 3.6).
+
+* :mod:`wildcam.apps.restore` -- crop/resize detection and restoration, with the original K
+  known (Case 1) or not (Case 2);
+* :mod:`wildcam.apps.pointcloud` -- depth-map readers, back-projection with K, binary PLY;
+* :mod:`wildcam.apps.two_view` -- two-view relative pose with per-image intrinsics.
+
+Each takes :class:`~wildcam.camera.Intrinsics` (an estimate from
+:class:`~wildcam.calibrator.Calibrator` or a known K) and loads no network. This package
+imports none of them eagerly: import the module you need.
+"""

@@ -1,0 +1,362 @@
+"""Detect and undo crops and resizes from a photo's intrinsics (paper Sec. 3.6 and Appendix A).
+
+An edit is an affine map of pixels ``x' = delta_K @ x`` with ``K' = delta_K @ K`` (Eq. 8; OpenCV
+pixel centres, see :mod:`wildcam.camera`). Given the estimate ``K'`` of the image as it is:
+
+* **Case 1, original K known** (a calibration, or EXIF): ``delta_K = K' K^-1``. The edited
+  image's outer corners ``(-0.5, -0.5)`` and ``(w' - 0.5, h' - 0.5)`` map through
+  ``delta_K^-1`` to a box ``(x0, y0, x1, y1)`` in original pixels (the whole frame is
+  ``(-0.5, -0.5, w - 0.5, h - 0.5)``), and the original restores as ``I(x) = I'(delta_K x)`` on
+  the original's size (zeros where the edit cut the content away).
+* **Case 2, original K unknown**: a genuine photo is assumed to have ``fx = fy`` and a centred
+  principal point; an edit is detected when ``K'`` breaks that. The image is restored onto the
+  canvas of Appendix A: ``delta_K = delta_K_b @ delta_K_f`` first scales ``y`` by
+  ``r' = fx' / fy'`` (square pixels), then pads so the principal point is the canvas centre. The
+  appendix's sizes, re-derived for OpenCV pixels (``b = c + 0.5`` is the principal point in the
+  appendix's pixel-corner coordinates), are ``w'' = 2 max(w - b_x, b_x)`` and
+  ``h'' = 2 r' max(h - b_y, b_y)``; they are rounded *up* to integers and the padding shift is
+  taken as ``(w'' - 1) / 2 - c_x`` (resp. ``y``), so no content is lost and the restored K is
+  exactly simple (it differs from the appendix's integer-free shift by under half a pixel).
+  A uniform resize or a centred crop keeps the assumption and cannot be detected (paper).
+
+``delta_K`` keeps the paper's meaning in each case (Case 1: original -> edited; Case 2:
+edited -> restored); :attr:`RestoreResult.restored_to_input` is the one map the warp needs.
+
+>>> original = Intrinsics(500.0, 500.0, 319.5, 239.5, 640, 480)
+>>> edited = original.scaled(1.5, 1.2).cropped(100, 30, 640, 480)       # a resize, then a crop
+>>> result = restore_known(edited, original)
+>>> result.edited, [round(v, 6) for v in result.box]
+(True, [66.166667, 24.5, 492.833333, 424.5])
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+
+from ..camera import Intrinsics, pad_transform, resize_transform
+from ..exif import focal_from_exif, intrinsics_from_exif
+from ..io import DEFAULT_MAX_PIXELS, LoadedImage
+
+__all__ = [
+    "ASPECT_TOL",
+    "CENTRE_TOL",
+    "SCALE_TOL",
+    "SHIFT_TOL",
+    "Box",
+    "ExifIntrinsics",
+    "RestoreResult",
+    "box_iou",
+    "draw_restoration",
+    "edit_box",
+    "exif_intrinsics",
+    "frame_box",
+    "intrinsics_from_exif",
+    "original_from_exif",
+    "restore",
+    "restore_image",
+    "restore_known",
+    "restore_unknown",
+]
+
+Box = tuple[float, float, float, float]
+"""``(x0, y0, x1, y1)``: outer pixel edges, OpenCV coordinates (a whole ``w x h`` frame is
+``(-0.5, -0.5, w - 0.5, h - 0.5)``)."""
+
+# Tolerances. Each is about twice the learned field's typical error on genuine, unseen photos
+# (paper Tables 2-4: e_f ~ 0.03-0.14, e_b ~ 0.02-0.04), so that an honest estimate of a genuine
+# photo passes while the paper's edits (per-axis resize by U(1, 2), crop back) mostly do not.
+
+#: Case 1: largest ``|log(delta_K[i, i])|`` of a genuine photo (a 10 % focal error).
+SCALE_TOL = 0.10
+#: Case 1: largest crop offset of a genuine photo, as a fraction of the image side. Writing
+#: ``delta_K = crop(o) @ resize(s)``, the offset ``o = s (c + 0.5) - (c' + 0.5)`` (pixels of the
+#: resized image) errs by about ``(w / 2) e_f + (w / 2) e_b``, i.e. ``(e_f + e_b) / 2`` of the side.
+SHIFT_TOL = 0.10
+#: Case 2: largest ``|log(fx' / fy')|`` of a genuine photo (the two per-axis focal errors are
+#: largely shared, so their ratio errs less than either).
+ASPECT_TOL = 0.05
+#: Case 2: largest principal-point offset from the centre of a genuine photo, in e_b units
+#: (``2 |c - (w - 1) / 2| / w``); with exact estimates these two thresholds still flag ~98 % of
+#: the paper's edits of a 640 x 480 photo.
+CENTRE_TOL = 0.08
+
+_MAX_SIDE = 32767  # cv2.warpAffine's limit on an output side
+
+
+# ---------------------------------------------------------------------------------------- boxes
+def frame_box(width: int, height: int) -> Box:
+    """The box of a whole ``width x height`` image: ``(-0.5, -0.5, width - 0.5, height - 0.5)``."""
+    return (-0.5, -0.5, width - 0.5, height - 0.5)
+
+
+def edit_box(delta_K: Any, edited_size: tuple[int, int]) -> Box:
+    """Where an edited image lies in the original: its outer corners through ``delta_K^-1``.
+
+    Args:
+        delta_K: (3, 3) affine pixel map original -> edited (``x' = delta_K @ x``).
+        edited_size: ``(width, height)`` of the edited image in pixels.
+
+    Returns:
+        ``(x0, y0, x1, y1)`` in original pixels (outer edges), ``x0 <= x1``, ``y0 <= y1``.
+    """
+    inv = np.linalg.inv(np.asarray(delta_K, dtype=np.float64))
+    w, h = edited_size
+    corners = inv @ np.array([[-0.5, w - 0.5], [-0.5, h - 0.5], [1.0, 1.0]])
+    xs, ys = corners[0] / corners[2], corners[1] / corners[2]
+    return (float(xs.min()), float(ys.min()), float(xs.max()), float(ys.max()))
+
+
+def box_iou(a: Box, b: Box) -> float:
+    """Intersection over union of two boxes ``(x0, y0, x1, y1)`` (continuous areas, pixels^2)."""
+    iw = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    ih = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    inter = iw * ih
+    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
+    return inter / union if union > 0 else 0.0
+
+
+# ---------------------------------------------------------------------------------------- result
+@dataclass(frozen=True, eq=False)
+class RestoreResult:
+    """Detection and restoration of one image.
+
+    Attributes:
+        edited: True when the estimate departs from the reference (Case 1: the original K;
+            Case 2: a simple camera) by more than the tolerances.
+        delta_K: (3, 3) affine pixel map; Case 1 original -> edited (``K' K^-1``), Case 2
+            edited -> restored (``delta_K_b delta_K_f``). Always the measured map, whether or not
+            it passed the tolerances.
+        box: Case 1: where the edited image lies in the original, ``(x0, y0, x1, y1)`` original
+            pixels (outer edges; may reach outside the frame when the estimate is off); Case 2:
+            None.
+        restored_size: ``(width, height)`` of the restored image (Case 1: the original's).
+        case: 1 (original K known) or 2 (unknown).
+        estimate: K' of the image as given.
+        reasons: one line per failed check (empty when ``edited`` is False).
+        restored: K of the restored image (Case 1: the original; Case 2: a simple camera).
+        original: the original K (Case 1) or None.
+        measures: the quantities the checks compared (Case 1: ``scale_x/y``, crop
+            ``offset_x/y_px`` and ``offset_x/y`` as fractions of the side; Case 2: ``log_aspect``,
+            ``centre_x/y`` in e_b units).
+        tolerances: the thresholds used.
+    """
+
+    edited: bool
+    delta_K: np.ndarray
+    box: Box | None
+    restored_size: tuple[int, int]
+    case: int
+    estimate: Intrinsics
+    reasons: tuple[str, ...]
+    restored: Intrinsics
+    original: Intrinsics | None
+    measures: dict[str, float]
+    tolerances: dict[str, float]
+
+    @property
+    def restored_to_input(self) -> np.ndarray:
+        """(3, 3) map from restored-image pixels to input pixels: ``I_r(x) = I'(M x)``."""
+        return self.delta_K.copy() if self.case == 1 else np.linalg.inv(self.delta_K)
+
+    def footprint(self) -> Box:
+        """Where the input image lies in the restored one (Case 1: :attr:`box`)."""
+        return edit_box(self.restored_to_input, self.estimate.size)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready summary (plain lists and numbers)."""
+        return {
+            "case": self.case,
+            "edited": self.edited,
+            "reasons": list(self.reasons),
+            "delta_K": self.delta_K.tolist(),
+            "box": None if self.box is None else list(self.box),
+            "footprint": list(self.footprint()),
+            "restored_size": list(self.restored_size),
+            "estimate": self.estimate.to_dict(),
+            "restored_K": self.restored.to_dict(),
+            "original_K": None if self.original is None else self.original.to_dict(),
+            "measures": dict(self.measures),
+            "tolerances": dict(self.tolerances),
+        }
+
+
+# ---------------------------------------------------------------------------------------- Case 1
+def restore_known(estimate: Intrinsics, original: Intrinsics, *, scale_tol: float = SCALE_TOL,
+                  shift_tol: float = SHIFT_TOL) -> RestoreResult:
+    """Case 1: the original K is known; ``delta_K = K' K^-1``.
+
+    ``delta_K`` is read as a resize by ``s = (delta_K[0, 0], delta_K[1, 1])`` followed by a
+    crop at offset ``o`` (pixels of the resized image): ``delta_K = crop(o) @ resize(s)``, so
+    ``o = 0.5 s - 0.5 - delta_K[:2, 2]``. An edit is detected when ``|log s| > scale_tol`` on
+    either axis, ``|o| > shift_tol * side`` on either axis, or the sizes differ.
+
+    Args:
+        estimate: K' of the image as given (its size is the edited size).
+        original: K of the original photo, with the original size.
+    """
+    dK = estimate.K @ original.K_inv
+    sx, sy = float(dK[0, 0]), float(dK[1, 1])
+    ox, oy = 0.5 * sx - 0.5 - float(dK[0, 2]), 0.5 * sy - 0.5 - float(dK[1, 2])
+    w, h = estimate.size
+    measures = {"scale_x": sx, "scale_y": sy, "offset_x_px": ox, "offset_y_px": oy,
+                "offset_x": ox / w, "offset_y": oy / h}
+    reasons = []
+    for axis, s in (("x", sx), ("y", sy)):
+        if abs(math.log(s)) > scale_tol:
+            reasons.append(f"{axis} scale {s:.3f} (|log| {abs(math.log(s)):.3f} > {scale_tol:g})")
+    for axis, o, side in (("x", ox, w), ("y", oy, h)):
+        if abs(o) > shift_tol * side:
+            reasons.append(f"{axis} crop offset {o:.1f} px ({abs(o) / side:.3f} of the side > {shift_tol:g})")
+    if estimate.size != original.size:
+        reasons.append(f"size {w}x{h} differs from the original {original.width}x{original.height}")
+    return RestoreResult(
+        edited=bool(reasons), delta_K=dK, box=edit_box(dK, estimate.size), restored_size=original.size, case=1,
+        estimate=estimate, reasons=tuple(reasons), restored=original, original=original, measures=measures,
+        tolerances={"scale_tol": scale_tol, "shift_tol": shift_tol},
+    )
+
+
+# ---------------------------------------------------------------------------------------- Case 2
+def restore_unknown(estimate: Intrinsics, *, aspect_tol: float = ASPECT_TOL,
+                    centre_tol: float = CENTRE_TOL) -> RestoreResult:
+    """Case 2: the original K is unknown; restore to a simple camera (Appendix A).
+
+    Detected when ``|log(fx' / fy')| > aspect_tol`` or the principal point is off centre by more
+    than ``centre_tol`` (e_b units, ``2 |c - (w - 1) / 2| / w``) on either axis. The restoration
+    is computed either way (for a genuine photo it is close to the identity); see the module
+    docstring for the canvas.
+    """
+    w, h = estimate.size
+    r = estimate.fx / estimate.fy
+    log_aspect = math.log(r)
+    centre_x = 2.0 * abs(estimate.cx - (w - 1) / 2.0) / w
+    centre_y = 2.0 * abs(estimate.cy - (h - 1) / 2.0) / h
+    reasons = []
+    if abs(log_aspect) > aspect_tol:
+        reasons.append(f"fx/fy {r:.3f} (|log| {abs(log_aspect):.3f} > {aspect_tol:g})")
+    for axis, e in (("x", centre_x), ("y", centre_y)):
+        if e > centre_tol:
+            reasons.append(f"principal point {axis} off centre by {e:.3f} (e_b units > {centre_tol:g})")
+
+    # delta_K_f: scale y by r (square pixels); then pad to centre the principal point
+    dK_f = resize_transform(1.0, r)
+    bx, by = estimate.cx + 0.5, estimate.cy + 0.5  # pixel-corner coordinates (the appendix's)
+    eps = 1e-6  # a size that is integral up to rounding error is not rounded up
+    width = max(1, math.ceil(2.0 * max(bx, w - bx) - eps))
+    height = max(1, math.ceil(2.0 * r * max(by, h - by) - eps))
+    cy_f = by * r - 0.5  # principal point y after delta_K_f
+    dK_b = pad_transform((width - 1) / 2.0 - estimate.cx, (height - 1) / 2.0 - cy_f)
+    dK = dK_b @ dK_f
+    return RestoreResult(
+        edited=bool(reasons), delta_K=dK, box=None, restored_size=(width, height), case=2, estimate=estimate,
+        reasons=tuple(reasons), restored=estimate.transformed(dK, width, height), original=None,
+        measures={"log_aspect": log_aspect, "centre_x": centre_x, "centre_y": centre_y},
+        tolerances={"aspect_tol": aspect_tol, "centre_tol": centre_tol},
+    )
+
+
+def restore(estimate: Intrinsics, original: Intrinsics | None = None, **tolerances: float) -> RestoreResult:
+    """:func:`restore_known` when ``original`` is given, else :func:`restore_unknown`."""
+    if original is not None:
+        return restore_known(estimate, original, **tolerances)
+    return restore_unknown(estimate, **tolerances)
+
+
+# ---------------------------------------------------------------------------------------- pixels
+def restore_image(image: np.ndarray, result: RestoreResult, *, interpolation: int = cv2.INTER_LINEAR,
+                  max_pixels: int = DEFAULT_MAX_PIXELS) -> np.ndarray:
+    """The restored image ``I_r(x) = I'(M x)``, ``M`` = :attr:`RestoreResult.restored_to_input`.
+
+    Args:
+        image: ``(h', w'[, C])`` the image the estimate is for (any dtype cv2 warps).
+        result: from :func:`restore_known` / :func:`restore_unknown`.
+        interpolation: a cv2 ``INTER_*`` flag.
+        max_pixels: refuse larger outputs (an estimate far off can ask for a huge canvas).
+
+    Returns:
+        ``(H, W[, C])`` with ``(W, H) = result.restored_size``; zeros outside the input.
+
+    Raises:
+        ValueError: the image does not match the estimate's size, or the output is too large.
+    """
+    if image.shape[:2] != (result.estimate.height, result.estimate.width):
+        raise ValueError(f"image of shape {image.shape} does not match the estimate's "
+                         f"{result.estimate.width}x{result.estimate.height}")
+    width, height = result.restored_size
+    if width * height > max_pixels or max(width, height) > _MAX_SIDE:
+        raise ValueError(f"the restored image would be {width}x{height} pixels, too large (the estimate's "
+                         "principal point is probably far off)")
+    M = result.restored_to_input[:2]
+    return cv2.warpAffine(image, M, (width, height), flags=interpolation | cv2.WARP_INVERSE_MAP,
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+
+
+def draw_restoration(image: np.ndarray, result: RestoreResult, *, max_pixels: int = DEFAULT_MAX_PIXELS) -> np.ndarray:
+    """The restored image with the input's outline in it (Case 1: the box) and a label.
+
+    Args:
+        image: ``(h', w', 3)`` uint8 RGB, the image the estimate is for.
+
+    Returns:
+        ``(H, W, 3)`` uint8 RGB of ``result.restored_size``: green outline when no edit was
+        detected, red when one was; the area outside the input is black.
+    """
+    canvas = np.ascontiguousarray(restore_image(image, result, max_pixels=max_pixels))
+    width, height = result.restored_size
+    thickness = max(1, round(max(width, height) / 300))
+    colour = (230, 40, 40) if result.edited else (40, 200, 40)
+    x0, y0, x1, y1 = result.footprint()
+    # outer pixel edges -> the first and last pixel inside, clipped to the canvas
+    p0 = (int(np.clip(round(x0 + 0.5), 0, width - 1)), int(np.clip(round(y0 + 0.5), 0, height - 1)))
+    p1 = (int(np.clip(round(x1 - 0.5), 0, width - 1)), int(np.clip(round(y1 - 0.5), 0, height - 1)))
+    cv2.rectangle(canvas, p0, p1, colour, thickness, cv2.LINE_AA)
+    label = f"case {result.case}: {'edited' if result.edited else 'genuine'}"
+    scale = max(0.4, max(width, height) / 1000)
+    cv2.putText(canvas, label, (p0[0] + 4 * thickness, p0[1] + int(24 * scale)), cv2.FONT_HERSHEY_SIMPLEX, scale,
+                colour, thickness, cv2.LINE_AA)
+    return canvas
+
+
+# ---------------------------------------------------------------------------------------- EXIF
+@dataclass(frozen=True)
+class ExifIntrinsics:
+    """A K from EXIF: square pixels, centred principal point, nominal focal (+-5-10 %).
+
+    Attributes:
+        intrinsics: K for a ``width x height`` image.
+        method: ``"focal_length_35mm"`` (``f_px = f35 * diagonal_px / 43.27``) or
+            ``"focal_length_mm+focal_plane_resolution"`` (``f_px = f_mm * pixels_per_mm``).
+    """
+
+    intrinsics: Intrinsics
+    method: str
+
+
+def exif_intrinsics(exif: dict[str, Any], width: int, height: int) -> ExifIntrinsics | None:
+    """:func:`intrinsics_from_exif` (see :mod:`wildcam.exif`) with the method it used, or None
+    when EXIF has no usable focal length."""
+    found = focal_from_exif(exif, width, height)
+    intr = intrinsics_from_exif(exif, width, height)
+    if found is None or intr is None:
+        return None
+    return ExifIntrinsics(intr, found[1])
+
+
+def original_from_exif(loaded: LoadedImage) -> ExifIntrinsics | None:
+    """The K of the *camera's* frame of a loaded photo, for Case 1.
+
+    The frame size is EXIF's ``PixelXDimension x PixelYDimension`` when both are present (the
+    size the camera wrote; swapped for orientations 5-8, which rotate the display by 90
+    degrees), else the image's own size. An editor that crops or resizes but keeps those tags
+    thus leaves a detectable size change; one that rewrites them hides it.
+    """
+    width, height = loaded.size
+    ew, eh = loaded.exif.get("exif_width"), loaded.exif.get("exif_height")
+    if ew and eh and ew > 0 and eh > 0 and float(ew).is_integer() and float(eh).is_integer():
+        width, height = (int(eh), int(ew)) if loaded.orientation in (5, 6, 7, 8) else (int(ew), int(eh))
+    return exif_intrinsics(loaded.exif, width, height)

@@ -1,0 +1,7 @@
+"""``python -m wildcam.cli``."""
+
+import sys
+
+from . import main
+
+sys.exit(main())

@@ -1,0 +1,181 @@
+"""``wildcam pose IMG1 IMG2``: relative camera pose of two photos from unknown cameras.
+
+Each image is calibrated on its own (its own camera; 1-DoF by default) unless its K is given,
+SIFT features are matched, and the essential matrix on K-normalised points gives ``R`` and a
+unit ``t`` with ``x_cam2 = R @ x_cam1 + t``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+from typing import Any
+
+from .common import EXIT_OK, EXIT_SOME_FAILED, EXIT_USAGE, emit_json, fail, warn
+
+__all__ = ["add_parser", "parse_K"]
+
+#: below this many inliers the pose is reported with a warning
+FEW_INLIERS = 20
+
+
+def add_parser(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "pose",
+        help="relative pose (R, t) of two photos, calibrating each one",
+        description="Estimate the rotation R and unit translation t of the second photo's camera with respect to "
+        "the first (x_cam2 = R x_cam1 + t). Each photo is calibrated on its own unless its K is given; K is for "
+        "the image as displayed (EXIF orientation applied).",
+    )
+    p.add_argument("image1", metavar="IMG1", help="first photo")
+    p.add_argument("image2", metavar="IMG2", help="second photo")
+    p.add_argument("--K1", metavar="FX,FY,CX,CY", help="known intrinsics of IMG1 in pixels (skips its calibration)")
+    p.add_argument("--K2", metavar="FX,FY,CX,CY", help="known intrinsics of IMG2 in pixels (skips its calibration)")
+    p.add_argument(
+        "--camera",
+        choices=("simple", "full", "auto"),
+        default="simple",
+        help="camera model for the calibration: simple (default; fx = fy, centred principal point), "
+        "full (4-DoF) or auto",
+    )
+    p.add_argument(
+        "--same-camera",
+        action="store_true",
+        help="both photos come from one camera at one size: use one K for both (the given one, or the "
+        "two estimates combined); far more robust when true, since a focal mismatch between the views "
+        "biases t",
+    )
+    p.add_argument("--matcher", choices=("sift",), default="sift", help="feature matcher (default: sift)")
+    p.add_argument(
+        "--max-side",
+        type=int,
+        default=1024,
+        help="match on copies downscaled to this long side in pixels (default: 1024)",
+    )
+    p.add_argument("--threshold", type=float, default=1.0, help="RANSAC inlier threshold in pixels (default: 1.0)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--weights", type=Path, help="weights file (default: the shipped model)")
+    p.add_argument("--device", default="cpu", help="cpu or cuda (default: cpu)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the robust solvers")
+    p.set_defaults(run=run)
+
+
+def parse_K(text: str, option: str) -> tuple[float, float, float, float]:
+    """``"fx,fy,cx,cy"`` -> four finite floats with positive focals; ValueError says what is wrong."""
+    parts = [part.strip() for part in text.split(",")]
+    try:
+        values = tuple(float(part) for part in parts)
+    except ValueError:
+        values = ()
+    if len(values) != 4 or not all(math.isfinite(v) for v in values):
+        raise ValueError(f"{option} expects four numbers fx,fy,cx,cy in pixels, got {text!r}")
+    if values[0] <= 0 or values[1] <= 0:
+        raise ValueError(f"{option}: focal lengths must be positive, got fx={values[0]:g}, fy={values[1]:g}")
+    return values  # type: ignore[return-value]
+
+
+def _matrix(rows: Any) -> str:
+    return "[" + ", ".join("[" + ", ".join(f"{v:+.6f}" for v in row) + "]" for row in rows) + "]"
+
+
+def _k_line(label: str, k: dict[str, Any]) -> str:
+    how = "given" if k["source"] == "given" else f"{k['source']}, {k['camera']} camera"
+    return (
+        f"  {label} ({how}): fx={k['fx']:.2f} fy={k['fy']:.2f} cx={k['cx']:.2f} cy={k['cy']:.2f} "
+        f"({k['width']}x{k['height']})"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..apps.two_view import PoseError, match_features, relative_pose, shared_intrinsics
+    from ..camera import Intrinsics
+    from ..io import ImageLoadError, load_image
+    from ..model.weights import WeightsError
+    from ..solvers import CalibrationError
+
+    try:
+        given = [
+            parse_K(text, option) if text is not None else None
+            for text, option in ((args.K1, "--K1"), (args.K2, "--K2"))
+        ]
+    except ValueError as exc:
+        return fail(str(exc), code=EXIT_USAGE)
+    if not 16 <= args.max_side <= 16384:
+        return fail(f"--max-side must be within 16-16384, got {args.max_side}")
+    if not (math.isfinite(args.threshold) and args.threshold > 0):
+        return fail(f"--threshold must be a positive number of pixels, got {args.threshold}")
+
+    if args.same_camera and given[0] is not None and given[1] is not None:
+        return fail("--same-camera takes at most one of --K1 and --K2")
+    if args.same_camera and given[0] is None:
+        given[0] = given[1]
+    elif args.same_camera:
+        given[1] = given[0]
+
+    paths = [Path(args.image1), Path(args.image2)]
+    images = []
+    for path in paths:
+        try:
+            images.append(load_image(path))
+        except ImageLoadError as exc:
+            return fail(str(exc), code=EXIT_SOME_FAILED)
+    if args.same_camera and images[0].size != images[1].size:
+        return fail(
+            f"--same-camera needs two images of one size, got {images[0].size} and {images[1].size} "
+            "(width, height as displayed)"
+        )
+
+    cameras: list[dict[str, Any]] = []
+    calibrator = None
+    for path, image, values in zip(paths, images, given, strict=True):
+        width, height = image.size
+        if values is not None:
+            cameras.append({"intrinsics": Intrinsics(*values, width, height), "source": "given", "camera": None})
+            continue
+        if calibrator is None:
+            from ..calibrator import Calibrator
+
+            try:
+                calibrator = Calibrator(args.weights, device=args.device)
+            except (WeightsError, RuntimeError, ValueError) as exc:
+                hint = "" if args.weights else " (give --weights PATH, or the intrinsics with --K1/--K2)"
+                return fail(f"{exc}{hint}")
+        try:
+            result = calibrator.calibrate(image, args.camera, seed=args.seed)
+        except CalibrationError as exc:
+            return fail(f"{path}: cannot calibrate ({exc})", code=EXIT_SOME_FAILED)
+        cameras.append({"intrinsics": result.intrinsics, "source": "estimated", "camera": result.camera_model})
+
+    if args.same_camera and cameras[0]["source"] == "estimated":
+        shared = shared_intrinsics(cameras[0]["intrinsics"], cameras[1]["intrinsics"])
+        for camera in cameras:
+            camera.update(intrinsics=shared, source="estimated, shared")
+
+    pts1, pts2 = match_features(images[0], images[1], max_side=args.max_side)
+    K1, K2 = cameras[0]["intrinsics"], cameras[1]["intrinsics"]
+    try:
+        pose = relative_pose(pts1, pts2, K1, K2, threshold_px=args.threshold, seed=args.seed)
+    except PoseError as exc:
+        return fail(f"{paths[0]}, {paths[1]}: {exc}", code=EXIT_SOME_FAILED)
+    if pose.n_inliers < FEW_INLIERS:
+        warn(f"only {pose.n_inliers} inliers of {pose.n_matches} matches: the pose may be unreliable")
+
+    record = {"image1": str(paths[0]), "image2": str(paths[1]), "matcher": args.matcher, **pose.to_dict()}
+    for key, camera in (("K1", cameras[0]), ("K2", cameras[1])):
+        record[key] = {**camera["intrinsics"].to_dict(), "source": camera["source"], "camera": camera["camera"]}
+    record["k_for"] = "displayed images (EXIF orientation applied)"
+    if args.json:
+        emit_json(record)
+        return EXIT_OK
+    t = record["t"]
+    print(
+        f"{paths[0]} -> {paths[1]}: rotation {record['rotation_deg']:.2f} deg, "
+        f"t = [{t[0]:+.4f}, {t[1]:+.4f}, {t[2]:+.4f}] (unit), {record['inliers']} inliers of "
+        f"{record['matches']} {args.matcher} matches",
+        flush=True,
+    )
+    print(f"  R = {_matrix(record['R'])}  (x_cam2 = R x_cam1 + t)")
+    print(_k_line("K1", record["K1"]))
+    print(_k_line("K2", record["K2"]), flush=True)
+    return EXIT_OK

@@ -1,0 +1,56 @@
+"""Focal length in pixels from EXIF metadata (as read by :func:`wildcam.io.load_image`).
+
+Two routes, in order of preference:
+
+1. ``FocalLengthIn35mmFilm``: ``f_px = f35 * diagonal_px / 43.27`` (43.27 mm is the diagonal
+   of a 36 x 24 mm frame; the 35 mm equivalent is defined on the diagonal);
+2. ``FocalLength`` with ``FocalPlaneXResolution`` (pixels per unit on the sensor, for the
+   ``PixelXDimension`` the camera wrote): ``f_px = f_mm * resolution / unit_mm``, scaled to
+   the image's actual width when it was resized since.
+
+Both give a nominal focal (+-5-10 %) for the full, uncropped frame, with the principal point
+assumed at the centre.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from .camera import Intrinsics
+
+__all__ = ["focal_from_exif", "intrinsics_from_exif"]
+
+_FULL_FRAME_DIAGONAL_MM = math.hypot(36.0, 24.0)
+_UNIT_MM = {2: 25.4, 3: 10.0, 4: 1.0, 5: 1e-3}
+
+
+def focal_from_exif(exif: dict[str, Any], width: int, height: int) -> tuple[float, str] | None:
+    """``(focal_px, method)`` for an image of ``width`` x ``height`` (as displayed), or None.
+
+    >>> focal_from_exif({"focal_length_35mm": 28.0}, 4000, 3000)[0]  # doctest: +ELLIPSIS
+    3235.7...
+    """
+    f35 = exif.get("focal_length_35mm")
+    if f35 and f35 > 0:
+        return float(f35) * math.hypot(width, height) / _FULL_FRAME_DIAGONAL_MM, "focal_length_35mm"
+    f_mm = exif.get("focal_length_mm")
+    resolution = exif.get("focal_plane_x_resolution")
+    unit = _UNIT_MM.get(int(exif.get("focal_plane_resolution_unit", 2) or 2))
+    if f_mm and f_mm > 0 and resolution and resolution > 0 and unit:
+        focal = float(f_mm) * float(resolution) / unit
+        exif_width, exif_height = exif.get("exif_width"), exif.get("exif_height")
+        if exif_width and exif_height and exif_width > 0:
+            # the resolution is for the long side the camera wrote; match the displayed long side
+            focal *= max(width, height) / max(float(exif_width), float(exif_height))
+        return focal, "focal_length_mm+focal_plane_resolution"
+    return None
+
+
+def intrinsics_from_exif(exif: dict[str, Any], width: int, height: int) -> Intrinsics | None:
+    """Square-pixel, centred intrinsics from EXIF, or None when EXIF has no usable focal."""
+    found = focal_from_exif(exif, width, height)
+    if found is None:
+        return None
+    focal = found[0]
+    return Intrinsics(focal, focal, (width - 1) / 2.0, (height - 1) / 2.0, width, height)

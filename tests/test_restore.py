@@ -1,0 +1,364 @@
+"""Crop/resize detection and restoration (paper Sec. 3.6, Appendix A): exact on synthetic K,
+EXIF intrinsics, and the ``wildcam restore`` command."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from wildcam.apps.restore import (
+    ASPECT_TOL,
+    CENTRE_TOL,
+    box_iou,
+    draw_restoration,
+    edit_box,
+    exif_intrinsics,
+    frame_box,
+    intrinsics_from_exif,
+    original_from_exif,
+    restore,
+    restore_image,
+    restore_known,
+    restore_unknown,
+)
+from wildcam.camera import Intrinsics, crop_transform, resize_transform
+from wildcam.cli import main
+from wildcam.data.augment import random_resize_crop
+from wildcam.io import LoadedImage
+
+REPO = Path(__file__).resolve().parents[1]
+DATA = REPO / "tests" / "data"
+SHIPPED_WEIGHTS = REPO / "src" / "wildcam" / "weights" / "incidence_lite0.pt"
+
+
+@pytest.fixture(scope="module")
+def shipped_weights() -> Path:
+    """The shipped model, or skip (it is built by training)."""
+    if not SHIPPED_WEIGHTS.is_file():
+        pytest.skip("the shipped weights src/wildcam/weights/incidence_lite0.pt are not built yet")
+    return SHIPPED_WEIGHTS
+
+
+def smooth_image(width: int, height: int) -> np.ndarray:
+    """(H, W, 3) uint8 with only low frequencies, so bilinear resampling is nearly exact."""
+    y, x = np.mgrid[0:height, 0:width].astype(np.float64)
+    channels = [
+        128 + 90 * np.sin(x / 23.0) * np.cos(y / 31.0),
+        128 + 90 * np.cos((x + y) / 41.0),
+        128 + 90 * np.sin((x - 2 * y) / 37.0),
+    ]
+    return np.clip(np.rint(np.stack(channels, axis=2)), 0, 255).astype(np.uint8)
+
+
+def tum_K() -> Intrinsics:
+    meta = json.loads((DATA / "manifest.json").read_text())["images"]["tum_office.jpg"]
+    return Intrinsics.from_dict(meta)
+
+
+# ---------------------------------------------------------------------------------------- boxes
+def test_edit_box_and_iou_by_hand():
+    # resize x by 2, y by 1, crop at (10, 0): edited outer edges -0.5 / 99.5 map to 4.5 / 54.5
+    dK = crop_transform(10, 0) @ resize_transform(2.0, 1.0)
+    assert edit_box(dK, (100, 50)) == pytest.approx((4.5, -0.5, 54.5, 49.5))
+    assert edit_box(np.eye(3), (640, 480)) == frame_box(640, 480) == (-0.5, -0.5, 639.5, 479.5)
+    assert box_iou((0, 0, 2, 2), (1, 1, 3, 3)) == pytest.approx(1 / 7)
+    assert box_iou((0, 0, 1, 1), (2, 2, 3, 3)) == 0.0
+    assert box_iou((0, 0, 4, 3), (0, 0, 4, 3)) == 1.0
+
+
+# ---------------------------------------------------------------------------------------- Case 1
+def test_case1_recovers_delta_K_and_box_exactly(rng):
+    for _ in range(20):
+        w, h = int(rng.integers(200, 700)), int(rng.integers(150, 500))
+        K = Intrinsics(rng.uniform(200, 900), rng.uniform(200, 900), rng.uniform(0.3, 0.7) * w,
+                       rng.uniform(0.3, 0.7) * h, w, h)
+        _, K_edit, T = random_resize_crop(np.zeros((h, w), np.uint8), K, rng)
+        result = restore_known(K_edit, K)
+        np.testing.assert_allclose(result.delta_K, T, atol=1e-9)
+        sx, sy = T[0, 0], T[1, 1]
+        x0, y0 = result.measures["offset_x_px"], result.measures["offset_y_px"]
+        assert x0 == pytest.approx(round(x0), abs=1e-9) and y0 == pytest.approx(round(y0), abs=1e-9)
+        # the crop window [x0, x0 + w) of the resized image, in original pixels
+        expected = (x0 / sx - 0.5, y0 / sy - 0.5, (x0 + w) / sx - 0.5, (y0 + h) / sy - 0.5)
+        assert result.box == pytest.approx(expected, abs=1e-9)
+        assert result.case == 1 and result.restored_size == (w, h) and result.restored == K
+        assert result.footprint() == pytest.approx(result.box)
+        big = abs(math.log(sx)) > 0.1 or abs(math.log(sy)) > 0.1 or abs(x0) > 0.1 * w or abs(y0) > 0.1 * h
+        assert result.edited == big
+
+
+def test_case1_hand_computed():
+    original = Intrinsics(500.0, 500.0, 319.5, 239.5, 640, 480)
+    edited = original.scaled(1.5, 1.2).cropped(100, 30, 640, 480)
+    result = restore(edited, original)
+    np.testing.assert_allclose(result.delta_K, [[1.5, 0, -99.75], [0, 1.2, -29.9], [0, 0, 1]], atol=1e-12)
+    # x: resized pixels 100..739 -> original (99.5 + 0.5) / 1.5 - 0.5 .. (739.5 + 0.5) / 1.5 - 0.5
+    assert result.box == pytest.approx((200 / 3 - 0.5, 25.0 - 0.5, 740 / 1.5 - 0.5, 510 / 1.2 - 0.5))
+    assert result.edited and len(result.reasons) == 3  # x scale, y scale, x offset (30 px < 48 px)
+    assert result.measures["offset_x_px"] == pytest.approx(100.0)
+    assert result.measures["offset_y_px"] == pytest.approx(30.0)
+
+
+def test_case1_genuine_and_tolerances():
+    K = Intrinsics(500.0, 505.0, 322.0, 236.0, 640, 480)
+    result = restore_known(K, K)
+    assert not result.edited and result.reasons == ()
+    np.testing.assert_allclose(result.delta_K, np.eye(3), atol=1e-12)
+    assert result.box == pytest.approx(frame_box(640, 480))
+    # a 5 % focal error and a 20 px principal-point error are within the default tolerances
+    near = Intrinsics(525.0, 505.0, 342.0, 236.0, 640, 480)
+    assert not restore_known(near, K).edited
+    assert restore_known(near, K, scale_tol=0.01).edited
+    # same K, other size: a crop at the origin
+    crop = K.cropped(0, 0, 600, 480)
+    result = restore_known(crop, K)
+    assert result.edited and any("size" in r for r in result.reasons)
+    assert result.box == pytest.approx((-0.5, -0.5, 599.5, 479.5))
+
+
+def test_case1_restored_image_equals_original_inside_box(rng):
+    w, h = 320, 240
+    K = Intrinsics.from_fov(60, w, h)
+    image = smooth_image(w, h)
+    edited, K_edit, T = random_resize_crop(image, K, np.random.default_rng(7))
+    result = restore_known(K_edit, K)
+    restored = restore_image(edited, result)
+    assert restored.shape == image.shape
+    x0, y0, x1, y1 = result.box
+    u, v = np.meshgrid(np.arange(w), np.arange(h))
+    inside = (u > x0 + 1.5) & (u < x1 - 1.5) & (v > y0 + 1.5) & (v < y1 - 1.5)
+    outside = ~((u > x0 - 1) & (u < x1 + 1) & (v > y0 - 1) & (v < y1 + 1))
+    assert inside.sum() > 0.2 * w * h and outside.sum() > 0
+    diff = np.abs(restored.astype(int) - image.astype(int))
+    assert diff[inside].max() <= 3  # two bilinear resamplings of a smooth image
+    assert restored[outside].max() == 0  # cut away by the crop: zeros
+    vis = draw_restoration(edited, result)
+    assert vis.shape == image.shape and vis.dtype == np.uint8
+
+
+# ---------------------------------------------------------------------------------------- Case 2
+def test_case2_hand_computed_pad_right():
+    original = Intrinsics(500.0, 500.0, 319.5, 239.5, 640, 480)
+    edited = original.scaled(1.5, 1.2).cropped(100, 30, 640, 480)  # fx 750, fy 600, c (379.5, 257.5)
+    result = restore(edited)
+    assert result.case == 2 and result.box is None and result.edited
+    # r' = 1.25; b = c + 0.5 = (380, 258): w'' = 2 max(640 - 380, 380) = 760, h'' = 2 r' max(222, 258) = 645
+    assert result.restored_size == (760, 645)
+    np.testing.assert_allclose(result.delta_K, [[1, 0, 0], [0, 1.25, 0.125], [0, 0, 1]], atol=1e-12)
+    assert result.restored == Intrinsics(750.0, 750.0, 379.5, 322.0, 760, 645)
+    assert result.restored.is_simple()
+    assert result.footprint() == pytest.approx((-0.5, -0.5, 639.5, 599.5))
+
+
+def test_case2_pad_left_matches_appendix_shift():
+    # b_x = 100 < w - b_x = 540: pad left by w - 2 b_x = 440, w'' = 2 (w - b_x) = 1080
+    est = Intrinsics(600.0, 600.0, 99.5, 400.5, 640, 480)  # b_y = 401 >= h - b_y: no vertical shift
+    result = restore_unknown(est)
+    assert result.restored_size == (1080, 802)
+    np.testing.assert_allclose(result.delta_K, [[1, 0, 440], [0, 1, 0], [0, 0, 1]], atol=1e-12)
+    assert result.restored.is_simple() and result.edited
+    # an integral shift with r' = 1 moves pixels exactly
+    image = smooth_image(640, 480)
+    restored = restore_image(image, result, interpolation=0)
+    assert restored.shape == (802, 1080, 3)
+    np.testing.assert_array_equal(restored[:480, 440:1080], image)
+    assert restored[:, :440].max() == 0 and restored[480:].max() == 0
+
+
+def test_case2_random_edits_restore_to_a_simple_camera_without_losing_content(rng):
+    for _ in range(30):
+        w, h = int(rng.integers(100, 900)), int(rng.integers(100, 900))
+        f = rng.uniform(150, 1500)
+        K = Intrinsics(f, f, (w - 1) / 2, (h - 1) / 2, w, h)
+        _, K_edit, _ = random_resize_crop(np.zeros((h, w), np.uint8), K, rng)
+        result = restore_unknown(K_edit)
+        assert result.restored.is_simple(rtol=1e-9)
+        assert result.restored.fx == pytest.approx(K_edit.fx) and result.restored.fy == pytest.approx(K_edit.fx)
+        W, H = result.restored_size
+        x0, y0, x1, y1 = result.footprint()
+        assert x0 >= -0.5 - 1e-9 and y0 >= -0.5 - 1e-9 and x1 <= W - 0.5 + 1e-9 and y1 <= H - 0.5 + 1e-9
+        # the canvas is the appendix's, rounded up: at most one pixel larger
+        bx, by, r = K_edit.cx + 0.5, K_edit.cy + 0.5, K_edit.fx / K_edit.fy
+        assert -1e-6 <= W - 2 * max(bx, w - bx) < 1 + 1e-6
+        assert -1e-6 <= H - 2 * r * max(by, h - by) < 1 + 1e-6
+
+
+def test_case2_genuine_and_thresholds():
+    K = Intrinsics.from_fov(70, 640, 480)
+    result = restore_unknown(K)
+    assert not result.edited and result.restored_size == (640, 480)
+    np.testing.assert_allclose(result.delta_K, np.eye(3), atol=1e-12)
+    below = Intrinsics(500 * math.exp(ASPECT_TOL * 0.9), 500.0, 319.5 + 0.9 * CENTRE_TOL * 320, 239.5, 640, 480)
+    assert not restore_unknown(below).edited
+    above = Intrinsics(500 * math.exp(ASPECT_TOL * 1.1), 500.0, 319.5, 239.5, 640, 480)
+    assert restore_unknown(above).edited and "fx/fy" in restore_unknown(above).reasons[0]
+    off = Intrinsics(500.0, 500.0, 319.5, 239.5 - 1.1 * CENTRE_TOL * 240, 640, 480)
+    assert restore_unknown(off).edited and "y off centre" in restore_unknown(off).reasons[0]
+    assert restore_unknown(off, centre_tol=0.2).edited is False
+
+
+def test_restore_image_checks():
+    K = Intrinsics(500.0, 500.0, 319.5, 239.5, 640, 480)
+    with pytest.raises(ValueError, match="does not match"):
+        restore_image(np.zeros((10, 10, 3), np.uint8), restore_unknown(K))
+    far = Intrinsics(500.0, 500.0, 1e6, 239.5, 640, 480)  # principal point far outside: a huge canvas
+    with pytest.raises(ValueError, match="too large"):
+        restore_image(np.zeros((480, 640, 3), np.uint8), restore_unknown(far))
+
+
+def test_to_dict_is_json():
+    result = restore_known(Intrinsics(600.0, 550.0, 300.0, 250.0, 640, 480), Intrinsics.from_fov(60, 640, 480))
+    record = json.loads(json.dumps(result.to_dict()))
+    assert {"edited", "delta_K", "box", "restored_size", "case", "estimate", "reasons"} <= set(record)
+    assert np.asarray(record["delta_K"]).shape == (3, 3) and len(record["box"]) == 4
+
+
+# ---------------------------------------------------------------------------------------- EXIF
+def test_exif_35mm_by_hand():
+    # 4000 x 3000: diagonal 5000 px; 28 mm equivalent on the 43.2666 mm diagonal
+    found = exif_intrinsics({"focal_length_35mm": 28.0, "focal_length_mm": 4.2}, 4000, 3000)
+    f = 28.0 * 5000.0 / math.hypot(36.0, 24.0)
+    assert found.method == "focal_length_35mm"
+    assert found.intrinsics == Intrinsics(f, f, 1999.5, 1499.5, 4000, 3000)
+    assert found.intrinsics.fx == pytest.approx(3235.75, abs=0.01)
+    assert intrinsics_from_exif({"focal_length_35mm": 28.0}, 4000, 3000) == found.intrinsics
+
+
+def test_exif_focal_plane_by_hand():
+    # 5 mm lens, 1000 pixels per cm (unit 3) = 100 px/mm -> 500 px
+    exif = {"focal_length_mm": 5.0, "focal_plane_x_resolution": 1000.0, "focal_plane_resolution_unit": 3}
+    found = exif_intrinsics(exif, 800, 600)
+    assert found.method == "focal_length_mm+focal_plane_resolution"
+    assert found.intrinsics == Intrinsics(500.0, 500.0, 399.5, 299.5, 800, 600)
+
+
+def test_exif_missing():
+    assert exif_intrinsics({}, 640, 480) is None
+    assert exif_intrinsics({"focal_length_mm": 4.0}, 640, 480) is None  # no sensor size
+    assert intrinsics_from_exif({"focal_length_35mm": 0.0}, 640, 480) is None  # 0 means unknown
+
+
+def test_original_frame_from_exif_dimensions():
+    pixels = np.zeros((300, 400, 3), np.uint8)  # the photo was downscaled; EXIF kept the camera's size
+    exif = {"focal_length_35mm": 28.0, "exif_width": 4000.0, "exif_height": 3000.0}
+    found = original_from_exif(LoadedImage(pixels, Path("a.jpg"), 1, (400, 300), exif))
+    assert found.intrinsics.size == (4000, 3000)
+    rotated = original_from_exif(LoadedImage(np.zeros((400, 300, 3), np.uint8), Path("a.jpg"), 6, (400, 300), exif))
+    assert rotated.intrinsics.size == (3000, 4000)
+    # Case 1 then sees the 10x downscale
+    estimate = found.intrinsics.resized(400, 300)
+    result = restore_known(estimate, found.intrinsics)
+    assert result.edited and result.box == pytest.approx(frame_box(4000, 3000))
+
+
+def write_exif_jpeg(path: Path, array: np.ndarray, f35: float, camera_size: tuple[int, int]) -> Path:
+    image = Image.fromarray(array)
+    exif = image.getexif()
+    sub = exif.get_ifd(0x8769)
+    sub[0xA405], sub[0xA002], sub[0xA003] = f35, camera_size[0], camera_size[1]
+    image.save(path, exif=exif.tobytes())
+    return path
+
+
+def test_original_from_exif_of_a_jpeg_file(tmp_path):
+    from wildcam.io import load_image
+
+    loaded = load_image(write_exif_jpeg(tmp_path / "e.jpg", np.zeros((300, 400, 3), np.uint8), 28, (4000, 3000)))
+    found = original_from_exif(loaded)
+    f = 28.0 * 5000.0 / math.hypot(36.0, 24.0)
+    assert found.intrinsics == Intrinsics(f, f, 1999.5, 1499.5, 4000, 3000)
+
+
+# ---------------------------------------------------------------------------------------- CLI
+def run_cli(args, capsys):
+    code = main([str(a) for a in args])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.mark.parametrize(
+    "extra, code, message",
+    [
+        (["--original-K", "500,500,320"], 2, "four numbers"),
+        (["--original-K", "a,b,c,d"], 2, "four numbers"),
+        (["--original-K=-5,500,320,240"], 2, "positive"),
+        (["--original-size", "640x480"], 2, "needs --original-K"),
+        (["--original-K", "500,500,320,240", "--original-size", "640by480"], 2, "WIDTHxHEIGHT"),
+        (["-o", "{tmp}/out.xyz"], 2, "suffix"),
+        (["-o", "{tmp}/missing/out.png"], 2, "does not exist"),
+        (["--scale-tol", "0.2"], 2, "only with"),
+        (["--exif"], 1, "no usable focal length in EXIF"),
+    ],
+)
+def test_cli_errors_before_the_network(extra, code, message, tmp_path, capsys):
+    # a missing weights file would fail later: these checks come first
+    args = ["restore", DATA / "tum_office.jpg", *[e.format(tmp=tmp_path) for e in extra], "--weights",
+            tmp_path / "none.pt"]
+    got, out, err = run_cli(args, capsys)
+    assert got == code and out == ""
+    assert err.count("\n") == 1 and err.startswith("wildcam: error:") and message in err and "Traceback" not in err
+    assert not list(tmp_path.iterdir())
+
+
+def test_cli_missing_image_and_weights(tmp_path, capsys):
+    code, _, err = run_cli(["restore", tmp_path / "nope.jpg"], capsys)
+    assert code == 1 and "no such file" in err and err.count("\n") == 1
+    code, _, err = run_cli(["restore", DATA / "tum_office.jpg", "--weights", tmp_path / "none.pt"], capsys)
+    assert code == 2 and "weights file not found" in err and err.count("\n") == 1
+
+
+def edited_tum(tmp_path: Path) -> tuple[Path, Intrinsics, tuple[float, float, float, float]]:
+    """A strongly resized and cropped copy of tum_office.jpg: (file, original K, true box)."""
+    K = tum_K()
+    image = np.asarray(Image.open(DATA / "tum_office.jpg").convert("RGB"))
+    edited, _, T = random_resize_crop(image, K, np.random.default_rng(3), scale_range=(1.4, 1.8))
+    Image.fromarray(edited).save(tmp_path / "edited.png")
+    return tmp_path / "edited.png", K, edit_box(T, (K.width, K.height))
+
+
+def test_cli_end_to_end_case1_and_case2(shipped_weights, tmp_path, capsys):
+    path, K, _ = edited_tum(tmp_path)
+    k_arg = f"{K.fx},{K.fy},{K.cx},{K.cy}"
+    code, out, err = run_cli(["restore", path, "--original-K", k_arg, "--json", "-o", tmp_path / "restored.png",
+                              "--save-vis", tmp_path / "vis.png"], capsys)
+    assert code == 0, err
+    record = json.loads(out)
+    assert record["case"] == 1 and record["original_K_source"] == "given"
+    assert record["restored_size"] == [640, 480] and np.asarray(record["delta_K"]).shape == (3, 3)
+    assert len(record["box"]) == 4 and record["restored_image"] == str(tmp_path / "restored.png")
+    assert Image.open(tmp_path / "restored.png").size == (640, 480)
+    assert Image.open(tmp_path / "vis.png").size == (640, 480)
+
+    code, out, err = run_cli(["restore", path, "--json", "-o", tmp_path / "canvas.png"], capsys)
+    assert code == 0, err
+    record = json.loads(out)
+    assert record["case"] == 2 and record["box"] is None
+    assert Image.open(tmp_path / "canvas.png").size == tuple(record["restored_size"])
+
+    code, out, err = run_cli(["restore", DATA / "tum_office.jpg"], capsys)
+    assert code == 0 and out.startswith(str(DATA / "tum_office.jpg")) and "case 2" in out
+
+
+def test_cli_detects_a_strong_edit(shipped_weights, tmp_path, capsys):
+    """Quality, not plumbing: a resize by 1.4-1.8 per axis is seen and roughly located."""
+    path, K, true_box = edited_tum(tmp_path)
+    code, out, err = run_cli(["restore", path, "--original-K", f"{K.fx},{K.fy},{K.cx},{K.cy}", "--json"], capsys)
+    assert code == 0, err
+    record = json.loads(out)
+    assert record["edited"] and box_iou(tuple(record["box"]), true_box) > 0.5
+
+
+def test_cli_end_to_end_exif(shipped_weights, tmp_path, capsys):
+    image = np.asarray(Image.open(DATA / "tum_office.jpg").convert("RGB"))
+    path = write_exif_jpeg(tmp_path / "e.jpg", image, 38.0, (640, 480))  # TUM's ~535 px focal as a 35 mm focal
+    code, out, err = run_cli(["restore", path, "--exif", "--json"], capsys)
+    assert code == 0, err
+    record = json.loads(out)
+    assert record["case"] == 1 and record["original_K_source"] == "exif (focal_length_35mm)"
+    assert record["original_K"]["width"] == 640
+    assert record["original_K"]["fx"] == pytest.approx(38.0 * 800 / math.hypot(36.0, 24.0))
