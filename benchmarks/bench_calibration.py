@@ -49,9 +49,12 @@ GENUINE = ("simple", "full", "auto", "vp", "fused", "fov60")
 EDITED = ("full", "fused", "fov60")
 #: fusion parameters searched (leave-one-source-out) for the fused rows
 GRID = {
-    "field_sigma": (0.1, 0.15, 0.2, 0.3, 0.5, 1.0, 3.0),
-    "vp_sigma": (0.03, 0.05, 0.08),
+    "field_sigma": (0.1, 0.2, 0.3, 0.5, 1.0, 3.0),
+    "vp_sigma": (0.03, 0.06),
     "vp_power": (1.0, 2.0),
+    "max_aspect_deviation": (0.1, 0.2, 0.4),
+    "max_centre_deviation": (0.15, 0.3, 0.6),
+    "solver_threshold": (0.02, 0.05, 0.1),
 }
 
 
@@ -59,18 +62,23 @@ def fov60(width: int, height: int) -> Intrinsics:
     return Intrinsics.from_fov(60.0, width, height)
 
 
+THRESHOLDS = (0.02, 0.05, 0.1)
+
+
 def collect(cal: Calibrator, item: LoadedImage, truth: Intrinsics, seed: int) -> dict:
-    """Everything the variants need from one image: the field's solves and the VP estimate."""
+    """Everything the variants need from one image: the field's 4-DoF and 1-DoF solves at each
+    solver threshold of ``THRESHOLDS``, and the vanishing-point estimate."""
     w, h = item.size
     field, c2p = cal.predict_fields([item.pixels])[0]
-    out = {"truth": truth, "size": (w, h), "full": None, "simple": None, "ratio": None, "vp": None}
-    for camera in ("full", "simple"):
-        try:
-            _, full, simple = Calibrator.solve_field(field, c2p, (w, h), camera, seed=seed)
-        except CalibrationError:
-            continue
-        solve = full if camera == "full" else simple
-        out[camera] = solve
+    out = {"truth": truth, "size": (w, h), "solves": {}, "vp": None}
+    for threshold in THRESHOLDS:
+        solves = out["solves"].setdefault(threshold, {"full": None, "simple": None})
+        for camera in ("full", "simple"):
+            try:
+                _, full, simple = Calibrator.solve_field(field, c2p, (w, h), camera, seed=seed, threshold=threshold)
+            except CalibrationError:
+                continue
+            solves[camera] = full if camera == "full" else simple
     vp = estimate_from_vanishing_points(item.pixels, seed=seed)
     if vp.intrinsics is not None and vp.confidence > 0:
         out["vp"] = (vp.focal, vp.confidence)
@@ -80,8 +88,9 @@ def collect(cal: Calibrator, item: LoadedImage, truth: Intrinsics, seed: int) ->
 def fused_focal(rec: dict, params: dict, use_field: bool = True) -> float:
     w, h = rec["size"]
     pieces = [prior_evidence(w, h)]
-    if use_field and rec["simple"] is not None:
-        pieces.append(field_evidence(rec["simple"].intrinsics.fx, rec["simple"].inlier_ratio, params["field_sigma"]))
+    simple = rec["solves"][params["solver_threshold"]]["simple"]
+    if use_field and simple is not None:
+        pieces.append(field_evidence(simple.intrinsics.fx, simple.inlier_ratio, params["field_sigma"]))
     if rec["vp"] is not None:
         pieces.append(vanishing_point_evidence(*rec["vp"], params["vp_sigma"], params["vp_power"]))
     return fuse_focal(pieces).focal
@@ -93,17 +102,20 @@ def variant(rec: dict, name: str, params: dict) -> tuple[Intrinsics, bool]:
     centred = lambda f: Intrinsics(f, f, (w - 1) / 2, (h - 1) / 2, w, h)  # noqa: E731
     if name == "fov60":
         return fov60(w, h), False
+    solves = rec["solves"][params["solver_threshold"]]
     if name in ("simple", "full"):
-        solve = rec[name]
+        solve = solves[name]
         return (solve.intrinsics, False) if solve is not None else (fov60(w, h), True)
-    chosen = choose_camera_model(rec["full"], rec["simple"]) if rec["full"] or rec["simple"] else "simple"
+    thresholds = {k: params[k] for k in ("max_aspect_deviation", "max_centre_deviation")}
+    have = solves["full"] or solves["simple"]
+    chosen = choose_camera_model(solves["full"], solves["simple"], **thresholds) if have else "simple"
     if name == "auto":
-        solve = rec[chosen]
+        solve = solves[chosen]
         return (solve.intrinsics, False) if solve is not None else (fov60(w, h), True)
     if name == "vp":
         return centred(fused_focal(rec, params, use_field=False)), False
-    if chosen == "full" and rec["full"] is not None:  # "fused": the product's default
-        return rec["full"].intrinsics, False
+    if chosen == "full" and solves["full"] is not None:  # "fused": the product's default
+        return solves["full"].intrinsics, False
     return centred(fused_focal(rec, params)), False
 
 
@@ -116,11 +128,17 @@ def per_source_error(records: list[dict], name: str, params: dict, key: str = "g
 
 
 def fit_params(data: dict[str, list[dict]]) -> dict:
-    """Fusion parameters minimising the mean over sources of the fused genuine e_f."""
+    """Fusion and camera-choice parameters minimising, over sources, the mean of the default
+    product's (``fused``) e_f on genuine and on edited photos."""
     best, best_score = None, float("inf")
     for values in itertools.product(*GRID.values()):
         params = dict(zip(GRID, values, strict=True))
-        score = np.mean([per_source_error(recs, "fused", params)[0] for recs in data.values()])
+        score = np.mean(
+            [
+                per_source_error(recs, "fused", params)[0] + per_source_error(recs, "fused", params, "edited")[0]
+                for recs in data.values()
+            ]
+        )
         if score < best_score:
             best, best_score = params, score
     return best
@@ -164,7 +182,11 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     cal = Calibrator(args.weights)
-    sources = {k: v for k, v in load_shared_sources(args.root).items() if k.split("/")[0] not in args.train_sources}
+    sources: dict[str, list] = {}
+    for name, records in load_shared_sources(args.root).items():  # one source per folder (camera set)
+        folder = name.split("/")[0]
+        if folder not in args.train_sources:
+            sources.setdefault(folder, []).extend(records)
 
     data: dict[str, list[dict]] = {}
     for name, records in sorted(sources.items()):

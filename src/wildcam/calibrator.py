@@ -151,6 +151,10 @@ class Calibrator:
         self.field_sigma = float(fusion.get("field_sigma", DEFAULT_FIELD_SIGMA))
         self.vp_sigma = float(fusion.get("vp_sigma", VP_SIGMA_CONFIDENT))
         self.vp_power = float(fusion.get("vp_power", 1.0))
+        self.solver_threshold = float(meta.get("solver_threshold", 0.02))
+        self.auto_thresholds = {
+            k: float(fusion[k]) for k in ("max_aspect_deviation", "max_centre_deviation") if k in fusion
+        }
         default_long_side = int(meta.get("long_side", 320))
         self.long_side = int(long_side or default_long_side)
         self.stride = int(network.stride)
@@ -188,6 +192,9 @@ class Calibrator:
         return np.ascontiguousarray(rays[:ho, :wo]), cell_to_pixel
 
     # -------------------------------------------------------------- the solvers
+    def _solver_options(self) -> dict[str, Any]:
+        return {"threshold": self.solver_threshold, "auto_thresholds": self.auto_thresholds}
+
     @staticmethod
     def solve_field(
         field: np.ndarray,
@@ -196,15 +203,20 @@ class Calibrator:
         camera: str = "auto",
         *,
         seed: int = 0,
+        threshold: float = 0.02,
+        auto_thresholds: dict[str, float] | None = None,
     ) -> tuple[str, SolverResult | None, SolverResult | None]:
         """Run the solvers a ``camera`` choice needs; returns ``(chosen model, full, simple)``.
+
+        ``threshold`` is the solvers' inlier threshold on tangents; ``auto_thresholds`` are the
+        keyword arguments of :func:`choose_camera_model`.
 
         Raises:
             CalibrationError: no solver found a consistent camera.
         """
         if camera not in CAMERA_MODELS:
             raise ValueError(f"camera must be one of {CAMERA_MODELS}, got {camera!r}")
-        kwargs = dict(seed=seed, cell_to_pixel=cell_to_pixel, image_size=image_size)
+        kwargs = dict(seed=seed, cell_to_pixel=cell_to_pixel, image_size=image_size, threshold=threshold)
         full = simple = None
         errors = []
         if camera in ("auto", "full"):
@@ -219,7 +231,7 @@ class Calibrator:
                 errors.append(f"1-DoF: {exc}")
         if full is None and simple is None:
             raise CalibrationError("; ".join(errors))
-        chosen = choose_camera_model(full, simple) if camera == "auto" else camera
+        chosen = choose_camera_model(full, simple, **(auto_thresholds or {})) if camera == "auto" else camera
         return chosen, full, simple
 
     # -------------------------------------------------------------- public API
@@ -286,7 +298,9 @@ class Calibrator:
         fields = self.predict_fields([item.pixels for item in loaded])
         cell_to_pixel = fields[0][1]
         size = loaded[0].size
-        chosen, full, simple = self.solve_field([f for f, _ in fields], cell_to_pixel, size, camera, seed=seed)
+        chosen, full, simple = self.solve_field(
+            [f for f, _ in fields], cell_to_pixel, size, camera, seed=seed, **self._solver_options()
+        )
         solve = full if chosen == "full" else simple
         assert solve is not None
         evidence = {"field": {"focal": solve.intrinsics.fx, "frames": len(loaded), "used": True, "weight": 1.0}}
@@ -321,7 +335,9 @@ class Calibrator:
         chosen, full, simple, field_error = "simple", None, None, None
         if field is not None:
             try:
-                chosen, full, simple = self.solve_field(field, cell_to_pixel, (width, height), camera, seed=seed)
+                chosen, full, simple = self.solve_field(
+                    field, cell_to_pixel, (width, height), camera, seed=seed, **self._solver_options()
+                )
             except CalibrationError as exc:
                 if method == "field":
                     raise

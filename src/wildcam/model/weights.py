@@ -70,7 +70,8 @@ def load_network(
         verify: check the file's sha256 against its JSON card (always on for the shipped model).
 
     Returns:
-        ``(network, meta)``.
+        ``(network, meta)``: the file's meta, updated with the card's ``meta`` (settings
+        measured after training, such as the fusion's confidence parameters).
 
     Raises:
         WeightsError: the file or card is missing, the checksum differs, or keys do not match.
@@ -96,4 +97,7 @@ def load_network(
         raise WeightsError(f"{path}: cannot load the network ({exc})") from None
     network.to(device).eval()
     network.to(memory_format=torch.channels_last)
-    return network, dict(payload.get("meta", {}))
+    meta = dict(payload.get("meta", {}))
+    if card_path.is_file():  # the card may add settings measured after training (e.g. fusion sigmas)
+        meta.update(json.loads(card_path.read_text()).get("meta", {}))
+    return network, meta
