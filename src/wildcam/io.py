@@ -7,6 +7,8 @@ most viewers do. :class:`LoadedImage` records the tag and the stored size so cal
 
 from __future__ import annotations
 
+import os
+import tempfile
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -15,7 +17,7 @@ from typing import Any
 import numpy as np
 from PIL import Image, ImageOps, UnidentifiedImageError
 
-__all__ = ["ImageLoadError", "LoadedImage", "load_image", "DEFAULT_MAX_PIXELS"]
+__all__ = ["ImageLoadError", "LoadedImage", "load_image", "write_bytes_atomic", "DEFAULT_MAX_PIXELS"]
 
 DEFAULT_MAX_PIXELS = 80_000_000
 """Images with more pixels than this are refused (decompression-bomb guard)."""
@@ -136,3 +138,19 @@ def load_image(path: str | Path, *, max_pixels: int = DEFAULT_MAX_PIXELS) -> Loa
     if pixels.ndim != 3 or pixels.shape[0] == 0 or pixels.shape[1] == 0:
         raise ImageLoadError(f"{path}: decoded to an empty image")
     return LoadedImage(pixels=pixels, path=path, orientation=orientation, stored_size=(width, height), exif=exif)
+
+
+def write_bytes_atomic(path: str | Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename, so
+    an existing file is replaced whole or not at all (never left half-written)."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent if str(path.parent) else ".", prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path

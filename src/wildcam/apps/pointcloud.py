@@ -15,8 +15,6 @@ lands where it belongs in the image without resampling the depth.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +22,7 @@ import cv2
 import numpy as np
 
 from ..camera import Intrinsics
+from ..io import write_bytes_atomic
 
 __all__ = [
     "DEPTH_SUFFIXES",
@@ -232,13 +231,5 @@ def write_ply(path: str | Path, points: np.ndarray, colours: np.ndarray | None =
     types = {"<f4": "float", "u1": "uchar"}
     header = ["ply", "format binary_little_endian 1.0", "comment written by wildcam",
               f"element vertex {len(points)}", *(f"property {types[t]} {name}" for name, t in fields), "end_header"]
-    fd, tmp = tempfile.mkstemp(dir=path.parent if str(path.parent) else ".", prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(("\n".join(header) + "\n").encode("ascii"))
-            handle.write(vertices.tobytes())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_bytes_atomic(path, ("\n".join(header) + "\n").encode("ascii") + vertices.tobytes())
     return path

@@ -7,7 +7,7 @@ import math
 import sys
 from typing import Any
 
-__all__ = ["EXIT_OK", "EXIT_SOME_FAILED", "EXIT_USAGE", "fail", "warn", "emit_json", "jsonable"]
+__all__ = ["EXIT_OK", "EXIT_SOME_FAILED", "EXIT_USAGE", "fail", "warn", "emit_json", "jsonable", "parse_K"]
 
 EXIT_OK = 0
 EXIT_SOME_FAILED = 1
@@ -40,3 +40,17 @@ def jsonable(value: Any) -> Any:
 def emit_json(record: dict[str, Any]) -> None:
     """One JSON object per line on stdout, flushed at once (so nothing printed is lost)."""
     print(json.dumps(jsonable(record)), flush=True)
+
+
+def parse_K(text: str, option: str) -> tuple[float, float, float, float]:
+    """``"fx,fy,cx,cy"`` -> four finite floats with positive focals; ValueError says what is wrong."""
+    parts = [part.strip() for part in text.split(",")]
+    try:
+        values = tuple(float(part) for part in parts)
+    except ValueError:
+        values = ()
+    if len(values) != 4 or not all(math.isfinite(v) for v in values):
+        raise ValueError(f"{option} expects four numbers fx,fy,cx,cy in pixels, got {text!r}")
+    if values[0] <= 0 or values[1] <= 0:
+        raise ValueError(f"{option}: focal lengths must be positive, got fx={values[0]:g}, fy={values[1]:g}")
+    return values  # type: ignore[return-value]

@@ -13,8 +13,8 @@ import math
 from pathlib import Path
 from typing import Any
 
-from .common import EXIT_OK, EXIT_SOME_FAILED, EXIT_USAGE, emit_json, fail, warn
-from .restore import calibrate_or_fail, parse_K
+from .common import EXIT_OK, EXIT_SOME_FAILED, EXIT_USAGE, emit_json, fail, parse_K, warn
+from .restore import calibrate_or_fail
 
 __all__ = ["add_parser"]
 

@@ -12,9 +12,9 @@ import math
 from pathlib import Path
 from typing import Any
 
-from .common import EXIT_OK, EXIT_SOME_FAILED, EXIT_USAGE, emit_json, fail, warn
+from .common import EXIT_OK, EXIT_SOME_FAILED, EXIT_USAGE, emit_json, fail, parse_K, warn
 
-__all__ = ["add_parser", "parse_K"]
+__all__ = ["add_parser"]
 
 #: below this many inliers the pose is reported with a warning
 FEW_INLIERS = 20
@@ -59,20 +59,6 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--device", default="cpu", help="cpu or cuda (default: cpu)")
     p.add_argument("--seed", type=int, default=0, help="seed of the robust solvers")
     p.set_defaults(run=run)
-
-
-def parse_K(text: str, option: str) -> tuple[float, float, float, float]:
-    """``"fx,fy,cx,cy"`` -> four finite floats with positive focals; ValueError says what is wrong."""
-    parts = [part.strip() for part in text.split(",")]
-    try:
-        values = tuple(float(part) for part in parts)
-    except ValueError:
-        values = ()
-    if len(values) != 4 or not all(math.isfinite(v) for v in values):
-        raise ValueError(f"{option} expects four numbers fx,fy,cx,cy in pixels, got {text!r}")
-    if values[0] <= 0 or values[1] <= 0:
-        raise ValueError(f"{option}: focal lengths must be positive, got fx={values[0]:g}, fy={values[1]:g}")
-    return values  # type: ignore[return-value]
 
 
 def _matrix(rows: Any) -> str:

@@ -14,9 +14,9 @@ import math
 from pathlib import Path
 from typing import Any
 
-from .common import EXIT_OK, EXIT_SOME_FAILED, EXIT_USAGE, emit_json, fail
+from .common import EXIT_OK, EXIT_SOME_FAILED, EXIT_USAGE, emit_json, fail, parse_K
 
-__all__ = ["add_parser", "calibrate_or_fail", "check_image_output", "parse_K", "parse_size"]
+__all__ = ["add_parser", "calibrate_or_fail", "check_image_output", "parse_size"]
 
 
 def add_parser(subparsers: Any) -> None:
@@ -59,20 +59,6 @@ def add_parser(subparsers: Any) -> None:
 
 
 # ---------------------------------------------------------------------------------------- parsing
-def parse_K(text: str, option: str) -> tuple[float, float, float, float]:
-    """``"fx,fy,cx,cy"`` -> four finite floats with positive focals; ValueError says what is wrong."""
-    parts = [part.strip() for part in text.split(",")]
-    try:
-        values = tuple(float(part) for part in parts)
-    except ValueError:
-        values = ()
-    if len(values) != 4 or not all(math.isfinite(v) for v in values):
-        raise ValueError(f"{option} expects four numbers fx,fy,cx,cy in pixels, got {text!r}")
-    if values[0] <= 0 or values[1] <= 0:
-        raise ValueError(f"{option}: focal lengths must be positive, got fx={values[0]:g}, fy={values[1]:g}")
-    return values  # type: ignore[return-value]
-
-
 def parse_size(text: str, option: str) -> tuple[int, int]:
     """``"640x480"`` -> ``(640, 480)``; ValueError says what is wrong."""
     parts = text.lower().replace(",", "x").split("x")

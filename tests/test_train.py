@@ -1,0 +1,69 @@
+"""Training: exact targets on the output grid, a loss that is zero for a perfect field, and a
+tiny run that checkpoints and resumes."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from wildcam.camera import Intrinsics
+from wildcam.incidence import incidence_field
+from wildcam.model.preprocess import image_layout, output_grid_intrinsics
+from wildcam.train import TrainConfig, field_loss, load_config, make_batch, train
+
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
+
+
+def test_targets_are_the_output_grid_field_and_padding_is_masked():
+    a = Intrinsics(300.0, 310.0, 150.0, 100.0, 320, 200)
+    b = Intrinsics(200.0, 200.0, 99.5, 149.5, 200, 300)
+    samples = [(np.zeros((200, 320, 3), np.uint8), a), (np.zeros((300, 200, 3), np.uint8), b)]
+    images, tangents, mask, grid_k = make_batch(samples, 256, 4)
+    assert images.shape[-2:] == (256, 256)
+    grid = output_grid_intrinsics(image_layout(320, 200, 256), a, 4)
+    expected = incidence_field(grid, normalize=False)[..., :2]
+    h, w = expected.shape[:2]
+    assert np.allclose(tangents[0, :, :h, :w].permute(1, 2, 0).numpy(), expected, atol=1e-6)
+    assert mask[0, 0, :40, :].all() and not mask[0, 0, 41:, :].any()  # 320x200 -> 256x160 -> 40 rows
+    assert grid_k[0].tolist() == pytest.approx([grid.fx, grid.fy, grid.cx, grid.cy])
+
+
+def test_loss_is_zero_for_the_true_field_and_grows_with_a_focal_error():
+    intr = Intrinsics.from_fov(70.0, 320, 240)
+    samples = [(np.zeros((240, 320, 3), np.uint8), intr)]
+    _, tangents, mask, grid_k = make_batch(samples, 320, 4)
+    cfg = TrainConfig()
+    zero, parts = field_loss(tangents, tangents, mask, grid_k, cfg)
+    assert float(zero) == pytest.approx(0.0, abs=1e-6)
+    wrong, parts = field_loss(tangents * 1.1, tangents, mask, grid_k, cfg)
+    assert parts["focal"] == pytest.approx(0.1, rel=1e-3)  # 10 % too-wide field: focal error 10 %
+    assert float(wrong) > 0.1
+
+
+def test_unknown_config_keys_are_rejected(tmp_path):
+    path = tmp_path / "c.json"
+    path.write_text(json.dumps({"steps": 3, "learning_rate": 1}))
+    with pytest.raises(ValueError, match="learning_rate"):
+        load_config(path)
+
+
+@pytest.mark.skipif(not (SHARED / "panoramas").is_dir(), reason="shared panoramas not present")
+def test_tiny_run_checkpoints_and_resumes(tmp_path):
+    torch.set_num_threads(2)
+    cfg = TrainConfig(
+        name="tiny", out_dir=str(tmp_path), panorama_root=str(SHARED / "panoramas"),
+        calibrated_root=str(SHARED / "calibrated"), steps=2, batch_size=2, long_sides=[128], val_every=10**6,
+        val_images_per_source=1, val_views=2, pano_max_width=1024,
+    )
+    checkpoint = train(cfg)
+    state = torch.load(checkpoint, weights_only=True)
+    assert state["step"] == 2 and state["images_seen"] == 4
+    train(replace(cfg, steps=3))
+    assert torch.load(checkpoint, weights_only=True)["step"] == 3
+    log = [json.loads(line) for line in (tmp_path / "tiny" / "log.jsonl").read_text().splitlines()]
+    assert all("images_seen" in record for record in log)
