@@ -129,7 +129,8 @@ def per_source_error(records: list[dict], name: str, params: dict, key: str = "g
 
 def fit_params(data: dict[str, list[dict]]) -> dict:
     """Fusion and camera-choice parameters minimising, over sources, the mean of the default
-    product's (``fused``) e_f on genuine and on edited photos."""
+    product's (``fused``) e_f on genuine and on edited photos: the default must serve both,
+    since a user's photo may have been cropped or resized."""
     best, best_score = None, float("inf")
     for values in itertools.product(*GRID.values()):
         params = dict(zip(GRID, values, strict=True))

@@ -342,7 +342,9 @@ class Calibrator:
                 if method == "field":
                     raise
                 field_error = str(exc)
-        if method == "field":
+        # The field alone answers when asked to, and for an edited photo (chosen "full"): the
+        # vanishing points, EXIF and the prior all assume a genuine one.
+        if method == "field" or (chosen == "full" and full is not None):
             solve = full if chosen == "full" else simple
             assert solve is not None
             sigma = self.field_sigma if chosen == "simple" else math.nan
@@ -359,21 +361,6 @@ class Calibrator:
                 method,
                 evidence,
                 sigma,
-            )
-        if chosen == "full" and full is not None:  # an edited photo: VP, EXIF and prior assume a genuine one
-            evidence = {"field": {"focal": full.intrinsics.fx, "sigma": math.nan, "used": True, "weight": 1.0}}
-            return Calibration(
-                full.intrinsics,
-                "full",
-                camera,
-                full.inlier_ratio,
-                field,
-                cell_to_pixel,
-                full,
-                simple,
-                method,
-                evidence,
-                math.nan,
             )
 
         pieces: list[FocalEvidence] = [prior_evidence(width, height)]

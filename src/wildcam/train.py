@@ -76,6 +76,7 @@ class TrainConfig:
     w_centre: float = 0.5
     w_cosine: float = 1.0
     freeze_encoder_bn: bool = True
+    ema_decay: float = 0.998  # exponential moving average of the weights, validated and shipped
     freeze_encoder_blocks: int = 3  # stem + first n MBConv blocks (strides 2-4) stay ImageNet: 1.7x faster
     pano_max_width: int = 4096
     val_every: int = 400
@@ -358,6 +359,33 @@ def _set_train_mode(network: IncidenceNet, freeze_encoder_bn: bool) -> None:
                 module.eval()
 
 
+class WeightAverage:
+    """Exponential moving average of a network's floating-point state (parameters and BN
+    statistics); integer buffers are copied. ``network()`` is an eval copy with the average."""
+
+    def __init__(self, network: IncidenceNet, decay: float, state: dict[str, torch.Tensor] | None = None) -> None:
+        self.decay = decay
+        self.config = dict(network.config)
+        source = state if state is not None else network.state_dict()
+        self.state = {
+            k: v.detach().clone().float() if v.is_floating_point() else v.detach().clone() for k, v in source.items()
+        }
+
+    @torch.no_grad()
+    def update(self, network: IncidenceNet) -> None:
+        for key, value in network.state_dict().items():
+            average = self.state[key]
+            if value.is_floating_point():
+                average.mul_(self.decay).add_(value.detach().float(), alpha=1.0 - self.decay)
+            else:
+                average.copy_(value)
+
+    def network(self) -> IncidenceNet:
+        copy = IncidenceNet.from_config(self.config)
+        copy.load_state_dict(self.state, strict=True)
+        return copy.eval()
+
+
 def _log(run_dir: Path, record: dict[str, Any]) -> None:
     with open(run_dir / "log.jsonl", "a") as handle:
         handle.write(json.dumps(record) + "\n")
@@ -399,33 +427,47 @@ def train(cfg: TrainConfig) -> Path:
 
     step, images_seen = 0, 0
     checkpoint = run_dir / "last.pt"
+    average = None
     if checkpoint.exists():
         state = torch.load(checkpoint, map_location="cpu", weights_only=True)
         network.load_state_dict(state["model"], strict=True)
         optimizer.load_state_dict(state["optimizer"])
         step, images_seen = int(state["step"]), int(state["images_seen"])
+        if cfg.ema_decay > 0:
+            average = WeightAverage(network, cfg.ema_decay, state.get("average"))
         print(f"resumed {checkpoint} at step {step} ({images_seen} images seen)")
+    elif cfg.ema_decay > 0:
+        average = WeightAverage(network, cfg.ema_decay)
+
+    def shipped_network() -> IncidenceNet:
+        return average.network() if average is not None else network
 
     def save() -> None:
         tmp = checkpoint.with_suffix(".tmp")
-        torch.save(
-            {
-                "model": network.state_dict(),
-                "optimizer": optimizer.state_dict(),
-                "step": step,
-                "images_seen": images_seen,
-            },
-            tmp,
-        )
+        state = {
+            "model": network.state_dict(),
+            "optimizer": optimizer.state_dict(),
+            "step": step,
+            "images_seen": images_seen,
+        }
+        if average is not None:
+            state["average"] = average.state
+        torch.save(state, tmp)
         tmp.replace(checkpoint)
-        save_network(
-            network, run_dir / "model.pt", {"images_seen": images_seen, "step": step, "long_side": 320, "run": cfg.name}
-        )
+        meta = {
+            "images_seen": images_seen,
+            "step": step,
+            "long_side": 320,
+            "run": cfg.name,
+            "ema_decay": cfg.ema_decay if average is not None else 0.0,
+        }
+        save_network(shipped_network(), run_dir / "model.pt", meta)
 
     def validate() -> None:
         record = {"step": step, "images_seen": images_seen, "time": time.time()}
+        evaluated = shipped_network()
         for name, data in (("real", val_real), ("views", val_views)):
-            result = evaluate(network, data)
+            result = evaluate(evaluated, data)
             record[name] = result
             print(
                 f"  val {name}: e_f simple {result['e_f_simple']:.3f} full {result['e_f_full']:.3f} "
@@ -455,6 +497,8 @@ def train(cfg: TrainConfig) -> Path:
         loss.backward()
         torch.nn.utils.clip_grad_norm_(network.parameters(), 5.0)
         optimizer.step()
+        if average is not None:
+            average.update(network)
         step += 1
         images_seen += len(samples)
         window_images += len(samples)

@@ -51,6 +51,7 @@ def save_network(network: IncidenceNet, path: str | Path, meta: dict[str, Any] |
     os.close(fd)
     try:
         torch.save(payload, tmp)
+        os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     finally:
         Path(tmp).unlink(missing_ok=True)

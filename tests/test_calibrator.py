@@ -1,0 +1,112 @@
+"""Calibrator: exact K bookkeeping from a perfect field, camera-model choice, batching, weights."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from wildcam.calibrator import Calibrator, choose_camera_model
+from wildcam.camera import Intrinsics
+from wildcam.incidence import incidence_field
+from wildcam.model.preprocess import image_layout, output_grid_intrinsics
+from wildcam.model.weights import DEFAULT_WEIGHTS, WeightsError, load_network, save_network
+from wildcam.solvers import SolverResult
+
+
+class PerfectNet(torch.nn.Module):
+    """Stands in for the network: outputs the exact field of a known camera on its output grid."""
+
+    stride = 4
+
+    def __init__(self, intr: Intrinsics, long_side: int) -> None:
+        super().__init__()
+        self.intr, self.long_side = intr, long_side
+
+    def forward(self, batch: torch.Tensor) -> torch.Tensor:
+        layout = image_layout(self.intr.width, self.intr.height, self.long_side)
+        grid = output_grid_intrinsics(layout, self.intr, self.stride)
+        assert (grid.width, grid.height) == (batch.shape[-1] // 4, batch.shape[-2] // 4)
+        field = torch.from_numpy(incidence_field(grid)).permute(2, 0, 1)
+        return field[None].expand(batch.shape[0], -1, -1, -1)
+
+
+@pytest.mark.parametrize("size", [(640, 480), (1241, 376), (900, 1600), (333, 517)])
+def test_perfect_field_gives_exact_k_in_original_pixels(size):
+    w, h = size
+    intr = Intrinsics(0.9 * w, 0.95 * w, 0.45 * w, 0.55 * h, w, h)
+    cal = Calibrator(network=PerfectNet(intr, 320), long_side=320)
+    image = np.zeros((h, w, 3), np.uint8)
+    result = cal.calibrate(image, "full", method="field")
+    assert result.intrinsics.K == pytest.approx(intr.K, rel=1e-5)
+    assert result.camera_model == "full"
+
+
+def test_auto_picks_simple_for_a_genuine_camera_and_full_for_an_edited_one():
+    genuine = Intrinsics.from_fov(60.0, 640, 480)
+    edited = genuine.scaled(1.6, 1.1).cropped(150, 20, 640, 480)
+    image = np.zeros((480, 640, 3), np.uint8)
+    for intr, expected in ((genuine, "simple"), (edited, "full")):
+        cal = Calibrator(network=PerfectNet(intr, 320))
+        assert cal.calibrate(image, "auto", method="field").camera_model == expected
+
+
+def _result(intr: Intrinsics) -> SolverResult:
+    return SolverResult(intr, "full", 0.9, 0.9, 1.0, 1, 0.01, 0.01, 0.01)
+
+
+def test_choose_camera_model_thresholds():
+    simple = _result(Intrinsics.from_fov(60.0, 640, 480))
+    nearly = _result(Intrinsics(500, 520, 330.0, 250.0, 640, 480))
+    stretched = _result(Intrinsics(500, 700, 319.5, 239.5, 640, 480))
+    shifted = _result(Intrinsics(500, 500, 450.0, 239.5, 640, 480))
+    assert choose_camera_model(nearly, simple) == "simple"
+    assert choose_camera_model(stretched, simple) == "full"
+    assert choose_camera_model(shifted, simple) == "full"
+    assert choose_camera_model(None, simple) == "simple"
+    assert choose_camera_model(nearly, None) == "full"
+
+
+def test_batch_equals_single_calls():
+    intr = Intrinsics.from_fov(70.0, 320, 240)
+    cal = Calibrator(network=PerfectNet(intr, 320))
+    images = [np.zeros((240, 320, 3), np.uint8)] * 3
+    batch = cal.calibrate_batch(images, "simple", method="field")
+    single = cal.calibrate(images[0], "simple", method="field")
+    assert all(r.intrinsics == single.intrinsics for r in batch)
+
+
+def test_unknown_options_are_rejected():
+    cal = Calibrator(network=PerfectNet(Intrinsics.from_fov(60.0, 64, 48), 64))
+    with pytest.raises(ValueError, match="camera"):
+        cal.calibrate(np.zeros((48, 64, 3), np.uint8), "fisheye")
+    with pytest.raises(ValueError, match="method"):
+        cal.calibrate(np.zeros((48, 64, 3), np.uint8), method="magic")
+    with pytest.raises(ValueError, match="uint8"):
+        cal.calibrate(np.zeros((48, 64), np.float32))
+
+
+def test_shipped_weights_load_strictly_with_their_checksum():
+    network, meta = load_network()
+    assert not network.training
+    assert DEFAULT_WEIGHTS.stat().st_size <= 10 * 2**20
+    assert meta["images_seen"] > 0
+
+
+def test_save_and_load_round_trip(tmp_path):
+    network, _ = load_network()
+    path = save_network(network, tmp_path / "copy.pt", {"note": "test"})
+    again, meta = load_network(path)
+    assert meta == {"note": "test"}
+    for (k, a), (_, b) in zip(network.state_dict().items(), again.state_dict().items(), strict=True):
+        assert torch.equal(a, b), k
+
+
+def test_tampered_weights_fail_the_checksum(tmp_path):
+    network, _ = load_network()
+    path = save_network(network, tmp_path / "w.pt")
+    data = bytearray(path.read_bytes())
+    data[-100] ^= 0xFF
+    path.write_bytes(bytes(data))
+    with pytest.raises(WeightsError, match="sha256"):
+        load_network(path)

@@ -1,0 +1,140 @@
+"""The command line end to end on real images, and every error path (one line, no traceback)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from wildcam.cli import main
+
+DATA = Path(__file__).parent / "data"
+TUM = DATA / "tum_office.jpg"
+HOLOLENS = DATA / "hololens.jpg"
+
+
+def run_cli(capsys, *argv: str) -> tuple[int, list[dict], str]:
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    records = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
+    return code, records, err
+
+
+def test_no_command_prints_help_and_fails(capsys):
+    assert main([]) == 2
+    assert "usage" in capsys.readouterr().err
+
+
+def test_calibrate_json_on_a_real_photo(capsys):
+    code, records, err = run_cli(capsys, "calibrate", TUM, "--json")
+    assert code == 0, err
+    (record,) = records
+    truth = json.loads((DATA / "manifest.json").read_text())["images"]["tum_office.jpg"]
+    assert (record["width"], record["height"]) == (truth["width"], truth["height"])
+    for key in ("fx", "fy", "cx", "cy", "camera", "inlier_ratio", "method", "evidence", "k_for"):
+        assert key in record
+    assert record["camera"] in ("simple", "full")
+    assert 0.4 < record["fx"] / truth["fx"] < 2.5  # a sane focal: FoV between ~25 and ~100 degrees
+
+
+@pytest.mark.parametrize("method", ["field", "vp"])
+def test_calibrate_methods(capsys, method):
+    code, records, err = run_cli(capsys, "calibrate", HOLOLENS, "--json", "--method", method, "--camera", "simple")
+    if method == "field" and code == 1:
+        assert "no consistent" in err  # the field may be rejected; the error must say why
+        return
+    assert code == 0, err
+    assert records[0]["method"] == method and records[0]["fx"] == records[0]["fy"]
+
+
+def test_text_output_and_save_field(capsys, tmp_path):
+    target = tmp_path / "field.png"
+    code, _, err = run_cli(capsys, "calibrate", TUM, "--save-field", target, "--method", "fused")
+    assert code == 0, err
+    with Image.open(target) as im:
+        assert im.size == (640, 480)
+
+
+def test_bad_files_each_get_one_error_line_and_the_good_one_is_still_done(capsys, tmp_path):
+    empty = tmp_path / "empty.jpg"
+    empty.write_bytes(b"")
+    text = tmp_path / "notes.jpg"
+    text.write_text("not an image")
+    truncated = tmp_path / "cut.jpg"
+    truncated.write_bytes(TUM.read_bytes()[:5000])
+    code, records, err = run_cli(
+        capsys, "calibrate", tmp_path / "missing.jpg", empty, text, truncated, tmp_path, TUM, "--json"
+    )
+    assert code == 1
+    assert len(records) == 1 and records[0]["image"] == str(TUM)
+    lines = err.strip().splitlines()
+    assert len(lines) == 5 and all(line.startswith("wildcam: error: ") for line in lines)
+    assert "Traceback" not in err
+
+
+def test_exif_rotated_photo_reports_the_displayed_size(capsys, tmp_path):
+    image = Image.open(TUM)
+    exif = image.getexif()
+    exif[0x0112] = 6  # rotate 90 degrees clockwise to display
+    rotated = tmp_path / "rotated.jpg"
+    image.save(rotated, exif=exif.tobytes())
+    code, records, err = run_cli(capsys, "calibrate", rotated, "--json")
+    assert code == 0, err
+    assert (records[0]["width"], records[0]["height"]) == (480, 640)
+    assert records[0]["exif_orientation"] == 6
+
+
+def test_huge_image_is_refused(capsys, tmp_path):
+    big = tmp_path / "big.png"
+    Image.new("L", (10000, 9000)).save(big)  # 90 MP, over the 80 MP limit
+    code, _, err = run_cli(capsys, "calibrate", big)
+    assert code == 1 and ("over the limit" in err or "too large" in err)
+
+
+def test_shared_camera_frames(capsys, tmp_path):
+    frames = []
+    for k, shift in enumerate((0, 8)):
+        pixels = np.asarray(Image.open(HOLOLENS))
+        frame = tmp_path / f"frame{k}.png"
+        Image.fromarray(np.roll(pixels, shift, axis=1)).save(frame)
+        frames.append(frame)
+    code, records, err = run_cli(capsys, "calibrate", "--shared", *frames, "--json")
+    if code == 1:
+        assert "shared calibration failed" in err
+        return
+    assert code == 0 and records[0]["frames"] == 2
+
+
+def test_shared_camera_needs_one_size(capsys):
+    code, _, err = run_cli(capsys, "calibrate", "--shared", TUM, HOLOLENS)
+    assert code == 1 and "one size" in err
+
+
+def test_missing_weights_is_a_clear_error(capsys, tmp_path):
+    code, _, err = run_cli(capsys, "calibrate", TUM, "--weights", tmp_path / "nope.pt")
+    assert code == 2 and "weights file not found" in err
+
+
+def test_corrupted_weights_are_refused(capsys, tmp_path):
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"garbage")
+    bad.with_suffix(".json").write_text(json.dumps({"sha256": "0" * 64}))
+    code, _, err = run_cli(capsys, "calibrate", TUM, "--weights", bad)
+    assert code == 2 and "sha256" in err
+
+
+def test_train_without_config_file(capsys, tmp_path):
+    code, _, err = run_cli(capsys, "train", "--config", tmp_path / "none.json")
+    assert code == 2 and "no such config" in err
+
+
+def test_console_script_end_to_end_in_a_subprocess():
+    done = subprocess.run([sys.executable, "-m", "wildcam", "calibrate", str(TUM), "--json"],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout.splitlines()[0])["width"] == 640
