@@ -9,8 +9,17 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = REPO.parent / "shared" / "data"
+SHIPPED_WEIGHTS = REPO / "src" / "wildcam" / "weights" / "incidence_lite0.pt"
 
 
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(1234)
+
+
+@pytest.fixture(scope="module")
+def shipped_weights() -> Path:
+    """The shipped model, or skip (it is built by training)."""
+    if not SHIPPED_WEIGHTS.is_file():
+        pytest.skip("the shipped weights src/wildcam/weights/incidence_lite0.pt are not built yet")
+    return SHIPPED_WEIGHTS

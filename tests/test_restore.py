@@ -33,15 +33,6 @@ from wildcam.io import LoadedImage
 
 REPO = Path(__file__).resolve().parents[1]
 DATA = REPO / "tests" / "data"
-SHIPPED_WEIGHTS = REPO / "src" / "wildcam" / "weights" / "incidence_lite0.pt"
-
-
-@pytest.fixture(scope="module")
-def shipped_weights() -> Path:
-    """The shipped model, or skip (it is built by training)."""
-    if not SHIPPED_WEIGHTS.is_file():
-        pytest.skip("the shipped weights src/wildcam/weights/incidence_lite0.pt are not built yet")
-    return SHIPPED_WEIGHTS
 
 
 def smooth_image(width: int, height: int) -> np.ndarray:
