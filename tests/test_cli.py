@@ -138,3 +138,17 @@ def test_console_script_end_to_end_in_a_subprocess():
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert json.loads(done.stdout.splitlines()[0])["width"] == 640
+
+
+def test_exif_focal_is_used_as_evidence_and_checked(capsys, tmp_path):
+    image = Image.open(TUM)
+    exif = image.getexif()
+    exif.get_ifd(0x8769)[0xA405] = 33  # FocalLengthIn35mmFilm: 33 mm -> f = 33 * 800 / 43.27 = 610 px
+    tagged = tmp_path / "tagged.jpg"
+    image.save(tagged, exif=exif.tobytes())
+    code, records, err = run_cli(capsys, "calibrate", tagged, "--exif", "--json", "--camera", "simple")
+    assert code == 0, err
+    evidence = records[0]["evidence"]["exif"]
+    assert evidence["focal"] == pytest.approx(33 * 800 / 43.2666, rel=1e-3)
+    assert records[0]["exif_check"]["available"] is True
+    assert isinstance(records[0]["exif_check"]["agrees"], bool)

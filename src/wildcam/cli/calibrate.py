@@ -126,23 +126,16 @@ def run(args: argparse.Namespace) -> int:
 
 
 def exif_agreement(result: Any) -> dict[str, Any]:
-    """Does the image content agree with its EXIF focal? A mismatch suggests an edit (crop or
-    resize) or wrong metadata: the paper's "broader impact" use."""
+    """Does the image content agree with its EXIF focal? The fusion keeps the EXIF focal only
+    when it is consistent with the other evidence (within three combined sigmas); a rejected one
+    suggests an edit (crop or resize) or wrong metadata: the paper's "broader impact" use."""
     exif = (result.evidence or {}).get("exif")
     if not exif:
         return {"available": False}
-    others = {k: v for k, v in (result.evidence or {}).items() if k not in ("exif", "prior") and v.get("used")}
-    if not others:
-        return {"available": True, "agrees": None, "reason": "no content evidence to compare with"}
-
-    content = others.get("field") or others.get("vanishing_points")
-    gap = abs(math.log(exif["focal"] / content["focal"]))
-    tolerance = 3.0 * math.hypot(exif["sigma"], content["sigma"])
     return {
         "available": True,
-        "agrees": bool(exif.get("used") and gap <= tolerance),
-        "log_ratio": math.log(exif["focal"] / content["focal"]),
-        "tolerance": tolerance,
+        "agrees": bool(exif.get("used")),
+        "log_ratio_to_estimate": math.log(exif["focal"] / result.intrinsics.fx),
     }
 
 
