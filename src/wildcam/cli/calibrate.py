@@ -7,7 +7,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from .common import EXIT_OK, EXIT_SOME_FAILED, emit_json, fail
+from .common import EXIT_OK, EXIT_SOME_FAILED, add_model_options, emit_json, fail
 
 __all__ = ["add_parser"]
 
@@ -51,10 +51,7 @@ def add_parser(subparsers: Any) -> None:
         help="draw the predicted incidence field over the image (several images: the image name is "
         "appended to the file name)",
     )
-    p.add_argument("--weights", type=Path, help="weights file (default: the shipped model)")
-    p.add_argument("--device", default="cpu", help="cpu or cuda (default: cpu)")
-    p.add_argument("--long-side", type=int, help="network input long side in pixels (default: the model's)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the robust solvers")
+    add_model_options(p)
     p.set_defaults(run=run)
 
 

@@ -5,9 +5,20 @@ from __future__ import annotations
 import json
 import math
 import sys
+from pathlib import Path
 from typing import Any
 
-__all__ = ["EXIT_OK", "EXIT_SOME_FAILED", "EXIT_USAGE", "fail", "warn", "emit_json", "jsonable", "parse_K"]
+__all__ = [
+    "EXIT_OK",
+    "EXIT_SOME_FAILED",
+    "EXIT_USAGE",
+    "add_model_options",
+    "fail",
+    "warn",
+    "emit_json",
+    "jsonable",
+    "parse_K",
+]
 
 EXIT_OK = 0
 EXIT_SOME_FAILED = 1
@@ -54,3 +65,13 @@ def parse_K(text: str, option: str) -> tuple[float, float, float, float]:
     if values[0] <= 0 or values[1] <= 0:
         raise ValueError(f"{option}: focal lengths must be positive, got fx={values[0]:g}, fy={values[1]:g}")
     return values  # type: ignore[return-value]
+
+
+def add_model_options(parser: Any, *, long_side: bool = True) -> None:
+    """The options every network-using sub-command shares: ``--weights``, ``--device``,
+    ``--long-side`` (unless ``long_side=False``) and ``--seed``."""
+    parser.add_argument("--weights", type=Path, help="weights file (default: the shipped model)")
+    parser.add_argument("--device", default="cpu", help="cpu or cuda (default: cpu)")
+    if long_side:
+        parser.add_argument("--long-side", type=int, help="network input long side in pixels (default: the model's)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the robust solvers")

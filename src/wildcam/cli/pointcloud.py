@@ -13,7 +13,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from .common import EXIT_OK, EXIT_SOME_FAILED, EXIT_USAGE, emit_json, fail, parse_K, warn
+from .common import EXIT_OK, EXIT_SOME_FAILED, EXIT_USAGE, add_model_options, emit_json, fail, parse_K, warn
 from .restore import calibrate_or_fail
 
 __all__ = ["add_parser"]
@@ -31,22 +31,32 @@ def add_parser(subparsers: Any) -> None:
         "y down, z forward, metres) with the photo's K, estimated from the photo unless --K gives it.",
     )
     p.add_argument("image", metavar="IMAGE", help="the photo (as displayed: EXIF orientation applied)")
-    p.add_argument("--depth", required=True, type=Path, metavar="D",
-                   help="depth map: 16-bit PNG (millimetres, see --depth-scale), .npy/.npz (metres; key 'depth' "
-                   "or the first array) or .exr (metres, if OpenCV can read it); 0/NaN/inf are skipped")
-    p.add_argument("-o", "--output", required=True, type=Path, metavar="PLY",
-                   help="binary little-endian PLY to write")
-    p.add_argument("--K", dest="K", metavar="FX,FY,CX,CY", help="known intrinsics of IMAGE in pixels (skips the "
-                   "calibration)")
-    p.add_argument("--camera", choices=("auto", "simple", "full"), default="simple",
-                   help="camera model of the estimate: simple (default; fx = fy, centred principal point), full "
-                   "or auto")
-    p.add_argument("--depth-scale", type=float, default=1000.0,
-                   help="PNG depth units per metre (default 1000: millimetres; TUM RGB-D: 5000)")
+    p.add_argument(
+        "--depth",
+        required=True,
+        type=Path,
+        metavar="D",
+        help="depth map: 16-bit PNG (millimetres, see --depth-scale), .npy/.npz (metres; key 'depth' "
+        "or the first array) or .exr (metres, if OpenCV can read it); 0/NaN/inf are skipped",
+    )
+    p.add_argument("-o", "--output", required=True, type=Path, metavar="PLY", help="binary little-endian PLY to write")
+    p.add_argument(
+        "--K", dest="K", metavar="FX,FY,CX,CY", help="known intrinsics of IMAGE in pixels (skips the calibration)"
+    )
+    p.add_argument(
+        "--camera",
+        choices=("auto", "simple", "full"),
+        default="simple",
+        help="camera model of the estimate: simple (default; fx = fy, centred principal point), full or auto",
+    )
+    p.add_argument(
+        "--depth-scale",
+        type=float,
+        default=1000.0,
+        help="PNG depth units per metre (default 1000: millimetres; TUM RGB-D: 5000)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--weights", type=Path, help="weights file (default: the shipped model)")
-    p.add_argument("--device", default="cpu", help="cpu or cuda (default: cpu)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the robust solvers")
+    add_model_options(p, long_side=False)
     p.set_defaults(run=run)
 
 
@@ -82,8 +92,10 @@ def run(args: argparse.Namespace) -> int:
         return fail(f"{args.depth}: the depth map has no valid (finite, positive) values", code=EXIT_SOME_FAILED)
     resized = (wd, hd) != (width, height)
     if resized and abs(math.log((wd / hd) / (width / height))) > ASPECT_WARNING:
-        warn(f"{args.depth}: depth {wd}x{hd} and image {width}x{height} differ in aspect ratio; taking the depth as "
-             "a non-uniform resize of the image")
+        warn(
+            f"{args.depth}: depth {wd}x{hd} and image {width}x{height} differ in aspect ratio; taking the depth as "
+            "a non-uniform resize of the image"
+        )
 
     if given_K is not None:
         try:
@@ -104,14 +116,23 @@ def run(args: argparse.Namespace) -> int:
         write_ply(args.output, points, colours)
     except OSError as exc:
         return fail(f"{args.output}: cannot write the point cloud ({exc})", code=EXIT_SOME_FAILED)
-    record = {"image": str(args.image), "depth": str(args.depth), "output": str(args.output), "points": len(points),
-              "K": intr.to_dict(), "K_source": source, "depth_size": [wd, hd],
-              "depth_K": depth_camera(intr, depth.shape, scale_to).to_dict(), "depth_resized": resized}
+    record = {
+        "image": str(args.image),
+        "depth": str(args.depth),
+        "output": str(args.output),
+        "points": len(points),
+        "K": intr.to_dict(),
+        "K_source": source,
+        "depth_size": [wd, hd],
+        "depth_K": depth_camera(intr, depth.shape, scale_to).to_dict(),
+        "depth_resized": resized,
+    }
     if args.json:
         emit_json(record)
     else:
-        print(f"{args.image}: {len(points)} points -> {args.output} (K {source}: fx={intr.fx:.2f} fy={intr.fy:.2f} "
-              f"cx={intr.cx:.2f} cy={intr.cy:.2f}; depth {wd}x{hd}{', resized from the image' if resized else ''})",
-              flush=True)
+        print(
+            f"{args.image}: {len(points)} points -> {args.output} (K {source}: fx={intr.fx:.2f} fy={intr.fy:.2f} "
+            f"cx={intr.cx:.2f} cy={intr.cy:.2f}; depth {wd}x{hd}{', resized from the image' if resized else ''})",
+            flush=True,
+        )
     return EXIT_OK
-

@@ -12,7 +12,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from .common import EXIT_OK, EXIT_SOME_FAILED, EXIT_USAGE, emit_json, fail, parse_K, warn
+from .common import EXIT_OK, EXIT_SOME_FAILED, EXIT_USAGE, add_model_options, emit_json, fail, parse_K, warn
 
 __all__ = ["add_parser"]
 
@@ -55,9 +55,7 @@ def add_parser(subparsers: Any) -> None:
     )
     p.add_argument("--threshold", type=float, default=1.0, help="RANSAC inlier threshold in pixels (default: 1.0)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--weights", type=Path, help="weights file (default: the shipped model)")
-    p.add_argument("--device", default="cpu", help="cpu or cuda (default: cpu)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the robust solvers")
+    add_model_options(p, long_side=False)
     p.set_defaults(run=run)
 
 

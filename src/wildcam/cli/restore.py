@@ -14,7 +14,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from .common import EXIT_OK, EXIT_SOME_FAILED, EXIT_USAGE, emit_json, fail, parse_K
+from .common import EXIT_OK, EXIT_SOME_FAILED, EXIT_USAGE, add_model_options, emit_json, fail, parse_K
 
 __all__ = ["add_parser", "calibrate_or_fail", "check_image_output", "parse_size"]
 
@@ -30,31 +30,51 @@ def add_parser(subparsers: Any) -> None:
     )
     p.add_argument("image", metavar="IMAGE", help="the photo (as displayed: EXIF orientation applied)")
     known = p.add_mutually_exclusive_group()
-    known.add_argument("--original-K", metavar="FX,FY,CX,CY",
-                       help="intrinsics of the original, unedited photo in pixels (Case 1; write --original-K=... "
-                       "when a value is negative)")
-    known.add_argument("--exif", action="store_true",
-                       help="take the original K from the photo's EXIF focal length (Case 1; the frame size is "
-                       "EXIF's PixelX/YDimension when present)")
-    p.add_argument("--original-size", metavar="WxH",
-                   help="size of the original photo for --original-K (default: the photo's own size)")
-    p.add_argument("--camera", choices=("auto", "simple", "full"), default="full",
-                   help="camera model of the estimate: full (default; 4-DoF, needed to see non-uniform resizes and "
-                   "off-centre crops), simple or auto")
+    known.add_argument(
+        "--original-K",
+        metavar="FX,FY,CX,CY",
+        help="intrinsics of the original, unedited photo in pixels (Case 1; write --original-K=... "
+        "when a value is negative)",
+    )
+    known.add_argument(
+        "--exif",
+        action="store_true",
+        help="take the original K from the photo's EXIF focal length (Case 1; the frame size is "
+        "EXIF's PixelX/YDimension when present)",
+    )
+    p.add_argument(
+        "--original-size",
+        metavar="WxH",
+        help="size of the original photo for --original-K (default: the photo's own size)",
+    )
+    p.add_argument(
+        "--camera",
+        choices=("auto", "simple", "full"),
+        default="full",
+        help="camera model of the estimate: full (default; 4-DoF, needed to see non-uniform resizes and "
+        "off-centre crops), simple or auto",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("-o", "--output", metavar="OUT", type=Path, help="write the restored image (PNG, JPEG, ...)")
-    p.add_argument("--save-vis", metavar="PNG", type=Path,
-                   help="write the restored image with the photo's outline drawn (Case 1: the box)")
+    p.add_argument(
+        "--save-vis",
+        metavar="PNG",
+        type=Path,
+        help="write the restored image with the photo's outline drawn (Case 1: the box)",
+    )
     p.add_argument("--scale-tol", type=float, help="Case 1: largest |log scale| of a genuine photo (default 0.10)")
-    p.add_argument("--shift-tol", type=float,
-                   help="Case 1: largest crop offset of a genuine photo, fraction of the side (default 0.10)")
+    p.add_argument(
+        "--shift-tol",
+        type=float,
+        help="Case 1: largest crop offset of a genuine photo, fraction of the side (default 0.10)",
+    )
     p.add_argument("--aspect-tol", type=float, help="Case 2: largest |log(fx/fy)| of a genuine photo (default 0.05)")
-    p.add_argument("--centre-tol", type=float,
-                   help="Case 2: largest principal-point offset of a genuine photo, e_b units (default 0.08)")
-    p.add_argument("--weights", type=Path, help="weights file (default: the shipped model)")
-    p.add_argument("--device", default="cpu", help="cpu or cuda (default: cpu)")
-    p.add_argument("--long-side", type=int, help="network input long side in pixels (default: the model's)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the robust solvers")
+    p.add_argument(
+        "--centre-tol",
+        type=float,
+        help="Case 2: largest principal-point offset of a genuine photo, e_b units (default 0.08)",
+    )
+    add_model_options(p)
     p.set_defaults(run=run)
 
 
@@ -82,8 +102,9 @@ def check_image_output(path: Path | None, option: str) -> None:
     if path.is_dir():
         raise ValueError(f"{option} {path}: is a directory")
     if not cv2.haveImageWriter(str(path)):
-        raise ValueError(f"{option} {path}: cannot write images with suffix {path.suffix or '(none)'!r} "
-                         "(use .png or .jpg)")
+        raise ValueError(
+            f"{option} {path}: cannot write images with suffix {path.suffix or '(none)'!r} (use .png or .jpg)"
+        )
 
 
 def _tolerances(args: argparse.Namespace, case: int) -> dict[str, float]:
@@ -158,8 +179,11 @@ def run(args: argparse.Namespace) -> int:
     elif args.exif:
         found = original_from_exif(loaded)
         if found is None:
-            return fail(f"{path}: no usable focal length in EXIF (needs FocalLengthIn35mmFilm, or FocalLength with "
-                        "FocalPlaneXResolution); pass --original-K instead", code=EXIT_SOME_FAILED)
+            return fail(
+                f"{path}: no usable focal length in EXIF (needs FocalLengthIn35mmFilm, or FocalLength with "
+                "FocalPlaneXResolution); pass --original-K instead",
+                code=EXIT_SOME_FAILED,
+            )
         original, source = found.intrinsics, f"exif ({found.method})"
 
     # the learned field alone: the fused focal (vanishing points, prior) assumes a genuine photo
@@ -167,12 +191,13 @@ def run(args: argparse.Namespace) -> int:
     if isinstance(calibration, int):
         return calibration
     result = restore(calibration.intrinsics, original, **tolerances)
-    record = {"image": str(path), **result.to_dict(), "original_K_source": source,
-              "calibration": calibration.to_dict()}
+    record = {"image": str(path), **result.to_dict(), "original_K_source": source, "calibration": calibration.to_dict()}
 
     failed = False
-    for target, key, make in ((args.output, "restored_image", restore_image),
-                              (args.save_vis, "vis_image", draw_restoration)):
+    for target, key, make in (
+        (args.output, "restored_image", restore_image),
+        (args.save_vis, "vis_image", draw_restoration),
+    ):
         if target is None:
             continue
         try:
