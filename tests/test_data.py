@@ -7,6 +7,7 @@ import math
 import pickle
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 import torch
@@ -293,6 +294,40 @@ def test_train_resize_crop_composes_transforms(intr, seed, long_side):
     np.testing.assert_allclose(out_intr.K, T @ intr.K, rtol=1e-9, atol=1e-9)
     s = long_side / max(intr.size)
     assert out_intr.size == (round(intr.width * s), round(intr.height * s))  # aspect kept up to rounding
+
+
+@settings(max_examples=30, deadline=None)
+@given(intr=cameras, seed=st.integers(0, 2**32 - 1), long_side=st.integers(12, 60))
+def test_zoom_crop_is_an_exact_resize_crop_at_full_resolution(intr, seed, long_side):
+    rng = np.random.default_rng(seed)
+    image = _ramp(intr.width, intr.height)
+    out, out_intr, T = aug.zoom_crop(image, intr, rng, long_side=long_side)
+    s = long_side / max(intr.size)
+    assert out_intr.size == (round(intr.width * s), round(intr.height * s)) and out.shape[:2] == out_intr.size[::-1]
+    np.testing.assert_allclose(out_intr.K, T @ intr.K, rtol=1e-9, atol=1e-9)
+    # the focal grows by 1..2x relative to a plain resize to the same size (only narrows the FoV)
+    plain = intr.resized(*out_intr.size)
+    assert out_intr.fx >= plain.fx * (1 - 1e-9) and out_intr.fy >= plain.fy * (1 - 1e-9)
+    assert out_intr.fx <= plain.fx * 2.0 * intr.width / (intr.width - 1) + 1e-9
+    X = _scene_points(rng)
+    np.testing.assert_allclose(_project(out_intr, X), _project(intr, X) @ T.T, atol=1e-7)
+
+
+def test_undistort_straightens_and_keeps_square_pixels():
+    intr = Intrinsics(300.0, 300.0, 160.5, 119.0, 320, 240)
+    dist = (-0.25, 0.08, 0.001, -0.0005, 0.0)
+    image = np.full((240, 320, 3), 200, np.uint8)
+    out, new = aug.undistort(image, intr, dist)
+    assert out.shape == image.shape and new.fx == new.fy and new.size == intr.size
+    assert (out[2:-2, 2:-2] > 0).all()  # alpha = 0: every pixel shows image content
+    # a distorted image point maps through the new pinhole K to the point's true ray
+    rng = np.random.default_rng(0)
+    X = np.column_stack([rng.uniform(-0.3, 0.3, (20, 2)), np.ones(20)])  # inside the frame
+    distorted, _ = cv2.projectPoints(X, np.zeros(3), np.zeros(3), intr.K, np.asarray(dist))
+    ideal = cv2.undistortPoints(distorted, intr.K, np.asarray(dist), P=new.K).reshape(-1, 2)
+    np.testing.assert_allclose(ideal, _project(new, X)[:, :2], atol=1e-3)
+    same, same_intr = aug.undistort(image, intr, (0.0, 0.0, 0.0, 0.0))
+    assert same_intr == intr and np.array_equal(same, image)
 
 
 @settings(max_examples=25, deadline=None)

@@ -36,7 +36,7 @@ import torch
 import torch.nn.functional as F
 
 from .camera import Intrinsics
-from .data.augment import AugmentConfig, PhotometricConfig, augment_image, crop, photometric_jitter, random_hflip
+from .data.augment import AugmentConfig, PhotometricConfig, augment_image, crop, photometric_jitter, random_hflip, undistort
 from .data.datasets import ImageRecord, load_image, load_shared_sources
 from .data.panorama import Equirect, ViewConfig, load_equirect, panorama_paths, render_view, sample_view_params
 from .incidence import incidence_field
@@ -58,6 +58,7 @@ class TrainConfig:
     panorama_root: str = "../shared/data/panoramas"
     calibrated_root: str = "../shared/data/calibrated"
     train_sources: list[str] = field(default_factory=lambda: ["cubefaces"])
+    undistort_train_sources: bool = False  # also train on distorted sources, undistorted first
     p_calibrated: float = 0.1
     holdout_every: int = 10  # every n-th panorama (sorted) is held out for validation
     init_weights: str | None = None  # start from these weights (e.g. the shipped model)
@@ -79,6 +80,10 @@ class TrainConfig:
     ema_decay: float = 0.998  # exponential moving average of the weights, validated and shipped
     freeze_encoder_blocks: int = 3  # stem + first n MBConv blocks (strides 2-4) stay ImageNet: 1.7x faster
     pano_max_width: int = 4096
+    # Rendered views are never upsampled by more than this to the batch's long side: a coarse
+    # panorama then gives only wide views instead of blurry narrow ones (blur would be a cue to
+    # the focal length that real photos, always downscaled, do not have). None: 2x (session 1).
+    max_view_upsampling: float | None = None
     val_every: int = 400
     val_images_per_source: int = 4
     val_views: int = 48
@@ -137,6 +142,11 @@ class TrainingStream:
         weights = np.asarray(vc.aspect_weights, dtype=np.float64)
         return float(vc.aspects[rng.choice(len(vc.aspects), p=weights / weights.sum())])
 
+    def _min_view_long_side(self, long_side: int) -> int:
+        if self.cfg.max_view_upsampling is None:
+            return min(self.view_config.min_long_side, long_side)
+        return max(16, min(long_side, math.ceil(long_side / self.cfg.max_view_upsampling)))
+
     def _view(self, rng: np.random.Generator, long_side: int, aspect: float) -> tuple[np.ndarray, Intrinsics]:
         k = int(rng.integers(len(self.panoramas)))
         pano = self.panorama(k)
@@ -146,7 +156,7 @@ class TrainingStream:
             aspects=(aspect,),
             aspect_weights=(1.0,),
             p_aspect_continuous=0.0,
-            min_long_side=min(self.view_config.min_long_side, long_side),
+            min_long_side=self._min_view_long_side(long_side),
         )
         spec = sample_view_params(rng, pano.width, config)
         image = render_view(pano, spec.intr, spec.R)
@@ -157,7 +167,10 @@ class TrainingStream:
         k = int(rng.integers(len(self.calibrated)))
         if k not in self._image_cache:
             record = self.calibrated[k]
-            self._image_cache[k] = (load_image(record.path), record.intr)
+            image, intr = load_image(record.path), record.intr
+            if record.dist is not None:
+                image, intr = undistort(image, intr, record.dist)
+            self._image_cache[k] = (image, intr)
         image, intr = self._image_cache[k]
         image, intr, _ = augment_image(image, intr, rng, AugmentConfig(long_side=long_side))
         # crop to the batch's aspect ratio at a random offset (exact: a crop only shifts c)
@@ -410,7 +423,7 @@ def train(cfg: TrainConfig) -> Path:
     all_panoramas = panorama_paths(cfg.panorama_root)
     held_out = all_panoramas[:: cfg.holdout_every]
     train_panoramas = [p for p in all_panoramas if p not in held_out]
-    sources = load_shared_sources(cfg.calibrated_root)
+    sources = load_shared_sources(cfg.calibrated_root, include_distorted=cfg.undistort_train_sources)
     calibrated = [r for name, recs in sources.items() if name.split("/")[0] in cfg.train_sources for r in recs]
     stream = TrainingStream(cfg, train_panoramas, calibrated)
     val_real = real_validation_set(cfg)

@@ -37,6 +37,8 @@ __all__ = [
     "resize_long_side",
     "resize_to",
     "train_resize_crop",
+    "undistort",
+    "zoom_crop",
 ]
 
 Edit = tuple[np.ndarray, Intrinsics, np.ndarray]
@@ -92,6 +94,30 @@ def crop(image: np.ndarray, intr: Intrinsics, x0: int, y0: int, width: int, heig
     return out, intr.cropped(x0, y0, width, height), crop_transform(x0, y0)
 
 
+def undistort(image: np.ndarray, intr: Intrinsics, dist: tuple[float, ...] | np.ndarray) -> tuple[np.ndarray, Intrinsics]:
+    """Remove lens distortion, keeping the size and only pixels that had image content.
+
+    Args:
+        image: ``(H, W[, C])`` uint8 photo taken with ``intr`` and OpenCV distortion ``dist``
+            (``k1, k2, p1, p2[, k3 ...]``).
+
+    Returns:
+        ``(image', intr')``: the pinhole image of the same ``W x H`` and its exact intrinsics.
+        The new K is ``cv2.getOptimalNewCameraMatrix`` with ``alpha = 0`` (no pixel falls
+        outside the original frame), with both focals set to the larger of its two, so pixels
+        stay square (zooming in keeps every pixel inside the frame).
+    """
+    _check(image, intr)
+    dist_arr = np.asarray(dist, dtype=np.float64).reshape(-1)
+    if not np.any(dist_arr):
+        return image.copy(), intr
+    size = (intr.width, intr.height)
+    new_K, _ = cv2.getOptimalNewCameraMatrix(intr.K, dist_arr, size, 0.0, size)
+    new_K[0, 0] = new_K[1, 1] = max(new_K[0, 0], new_K[1, 1])
+    out = cv2.undistort(image, intr.K, dist_arr, None, new_K)
+    return out, Intrinsics.from_K(new_K, intr.width, intr.height)
+
+
 def random_resize_crop(image: np.ndarray, intr: Intrinsics, rng: np.random.Generator,
                        scale_range: tuple[float, float] = (1.0, 2.0)) -> Edit:
     """The paper's augmentation: resize each axis independently by ``U(*scale_range)``, then crop
@@ -114,6 +140,31 @@ def random_resize_crop(image: np.ndarray, intr: Intrinsics, rng: np.random.Gener
     big, big_intr, t_resize = resize_to(image, intr, big_w, big_h)
     out, out_intr, t_crop = crop(big, big_intr, x0, y0, w, h)
     return out, out_intr, t_crop @ t_resize
+
+
+def zoom_crop(image: np.ndarray, intr: Intrinsics, rng: np.random.Generator, long_side: int = 320,
+              scale_range: tuple[float, float] = (1.0, 2.0)) -> Edit:
+    """The paper's resize-crop done at full resolution: the output has the size
+    :func:`resize_long_side` gives (``W x H``), and shows a ``round(w / sx) x round(h / sy)``
+    window of the original (random integer offset, ``sx, sy ~ U(*scale_range)`` per axis)
+    resized to ``W x H``. Up to the rounding of the window this is the same edit as resizing by
+    ``(sx, sy)`` at the training size and cropping back, but detail comes from the original
+    pixels rather than from upsampling.
+    """
+    _check(image, intr)
+    lo, hi = scale_range
+    if not 1.0 <= lo <= hi:
+        raise ValueError(f"scale_range must satisfy 1 <= lo <= hi, got {scale_range}")
+    w, h = intr.width, intr.height
+    s = long_side / max(w, h)
+    out_w, out_h = max(1, round(w * s)), max(1, round(h * s))
+    win_w = min(w, max(1, round(w / rng.uniform(lo, hi))))
+    win_h = min(h, max(1, round(h / rng.uniform(lo, hi))))
+    x0 = int(rng.integers(0, w - win_w + 1))
+    y0 = int(rng.integers(0, h - win_h + 1))
+    window, window_intr, t_crop = crop(image, intr, x0, y0, win_w, win_h)
+    out, out_intr, t_resize = resize_to(window, window_intr, out_w, out_h)
+    return out, out_intr, t_resize @ t_crop
 
 
 def train_resize_crop(image: np.ndarray, intr: Intrinsics, rng: np.random.Generator, long_side: int = 320,
@@ -217,6 +268,10 @@ class AugmentConfig:
         scale_range: its per-axis factor range (``>= 1``).
         p_flip: probability of a horizontal flip.
         photometric: jitter settings, or None for none.
+        crop_first: do the resize-crop as the equivalent crop of the full-resolution image
+            followed by one resize to the training size, so a photo larger than the training
+            size stays sharp (upsampling a downscaled photo would make blur a cue to the
+            lengthened focal length). False: the literal order, downscale then resize-crop.
     """
 
     long_side: int = 320
@@ -224,6 +279,7 @@ class AugmentConfig:
     scale_range: tuple[float, float] = (1.0, 2.0)
     p_flip: float = 0.5
     photometric: PhotometricConfig | None = PhotometricConfig()
+    crop_first: bool = True
 
 
 def augment_image(image: np.ndarray, intr: Intrinsics, rng: np.random.Generator,
@@ -234,10 +290,13 @@ def augment_image(image: np.ndarray, intr: Intrinsics, rng: np.random.Generator,
     the flip's mirrored rays).
     """
     cfg = config or AugmentConfig()
-    out, out_intr, T = resize_long_side(image, intr, cfg.long_side)
-    if rng.random() < cfg.p_resize_crop:
-        out, out_intr, t = random_resize_crop(out, out_intr, rng, cfg.scale_range)
-        T = t @ T
+    if cfg.crop_first and rng.random() < cfg.p_resize_crop:
+        out, out_intr, T = zoom_crop(image, intr, rng, cfg.long_side, cfg.scale_range)
+    else:
+        out, out_intr, T = resize_long_side(image, intr, cfg.long_side)
+        if not cfg.crop_first and rng.random() < cfg.p_resize_crop:
+            out, out_intr, t = random_resize_crop(out, out_intr, rng, cfg.scale_range)
+            T = t @ T
     out, out_intr, t = random_hflip(out, out_intr, rng, cfg.p_flip)
     T = t @ T
     if cfg.photometric is not None:
