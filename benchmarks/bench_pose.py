@@ -40,6 +40,7 @@ import cv2
 import numpy as np
 import torch
 
+from wildcam.apps.focal_refinement import refine_focals
 from wildcam.apps.two_view import (
     Features,
     PoseError,
@@ -51,13 +52,15 @@ from wildcam.apps.two_view import (
     shared_intrinsics,
 )
 from wildcam.camera import Intrinsics
+from wildcam.fusion import PRIOR_SIGMA
 from wildcam.io import load_image
 
 DEFAULT_DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "calibrated" / "strecha_mvs"
 SUBSET_SCENES = ("castle-P19", "Herz-Jesus-P8")
 THRESHOLDS = (5.0, 10.0, 20.0)
-VARIANTS = ("true K", "wildcam K", "FoV-60 K")
+VARIANTS = ("true K", "wildcam K", "wildcam+matches", "FoV-60 K", "FoV-60+matches")
 SHARED = "wildcam shared"  # (d), uncropped only: one K for both views, the two estimates combined
+SHARED_REFINED = "shared+matches"  # (e), uncropped only: (d) refined with the matches, focals tied
 
 
 # ---------------------------------------------------------------------------------- geometry
@@ -168,11 +171,23 @@ def features_of(view: View, args: argparse.Namespace) -> Features:
 def estimated_K(view: View, calibrator, args: argparse.Namespace) -> Intrinsics | None:
     if "estimated" not in view.cache:
         try:
-            view.cache["estimated"] = calibrator.calibrate(view.pixels(), args.camera, seed=args.seed).intrinsics
+            result = calibrator.calibrate(view.pixels(), args.camera, seed=args.seed)
+            view.cache["estimated"] = result.intrinsics
+            sigma = result.focal_sigma
+            view.cache["sigma"] = sigma if math.isfinite(sigma) and sigma > 0 else PRIOR_SIGMA
         except Exception as exc:  # noqa: BLE001 - a failed calibration is a failed pair, reported
             print(f"  calibration failed on {view.name}: {exc}", file=sys.stderr)
             view.cache["estimated"] = None
     return view.cache["estimated"]
+
+
+def refined_pair(pts1: np.ndarray, pts2: np.ndarray, K1: Intrinsics | None, K2: Intrinsics | None,
+                 sigma1: float, sigma2: float, args: argparse.Namespace) -> tuple[Intrinsics | None, Intrinsics | None]:
+    """Both K after :func:`refine_focals` (unchanged when it finds no fundamental matrix)."""
+    if K1 is None or K2 is None:
+        return None, None
+    refined = refine_focals(pts1, pts2, K1, K2, sigma1=sigma1, sigma2=sigma2, seed=args.seed)
+    return (K1, K2) if refined is None else (refined.K1, refined.K2)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -215,10 +230,11 @@ def main(argv: list[str] | None = None) -> int:
     pairs = make_pairs(views, [int(g) for g in args.gaps.split(",")], args.max_pairs)
     wall, cpu = time.perf_counter(), time.process_time()
 
-    variants = VARIANTS + ((SHARED,) if args.crop == 1.0 else ())
+    variants = VARIANTS + ((SHARED, SHARED_REFINED) if args.crop == 1.0 else ())
     errors: dict[str, list[float]] = {v: [] for v in variants}
     inlier_ratio: dict[str, list[float]] = {v: [] for v in variants}
     n_matches = []
+    focal_err: dict[str, list[float]] = {}
     for first, second in pairs:
         f1, f2 = features_of(first, args), features_of(second, args)
         idx1, idx2 = match_descriptors(f1, f2)  # one set of matches shared by all variants
@@ -230,10 +246,27 @@ def main(argv: list[str] | None = None) -> int:
             "wildcam K": (estimated_K(first, calibrator, args), estimated_K(second, calibrator, args)),
             "FoV-60 K": (fov60(*first.K.size), fov60(*second.K.size)),
         }
+        sigmas = (first.cache.get("sigma", PRIOR_SIGMA), second.cache.get("sigma", PRIOR_SIGMA))
+        Ks["wildcam+matches"] = refined_pair(pts1, pts2, *Ks["wildcam K"], *sigmas, args)
+        Ks["FoV-60+matches"] = refined_pair(pts1, pts2, *Ks["FoV-60 K"], PRIOR_SIGMA, PRIOR_SIGMA, args)
         if SHARED in variants:
             est = Ks["wildcam K"]
             shared = shared_intrinsics(*est) if None not in est else None
             Ks[SHARED] = (shared, shared)
+            Ks[SHARED_REFINED] = (None, None)
+            if shared is not None:
+                s1, s2 = first.cache.get("sigma", PRIOR_SIGMA), second.cache.get("sigma", PRIOR_SIGMA)
+                sigma = 1.0 / math.hypot(1.0 / s1, 1.0 / s2)
+                refined = refine_focals(pts1, pts2, shared, shared, sigma1=sigma, sigma2=sigma, same_camera=True,
+                                        seed=args.seed)
+                Ks[SHARED_REFINED] = (shared, shared) if refined is None else (refined.K1, refined.K2)
+        for variant in ("wildcam+matches", "FoV-60+matches", SHARED_REFINED):
+            if variant not in Ks:
+                continue
+            for K, view in zip(Ks[variant], (first, second), strict=True):
+                if K is not None:
+                    truth = 0.5 * (view.K.fx + view.K.fy)
+                    focal_err.setdefault(variant, []).append(abs(K.fx - truth) / truth)
         line = []
         for variant, (K1, K2) in Ks.items():
             err, ratio = math.inf, 0.0
@@ -261,7 +294,7 @@ def main(argv: list[str] | None = None) -> int:
     wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
 
     used = {id(v): v for pair in pairs for v in pair}.values()
-    focal_err: dict[str, list[float]] = {"wildcam K": [], "FoV-60 K": [], "shared": []}
+    focal_err.update({"wildcam K": [], "FoV-60 K": [], "shared": []})
     for view in used:
         truth = 0.5 * (view.K.fx + view.K.fy)
         est = view.cache.get("estimated")
@@ -304,8 +337,10 @@ def main(argv: list[str] | None = None) -> int:
         )
     top = aucs["true K"][20.0]
     ratio = aucs["wildcam K"][20.0] / top if top > 0 else float("nan")
+    refined = aucs["wildcam+matches"][20.0] / top if top > 0 else float("nan")
+    print(f"\nAUC@20 wildcam+matches / true K = {refined:.2f} (the default of `wildcam pose`; target >= 0.80)")
     print(
-        f"\nAUC@20 wildcam K / true K = {ratio:.2f} (target >= 0.80); FoV-60 K / true K = "
+        f"AUC@20 wildcam K / true K = {ratio:.2f}; FoV-60 K / true K = "
         f"{aucs['FoV-60 K'][20.0] / top if top > 0 else float('nan'):.2f}"
     )
     if focal_err.get("mismatch"):

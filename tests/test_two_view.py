@@ -313,7 +313,9 @@ class StubCalibrator:
         w, h = image.size
         self.calls += 1
         f = 290.0 + 20.0 * (self.calls - 1)
-        return SimpleNamespace(intrinsics=Intrinsics(f, f, (w - 1) / 2, (h - 1) / 2, w, h), camera_model=camera)
+        return SimpleNamespace(
+            intrinsics=Intrinsics(f, f, (w - 1) / 2, (h - 1) / 2, w, h), camera_model=camera, focal_sigma=0.2
+        )
 
 
 def test_cli_pose_calibrates_each_image_on_its_own(two_images, capsys, monkeypatch):
@@ -321,14 +323,20 @@ def test_cli_pose_calibrates_each_image_on_its_own(two_images, capsys, monkeypat
 
     monkeypatch.setattr(wildcam.calibrator, "Calibrator", StubCalibrator)
     a, b = two_images
-    assert main(["pose", a, b, "--json"]) == 0
+    assert main(["pose", a, b, "--json", "--no-refine"]) == 0
     record = json.loads(capsys.readouterr().out)
-    assert (record["K1"]["fx"], record["K2"]["fx"]) == (290.0, 310.0)
+    assert (record["K1"]["fx"], record["K2"]["fx"]) == (290.0, 310.0) and record["focal_refinement"] is None
     assert record["K1"]["source"] == record["K2"]["source"] == "estimated" and record["K1"]["camera"] == "simple"
-    assert main(["pose", a, b, "--json", "--K2", K_TEXT, "--camera", "full"]) == 0  # only IMG1 is calibrated
+    # the two crops of one flat texture are related by a homography: the refinement says so and keeps K
+    assert main(["pose", a, b, "--json"]) == 0
+    captured = capsys.readouterr()
+    record = json.loads(captured.out)
+    assert "homography" in record["focal_refinement"]["skipped"] and "not refined" in captured.err
+    assert (record["K1"]["fx"], record["K2"]["fx"]) == (290.0, 310.0)
+    assert main(["pose", a, b, "--json", "--no-refine", "--K2", K_TEXT, "--camera", "full"]) == 0  # IMG1 calibrated
     record = json.loads(capsys.readouterr().out)
     assert record["K1"]["fx"] == 290.0 and record["K1"]["camera"] == "full" and record["K2"]["source"] == "given"
-    assert main(["pose", a, b, "--json", "--same-camera"]) == 0
+    assert main(["pose", a, b, "--json", "--same-camera", "--no-refine"]) == 0
     record = json.loads(capsys.readouterr().out)
     assert record["K1"] == record["K2"] and record["K1"]["fx"] == pytest.approx(math.sqrt(290.0 * 310.0))
     assert record["K1"]["source"] == "estimated, shared"

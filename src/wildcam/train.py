@@ -36,7 +36,15 @@ import torch
 import torch.nn.functional as F
 
 from .camera import Intrinsics
-from .data.augment import AugmentConfig, PhotometricConfig, augment_image, crop, photometric_jitter, random_hflip, undistort
+from .data.augment import (
+    AugmentConfig,
+    PhotometricConfig,
+    augment_image,
+    crop,
+    photometric_jitter,
+    random_hflip,
+    undistort,
+)
 from .data.datasets import ImageRecord, load_image, load_shared_sources
 from .data.panorama import Equirect, ViewConfig, load_equirect, panorama_paths, render_view, sample_view_params
 from .incidence import incidence_field

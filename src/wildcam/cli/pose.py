@@ -1,8 +1,10 @@
 """``wildcam pose IMG1 IMG2``: relative camera pose of two photos from unknown cameras.
 
 Each image is calibrated on its own (its own camera; 1-DoF by default) unless its K is given,
-SIFT features are matched, and the essential matrix on K-normalised points gives ``R`` and a
-unit ``t`` with ``x_cam2 = R @ x_cam1 + t``.
+SIFT features are matched, the estimated focal lengths are refined with the matches
+(:func:`wildcam.apps.focal_refinement.refine_focals`: the fundamental matrix constrains them,
+each calibration is the prior; ``--no-refine`` skips it), and the essential matrix on
+K-normalised points gives ``R`` and a unit ``t`` with ``x_cam2 = R @ x_cam1 + t``.
 """
 
 from __future__ import annotations
@@ -18,6 +20,10 @@ __all__ = ["add_parser"]
 
 #: below this many inliers the pose is reported with a warning
 FEW_INLIERS = 20
+#: log-focal sigma of a given K in the refinement (held fixed)
+GIVEN_SIGMA = 1e-3
+#: log-focal sigma of an estimate whose calibration reported none (the FoV prior's)
+UNKNOWN_SIGMA = 0.35
 
 
 def add_parser(subparsers: Any) -> None:
@@ -45,6 +51,12 @@ def add_parser(subparsers: Any) -> None:
         help="both photos come from one camera at one size: use one K for both (the given one, or the "
         "two estimates combined); far more robust when true, since a focal mismatch between the views "
         "biases t",
+    )
+    p.add_argument(
+        "--no-refine",
+        action="store_true",
+        help="keep the per-image focal lengths instead of refining them with the matches (the fundamental "
+        "matrix constrains both focals; each calibration's confidence weighs its estimate)",
     )
     p.add_argument("--matcher", choices=("sift",), default="sift", help="feature matcher (default: sift)")
     p.add_argument(
@@ -115,7 +127,8 @@ def run(args: argparse.Namespace) -> int:
     for path, image, values in zip(paths, images, given, strict=True):
         width, height = image.size
         if values is not None:
-            cameras.append({"intrinsics": Intrinsics(*values, width, height), "source": "given", "camera": None})
+            cameras.append({"intrinsics": Intrinsics(*values, width, height), "source": "given", "camera": None,
+                        "sigma": GIVEN_SIGMA})
             continue
         if calibrator is None:
             from ..calibrator import Calibrator
@@ -129,14 +142,34 @@ def run(args: argparse.Namespace) -> int:
             result = calibrator.calibrate(image, args.camera, seed=args.seed)
         except CalibrationError as exc:
             return fail(f"{path}: cannot calibrate ({exc})", code=EXIT_SOME_FAILED)
-        cameras.append({"intrinsics": result.intrinsics, "source": "estimated", "camera": result.camera_model})
+        sigma = result.focal_sigma if math.isfinite(result.focal_sigma) and result.focal_sigma > 0 else UNKNOWN_SIGMA
+        cameras.append({"intrinsics": result.intrinsics, "source": "estimated", "camera": result.camera_model,
+                        "sigma": sigma})
 
     if args.same_camera and cameras[0]["source"] == "estimated":
         shared = shared_intrinsics(cameras[0]["intrinsics"], cameras[1]["intrinsics"])
+        sigma = 1.0 / math.hypot(1.0 / cameras[0]["sigma"], 1.0 / cameras[1]["sigma"])
         for camera in cameras:
-            camera.update(intrinsics=shared, source="estimated, shared")
+            camera.update(intrinsics=shared, source="estimated, shared", sigma=sigma)
 
     pts1, pts2 = match_features(images[0], images[1], max_side=args.max_side)
+    refinement = None
+    if not args.no_refine and any(camera["source"] != "given" for camera in cameras):
+        from ..apps.focal_refinement import refine_focals
+
+        refinement = refine_focals(
+            pts1, pts2, cameras[0]["intrinsics"], cameras[1]["intrinsics"],
+            sigma1=cameras[0]["sigma"], sigma2=cameras[1]["sigma"], same_camera=args.same_camera,
+            threshold_px=args.threshold, seed=args.seed,
+        )
+        if refinement is None:
+            warn("no fundamental matrix fits the matches: the focal lengths are not refined")
+        elif refinement.skipped:
+            warn(f"focal lengths not refined: {refinement.skipped}")
+        else:
+            for camera, K in zip(cameras, (refinement.K1, refinement.K2), strict=True):
+                if camera["source"] != "given":
+                    camera.update(intrinsics=K, source=camera["source"] + ", refined with matches")
     K1, K2 = cameras[0]["intrinsics"], cameras[1]["intrinsics"]
     try:
         pose = relative_pose(pts1, pts2, K1, K2, threshold_px=args.threshold, seed=args.seed)
@@ -148,6 +181,7 @@ def run(args: argparse.Namespace) -> int:
     record = {"image1": str(paths[0]), "image2": str(paths[1]), "matcher": args.matcher, **pose.to_dict()}
     for key, camera in (("K1", cameras[0]), ("K2", cameras[1])):
         record[key] = {**camera["intrinsics"].to_dict(), "source": camera["source"], "camera": camera["camera"]}
+    record["focal_refinement"] = refinement.to_dict() if refinement is not None else None
     record["k_for"] = "displayed images (EXIF orientation applied)"
     if args.json:
         emit_json(record)

@@ -94,7 +94,9 @@ def crop(image: np.ndarray, intr: Intrinsics, x0: int, y0: int, width: int, heig
     return out, intr.cropped(x0, y0, width, height), crop_transform(x0, y0)
 
 
-def undistort(image: np.ndarray, intr: Intrinsics, dist: tuple[float, ...] | np.ndarray) -> tuple[np.ndarray, Intrinsics]:
+def undistort(
+    image: np.ndarray, intr: Intrinsics, dist: tuple[float, ...] | np.ndarray
+) -> tuple[np.ndarray, Intrinsics]:
     """Remove lens distortion, keeping the size and only pixels that had image content.
 
     Args:

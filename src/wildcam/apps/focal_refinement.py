@@ -1,0 +1,273 @@
+"""Refining two photos' focal lengths from their feature matches (two-view self-calibration).
+
+Per-image calibrations are independent, so two photos of one scene get focal errors that do not
+agree; to the essential matrix a focal *mismatch* looks like a zoom, and the translation suffers
+(see :func:`wildcam.apps.two_view.shared_intrinsics`). The matches themselves constrain the
+focal lengths: a fundamental matrix ``F`` has 7 degrees of freedom, an essential matrix 5, so
+with known principal points ``F`` generically fixes both focals (Bougnoux 1998), and in the
+common near-degenerate configurations (optical axes nearly coplanar, e.g. upright cameras at
+one height) it still fixes one combination of them.
+
+:func:`refine_focals` combines the two sources as a posterior over ``(log f1, log f2)``:
+
+* **data:** for each candidate pair, ``E = K2^T F K1`` is projected onto the essential matrices
+  (equal singular values, the third zero), mapped back to ``F' = K2^-T E K1^-1``, and the
+  matches' Sampson distances to ``F'`` are scored with a robust (Cauchy) loss of scale
+  ``sigma_px``, and the sum is divided by ``temper`` (300 by default: errors of the assumed
+  principal point and of lens distortion are shared by all matches, so they are not
+  independent evidence; the value was chosen on the Strecha pairs of ``bench_pose.py``);
+* **prior:** each image's calibrated focal with its log-space sigma (``Calibration.focal_sigma``
+  or the FoV prior's 0.35).
+
+The search is a log-spaced grid over +-3 prior sigmas, then a zoom around its few best local
+minima. With ``same_camera`` the two focals are one unknown. The principal points and each K's
+aspect ``fy / fx`` are kept. When a homography explains the matches (a planar scene, a pure
+rotation) the matches say nothing about the focals and the given K are returned unchanged.
+
+>>> refined = refine_focals(pts1, pts2, K1, K2, sigma1=0.2, sigma2=0.2)   # doctest: +SKIP
+>>> refined.K1.fx, refined.K2.fx                                          # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+
+from ..camera import Intrinsics
+
+__all__ = ["FocalRefinement", "refine_focals", "fundamental_matrix"]
+
+
+@dataclass(frozen=True)
+class FocalRefinement:
+    """The two focal lengths after the matches were taken into account.
+
+    Attributes:
+        K1, K2: the refined intrinsics (focals scaled, principal points and aspects kept).
+        scale1, scale2: ``f_refined / f_given`` per image.
+        sigma1, sigma2: log-space standard deviations of the refined focals (from the posterior's
+            spread on the grid).
+        n_inliers: matches consistent with the fundamental matrix.
+        data_weight: how much the matches narrowed the answer, in ``[0, 1]``: 0 when the
+            posterior is the prior, 1 when the prior did not matter.
+        skipped: why the focals were left as given (None when they were refined): a homography
+            explains the matches as well as the fundamental matrix does (a planar scene or a
+            pure rotation, where the matches carry no focal information).
+    """
+
+    K1: Intrinsics
+    K2: Intrinsics
+    scale1: float
+    scale2: float
+    sigma1: float
+    sigma2: float
+    n_inliers: int
+    data_weight: float
+    skipped: str | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "skipped": self.skipped,
+            "scale1": self.scale1,
+            "scale2": self.scale2,
+            "sigma1": self.sigma1,
+            "sigma2": self.sigma2,
+            "inliers": self.n_inliers,
+            "data_weight": self.data_weight,
+        }
+
+
+def fundamental_matrix(
+    pts1: np.ndarray, pts2: np.ndarray, *, threshold_px: float = 1.0, seed: int = 0, max_iters: int = 10000
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """Robust fundamental matrix of pixel matches (OpenCV USAC MAGSAC++, seeded).
+
+    Returns:
+        ``(F (3, 3), inliers (N,) bool)`` with ``x2^T F x1 = 0``, or None when none fits.
+    """
+    if len(pts1) < 8:
+        return None
+    params = cv2.UsacParams()
+    params.sampler = cv2.SAMPLING_UNIFORM
+    params.score = cv2.SCORE_METHOD_MAGSAC
+    params.loMethod = cv2.LOCAL_OPTIM_SIGMA
+    params.final_polisher = cv2.MAGSAC
+    params.confidence = 0.9999
+    params.threshold = float(threshold_px)
+    params.maxIterations = int(max_iters)
+    params.randomGeneratorState = int(seed) & 0xFFFFFFFF
+    F, mask = cv2.findFundamentalMat(np.ascontiguousarray(pts1), np.ascontiguousarray(pts2), params)
+    if F is None or F.shape != (3, 3) or mask is None:
+        return None
+    return F.astype(np.float64), mask.ravel() > 0
+
+
+def _projected_fundamentals(F: np.ndarray, K1s: np.ndarray, K2s: np.ndarray) -> np.ndarray:
+    """``(M, 3, 3)`` fundamental matrices whose essential matrix under ``(K1s, K2s)`` (each
+    ``(M, 3, 3)``) is the nearest essential matrix to ``K2^T F K1``."""
+    E = np.transpose(K2s, (0, 2, 1)) @ F @ K1s
+    U, _, Vt = np.linalg.svd(E)
+    E_proj = U @ (np.array([1.0, 1.0, 0.0])[:, None] * Vt)
+    return np.linalg.inv(np.transpose(K2s, (0, 2, 1))) @ E_proj @ np.linalg.inv(K1s)
+
+
+def _sampson_sq(Fs: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
+    """``(M, N)`` squared Sampson distances (pixels^2) of homogeneous matches ``(N, 3)``."""
+    Fx1 = np.einsum("mij,nj->mni", Fs, x1)
+    Ftx2 = np.einsum("mji,nj->mni", Fs, x2)
+    num = np.einsum("ni,mni->mn", x2, Fx1) ** 2
+    den = Fx1[..., 0] ** 2 + Fx1[..., 1] ** 2 + Ftx2[..., 0] ** 2 + Ftx2[..., 1] ** 2
+    return num / np.maximum(den, 1e-300)
+
+
+def _scaled_K(K: Intrinsics, scale: np.ndarray) -> np.ndarray:
+    """``(M, 3, 3)`` copies of ``K`` with both focals multiplied by ``scale (M,)``."""
+    out = np.repeat(K.K[None], len(scale), axis=0)
+    out[:, 0, 0] *= scale
+    out[:, 1, 1] *= scale
+    return out
+
+
+def refine_focals(
+    pts1: Any,
+    pts2: Any,
+    K1: Intrinsics,
+    K2: Intrinsics,
+    *,
+    sigma1: float,
+    sigma2: float,
+    same_camera: bool = False,
+    threshold_px: float = 1.0,
+    sigma_px: float = 0.5,
+    temper: float = 300.0,
+    max_points: int = 1000,
+    homography_ratio: float = 0.85,
+    seed: int = 0,
+) -> FocalRefinement | None:
+    """Posterior focal lengths of two views given their matches and per-image priors.
+
+    Args:
+        pts1, pts2: ``(N, 2)`` matched pixels in image 1 and image 2.
+        K1, K2: the per-image calibrations (prior focal, principal point, aspect).
+        sigma1, sigma2: their log-space focal standard deviations (e.g. 0.35 for a FoV guess).
+        same_camera: the two photos share one focal length (scales are tied and the prior is the
+            product of both).
+        threshold_px: inlier threshold of the fundamental-matrix RANSAC.
+        sigma_px: scale of the robust (Cauchy) Sampson loss in pixels.
+        temper: the data log-likelihood is divided by this (the matches are not independent
+            evidence about K).
+        max_points: at most this many inliers (evenly spaced) enter the score.
+        homography_ratio: leave the focals as given (``skipped``) when a homography has at least
+            this share of the fundamental matrix's inliers.
+        seed: the RANSAC's random state.
+
+    Returns:
+        The refinement, or None when no fundamental matrix fits (then keep the given K).
+    """
+    pts1 = np.asarray(pts1, dtype=np.float64).reshape(-1, 2)
+    pts2 = np.asarray(pts2, dtype=np.float64).reshape(-1, 2)
+    if pts1.shape != pts2.shape:
+        raise ValueError(f"pts1 and pts2 differ in shape: {pts1.shape} vs {pts2.shape}")
+    for name, s in (("sigma1", sigma1), ("sigma2", sigma2)):
+        if not (math.isfinite(s) and s > 0):
+            raise ValueError(f"{name} must be positive and finite, got {s}")
+    fit = fundamental_matrix(pts1, pts2, threshold_px=threshold_px, seed=seed)
+    if fit is None:
+        return None
+    F, inliers = fit
+    n_inliers = int(inliers.sum())
+    if n_inliers < 8:
+        return None
+    # point transfer error is 2-D where the epipolar distance is 1-D: a wider threshold for H
+    H, h_mask = cv2.findHomography(pts1, pts2, cv2.USAC_MAGSAC, 2.0 * threshold_px, confidence=0.9999, maxIters=10000)
+    if H is not None and h_mask is not None and h_mask.sum() >= homography_ratio * n_inliers:
+        reason = (f"a homography explains {int(h_mask.sum())} of the {n_inliers} epipolar inliers "
+                  "(planar scene or pure rotation)")
+        return FocalRefinement(K1, K2, 1.0, 1.0, sigma1, sigma2, n_inliers, 0.0, skipped=reason)
+    idx = np.flatnonzero(inliers)
+    if len(idx) > max_points:
+        idx = idx[np.linspace(0, len(idx) - 1, max_points).round().astype(int)]
+    x1 = np.column_stack([pts1[idx], np.ones(len(idx))])
+    x2 = np.column_stack([pts2[idx], np.ones(len(idx))])
+
+    def neg_log_posterior(u1: np.ndarray, u2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Data and total costs of log-scales ``u1, u2`` (each ``(M,)``)."""
+        data = np.empty(len(u1))
+        for start in range(0, len(u1), 256):
+            part = slice(start, start + 256)
+            Fs = _projected_fundamentals(F, _scaled_K(K1, np.exp(u1[part])), _scaled_K(K2, np.exp(u2[part])))
+            r2 = _sampson_sq(Fs, x1, x2)
+            data[part] = np.log1p(r2 / sigma_px**2).sum(axis=1)
+        prior = 0.5 * (u1 / sigma1) ** 2 + 0.5 * (u2 / sigma2) ** 2
+        return data / temper, prior
+
+    # In the shared case the second scale follows the first: K2's focal equals K1's.
+    tie = math.log(K1.fx / K2.fx) if same_camera else 0.0
+    if same_camera:
+        prior_sd = 1.0 / math.hypot(1.0 / sigma1, 1.0 / sigma2)
+        centre = (-tie / sigma2**2) * prior_sd**2  # prior mean of u1
+        half = min(1.0, 3.0 * prior_sd)
+        n = 121
+        step1 = step2 = 2.0 * half / (n - 1)
+    else:
+        half1, half2 = min(1.0, 3.0 * sigma1), min(1.0, 3.0 * sigma2)
+        n = 41
+        step1, step2 = 2.0 * half1 / (n - 1), 2.0 * half2 / (n - 1)
+
+    def grid(c1: float, c2: float, k: int, d1: float, d2: float) -> tuple[np.ndarray, np.ndarray]:
+        """``k`` (tied) or ``k x k`` points spaced ``d1, d2`` about ``(c1, c2)``."""
+        a = c1 + d1 * (np.arange(k) - (k - 1) / 2)
+        if same_camera:
+            return a, a + tie
+        b = c2 + d2 * (np.arange(k) - (k - 1) / 2)
+        g1, g2 = np.meshgrid(a, b, indexing="ij")
+        return g1.ravel(), g2.ravel()
+
+    # coarse grid, then zoom in (x4 per level) around the few best local minima: the data term
+    # is a narrow valley along the focal combinations the matches fix
+    u1, u2 = grid(centre, centre + tie, n, step1, step2) if same_camera else grid(0.0, 0.0, n, step1, step2)
+    data, prior = neg_log_posterior(u1, u2)
+    total = data + prior
+    area = np.full(len(u1), step1 if same_camera else step1 * step2)
+    order = np.argsort(total)
+    starts: list[int] = []
+    for i in order:
+        if all(abs(u1[i] - u1[j]) > 2.5 * step1 or abs(u2[i] - u2[j]) > 2.5 * step2 for j in starts):
+            starts.append(int(i))
+        if len(starts) == 4:
+            break
+    k = 9
+    for i in starts:
+        c1, c2, d1, d2 = u1[i], u2[i], step1 / 2, step2 / 2
+        for _level in range(5):
+            z1, z2 = grid(c1, c2, k, d1, d2)
+            zd, zp = neg_log_posterior(z1, z2)
+            zt = zd + zp
+            j = int(np.argmin(zt))
+            u1, u2, total = np.concatenate([u1, z1]), np.concatenate([u2, z2]), np.concatenate([total, zt])
+            area = np.concatenate([area, np.full(len(z1), d1 if same_camera else d1 * d2)])
+            c1, c2, d1, d2 = z1[j], z2[j], d1 / 4, d2 / 4
+    best = int(np.argmin(total))
+
+    # posterior spread from every evaluated point, weighted by its cell size
+    weights = area * np.exp(-(total - total.min()))
+    weights /= weights.sum()
+    mean1, mean2 = (weights * u1).sum(), (weights * u2).sum()
+    sd1 = math.sqrt(max((weights * (u1 - mean1) ** 2).sum(), 0.0)) + 1e-4
+    sd2 = math.sqrt(max((weights * (u2 - mean2) ** 2).sum(), 0.0)) + 1e-4
+    shrink = sd1 / prior_sd if same_camera else max(sd1 / sigma1, sd2 / sigma2)
+    s1, s2 = math.exp(u1[best]), math.exp(u2[best])
+    return FocalRefinement(
+        K1=Intrinsics(K1.fx * s1, K1.fy * s1, K1.cx, K1.cy, K1.width, K1.height),
+        K2=Intrinsics(K2.fx * s2, K2.fy * s2, K2.cx, K2.cy, K2.width, K2.height),
+        scale1=s1,
+        scale2=s2,
+        sigma1=sd1,
+        sigma2=sd2,
+        n_inliers=n_inliers,
+        data_weight=float(min(1.0, max(0.0, 1.0 - shrink))),
+    )

@@ -1,0 +1,93 @@
+"""Two-view focal refinement: the matches' fundamental matrix combined with per-image priors."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from wildcam.apps.focal_refinement import refine_focals
+from wildcam.camera import Intrinsics
+
+
+def rotation(axis, degrees: float) -> np.ndarray:
+    axis = np.asarray(axis, dtype=np.float64)
+    return cv2.Rodrigues(axis / np.linalg.norm(axis) * np.radians(degrees))[0]
+
+
+def project(K: Intrinsics, X: np.ndarray) -> np.ndarray:
+    x = X @ K.K.T
+    return x[:, :2] / x[:, 2:]
+
+
+K1 = Intrinsics(500.0, 500.0, 319.5, 239.5, 640, 480)
+K2 = Intrinsics(700.0, 700.0, 399.5, 299.5, 800, 600)
+
+
+def matches(rng, R, t, n=500, noise_px=0.5, planar=False):
+    X = np.column_stack([rng.uniform(-3, 3, n), rng.uniform(-2, 2, n), rng.uniform(4, 10, n)])
+    if planar:
+        X[:, 2] = 6.0 + 0.3 * X[:, 0]
+    x1, x2 = project(K1, X), project(K2, X @ R.T + t)
+    return x1 + rng.normal(0, noise_px, x1.shape), x2 + rng.normal(0, noise_px, x2.shape)
+
+
+def guesses(e1: float, e2: float) -> tuple[Intrinsics, Intrinsics]:
+    return Intrinsics(K1.fx * e1, K1.fy * e1, K1.cx, K1.cy, 640, 480), Intrinsics(
+        K2.fx * e2, K2.fy * e2, K2.cx, K2.cy, 800, 600
+    )
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_general_motion_fixes_both_focals(seed):
+    rng = np.random.default_rng(seed)
+    x1, x2 = matches(rng, rotation([0.3, 1.0, 0.2], 20), np.array([-1.0, 0.2, 0.1]))
+    g1, g2 = guesses(1.15, 0.9)
+    r = refine_focals(x1, x2, g1, g2, sigma1=0.3, sigma2=0.3, seed=seed)
+    assert r is not None and r.skipped is None and r.n_inliers > 450
+    assert abs(r.K1.fx / K1.fx - 1) < 0.05 and abs(r.K2.fx / K2.fx - 1) < 0.05  # from 15 % and 10 % off
+    assert r.K1.cx == g1.cx and r.K2.cy == g2.cy and r.K1.fy == pytest.approx(r.K1.fx)
+    assert r.data_weight > 0.5 and r.sigma1 < 0.3
+
+
+def test_upright_cameras_fix_the_focal_ratio():
+    """Optical axes in one plane (a rotation about y, motion in x-z): the matches fix only a
+    combination of the focals; the ratio comes out right and the prior sets the rest."""
+    rng = np.random.default_rng(3)
+    x1, x2 = matches(rng, rotation([0.0, 1.0, 0.0], 20), np.array([-1.0, 0.0, 0.2]))
+    g1, g2 = guesses(1.15, 0.9)
+    r = refine_focals(x1, x2, g1, g2, sigma1=0.3, sigma2=0.3)
+    assert r is not None and r.skipped is None
+    assert r.K1.fx / r.K2.fx == pytest.approx(K1.fx / K2.fx, rel=0.03)
+
+
+def test_tight_priors_keep_the_given_focals():
+    rng = np.random.default_rng(4)
+    x1, x2 = matches(rng, rotation([0.3, 1.0, 0.2], 20), np.array([-1.0, 0.2, 0.1]))
+    g1, g2 = guesses(1.15, 0.9)
+    r = refine_focals(x1, x2, g1, g2, sigma1=1e-3, sigma2=1e-3)
+    assert r.scale1 == pytest.approx(1.0, abs=0.004) and r.scale2 == pytest.approx(1.0, abs=0.004)
+
+
+def test_same_camera_ties_the_focals():
+    rng = np.random.default_rng(5)
+    X = np.column_stack([rng.uniform(-3, 3, 400), rng.uniform(-2, 2, 400), rng.uniform(4, 10, 400)])
+    R, t = rotation([0.3, 1.0, 0.2], 20), np.array([-1.0, 0.2, 0.1])
+    x1, x2 = project(K1, X), project(K1, X @ R.T + t)
+    g1 = Intrinsics(560.0, 560.0, K1.cx, K1.cy, 640, 480)
+    g2 = Intrinsics(470.0, 470.0, K1.cx, K1.cy, 640, 480)
+    r = refine_focals(x1, x2, g1, g2, sigma1=0.3, sigma2=0.3, same_camera=True)
+    assert r.K1.fx == pytest.approx(r.K2.fx) and r.K1.fx == pytest.approx(K1.fx, rel=0.03)
+
+
+def test_planar_scene_is_left_alone_and_bad_input_raises():
+    rng = np.random.default_rng(6)
+    x1, x2 = matches(rng, rotation([0.3, 1.0, 0.2], 15), np.array([-1.0, 0.2, 0.1]), planar=True)
+    g1, g2 = guesses(1.15, 0.9)
+    r = refine_focals(x1, x2, g1, g2, sigma1=0.3, sigma2=0.3)
+    assert r is not None and "homography" in r.skipped and (r.K1, r.K2) == (g1, g2)
+    assert refine_focals(x1[:5], x2[:5], g1, g2, sigma1=0.3, sigma2=0.3) is None
+    with pytest.raises(ValueError, match="sigma1"):
+        refine_focals(x1, x2, g1, g2, sigma1=0.0, sigma2=0.3)
+    with pytest.raises(ValueError, match="differ in shape"):
+        refine_focals(x1, x2[:-1], g1, g2, sigma1=0.3, sigma2=0.3)
