@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
+import pickle
 import resource
 import statistics
 import subprocess
@@ -42,6 +43,7 @@ from wildcam.data.datasets import load_shared_sources
 from wildcam.fusion import field_evidence, fuse_focal, prior_evidence, vanishing_point_evidence
 from wildcam.io import LoadedImage, load_image
 from wildcam.metrics import e_b, e_f
+from wildcam.model.weights import DEFAULT_WEIGHTS, sha256_of
 from wildcam.solvers import CalibrationError
 
 REPO = Path(__file__).resolve().parents[1]
@@ -180,6 +182,11 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", help="write the fitted fusion parameters and the table here")
+    parser.add_argument(
+        "--cache",
+        help="pickle of the per-image measurements (network solves and vanishing points): read when it was made "
+        "with the same weights and sampling, else written; fusion experiments then skip the network",
+    )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     cal = Calibrator(args.weights)
@@ -189,6 +196,29 @@ def main() -> None:
         if folder not in args.train_sources:
             sources.setdefault(folder, []).extend(records)
 
+    weights_file = Path(args.weights) if args.weights else DEFAULT_WEIGHTS
+    key = {"weights_sha256": sha256_of(weights_file), "max_per_source": args.max_per_source, "seed": args.seed,
+           "sources": sorted(sources)}
+    data = load_cache(args.cache, key) if args.cache else None
+    if data is None:
+        data = measure(cal, sources, args)
+        if args.cache:
+            with open(args.cache, "wb") as fh:
+                pickle.dump({"key": key, "data": data}, fh)
+    main_tables(cal, data, args)
+
+
+def load_cache(path: str, key: dict) -> dict[str, list[dict]] | None:
+    """The cached measurements when ``path`` holds ones made under ``key``."""
+    if not Path(path).is_file():
+        return None
+    with open(path, "rb") as fh:
+        cached = pickle.load(fh)  # noqa: S301 - a file this script wrote
+    return cached["data"] if cached.get("key") == key else None
+
+
+def measure(cal: Calibrator, sources: dict[str, list], args: argparse.Namespace) -> dict[str, list[dict]]:
+    """Genuine and edited measurements of up to ``max_per_source`` images of each source."""
     data: dict[str, list[dict]] = {}
     for name, records in sorted(sources.items()):
         picks = np.linspace(0, len(records) - 1, min(args.max_per_source, len(records))).round().astype(int)
@@ -204,7 +234,11 @@ def main() -> None:
                     "edited": collect(cal, edited, truth_edit, args.seed),
                 }
             )
+    return data
 
+
+def main_tables(cal: Calibrator, data: dict[str, list[dict]], args: argparse.Namespace) -> None:
+    """Fit the fusion (all sources, and leave-one-source-out), print the tables, time, write JSON."""
     shipped = fit_params(data)
     loso = {name: fit_params({k: v for k, v in data.items() if k != name}) for name in data}
     print(f"weights: {args.weights or 'shipped'}  meta: {json.dumps(cal.meta)}")
