@@ -3,9 +3,11 @@
 Run: ``python benchmarks/bench_shared.py [--weights W] [--frames 12] [--trials 5]``.
 
 For each single-camera source (video frames or a photo series of one camera, at one size), draw
-``--trials`` random sets of ``--frames`` frames; compare the e_f of the pooled solve
+``--trials`` random sets of ``--frames`` frames; compare the e_f of the shared calibration
 (:meth:`Calibrator.calibrate_shared`) with the mean e_f of the same frames calibrated one by one
-(``--method field``, the same solver). Target (issue 4): pooled <= 0.7 x single.
+with the same method: ``field`` (the pooled field solve against single-frame field solves) and
+``fused`` (the default: pooled field + every frame's vanishing points + prior, against the
+default single-frame calibration). Target (issue 4): shared <= 0.7 x single.
 """
 
 from __future__ import annotations
@@ -41,33 +43,40 @@ def main() -> None:
     cal = Calibrator(args.weights)
     sources = load_shared_sources(args.root)
     rng = np.random.default_rng(args.seed)
-    print(f"{'source':24} {'frames':>6} {'single e_f':>10} {'pooled e_f':>10} {'ratio':>6}  (camera={args.camera})")
-    ratios = []
+    print(f"{'source':24} {'frames':>6} | {'field: single':>13} {'pooled':>7} {'ratio':>6} | "
+          f"{'fused: single':>13} {'shared':>7} {'ratio':>6}  (camera={args.camera})")
+    ratios: dict[str, list[float]] = {"field": [], "fused": []}
     for name in SINGLE_CAMERA:
         records = sources.get(name, [])
         sizes = {r.intr.size for r in records}
         if len(records) < 2 or len(sizes) != 1:
             continue
-        singles, pooled = [], []
+        singles: dict[str, list[float]] = {"field": [], "fused": []}
+        pooled: dict[str, list[float]] = {"field": [], "fused": []}
         for _ in range(args.trials):
             picks = rng.choice(len(records), min(args.frames, len(records)), replace=False)
             frames = [load_image(records[i].path) for i in picks]
             truth = records[picks[0]].intr
-            for frame, i in zip(frames, picks, strict=True):
+            for method in ("field", "fused"):
+                for frame, i in zip(frames, picks, strict=True):
+                    try:
+                        est = cal.calibrate(frame, args.camera, method=method).intrinsics
+                    except CalibrationError:
+                        est = Intrinsics.from_fov(60.0, *frame.size)
+                    singles[method].append(e_f(est, records[i].intr))
                 try:
-                    est = cal.calibrate(frame, args.camera, method="field").intrinsics
+                    est = cal.calibrate_shared(frames, args.camera, method=method).intrinsics
                 except CalibrationError:
-                    est = Intrinsics.from_fov(60.0, *frame.size)
-                singles.append(e_f(est, records[i].intr))
-            try:
-                est = cal.calibrate_shared(frames, args.camera).intrinsics
-            except CalibrationError:
-                est = Intrinsics.from_fov(60.0, *frames[0].size)
-            pooled.append(e_f(est, truth))
-        ratio = np.mean(pooled) / max(np.mean(singles), 1e-12)
-        ratios.append(ratio)
-        print(f"{name:24} {len(picks):6d} {np.mean(singles):10.3f} {np.mean(pooled):10.3f} {ratio:6.2f}")
-    print(f"mean ratio pooled / single: {np.mean(ratios):.2f}   (target <= 0.7)")
+                    est = Intrinsics.from_fov(60.0, *frames[0].size)
+                pooled[method].append(e_f(est, truth))
+        row = []
+        for method in ("field", "fused"):
+            ratio = np.mean(pooled[method]) / max(np.mean(singles[method]), 1e-12)
+            ratios[method].append(ratio)
+            row.append(f"{np.mean(singles[method]):13.3f} {np.mean(pooled[method]):7.3f} {ratio:6.2f}")
+        print(f"{name:24} {len(picks):6d} | " + " | ".join(row))
+    print(f"mean ratio shared / single: field {np.mean(ratios['field']):.2f}, fused (default) "
+          f"{np.mean(ratios['fused']):.2f}   (target <= 0.7)")
 
 
 if __name__ == "__main__":

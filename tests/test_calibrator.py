@@ -110,3 +110,34 @@ def test_tampered_weights_fail_the_checksum(tmp_path):
     path.write_bytes(bytes(data))
     with pytest.raises(WeightsError, match="sha256"):
         load_network(path)
+
+
+def _line_drawing(K: np.ndarray, R: np.ndarray, seed: int) -> np.ndarray:
+    import cv2
+    from test_vanishing import H, W, box_scene_segments
+
+    segs = box_scene_segments(K, R, np.random.default_rng(seed), n_boxes=10)
+    image = np.full((H, W, 3), 255, np.uint8)
+    for x1, y1, x2, y2 in segs:
+        p1, p2 = (round(x1 * 16), round(y1 * 16)), (round(x2 * 16), round(y2 * 16))
+        cv2.line(image, p1, p2, (0, 0, 0), 1, cv2.LINE_AA, shift=4)
+    return image
+
+
+def test_shared_fused_calibration_pools_every_frames_vanishing_points():
+    from test_vanishing import H, W, camera, rotation
+
+    f = 520.0
+    frames = [_line_drawing(camera(f), rotation(0.6 + 0.1 * k, -0.3, 0.05), k) for k in range(3)]
+    biased = Intrinsics(1.3 * f, 1.3 * f, (W - 1) / 2, (H - 1) / 2, W, H)  # a field 30 % too long
+    cal = Calibrator(network=PerfectNet(biased, 320))
+    pooled_field = cal.calibrate_shared(frames, "simple", method="field")
+    assert pooled_field.intrinsics.fx == pytest.approx(1.3 * f, rel=1e-4)
+    fused = cal.calibrate_shared(frames, "simple")
+    vps = [k for k, v in fused.evidence.items() if k.startswith("vanishing_points[") and v["used"]]
+    assert len(vps) == 3 and fused.method == "fused"
+    assert abs(fused.intrinsics.fx / f - 1) < 0.03  # the vanishing points outweigh the biased field
+    only_vp = cal.calibrate_shared(frames, "simple", method="vp")
+    assert abs(only_vp.intrinsics.fx / f - 1) < 0.03 and "field" not in only_vp.evidence
+    with pytest.raises(ValueError, match="method"):
+        cal.calibrate_shared(frames, method="magic")

@@ -43,6 +43,8 @@ CAMERA_MODELS = ("auto", "simple", "full")
 METHODS = ("fused", "field", "vp")
 #: log-focal error of the learned field when the weights' card does not record one
 DEFAULT_FIELD_SIGMA = 0.3
+#: a shared calibration fuses at most this many frames' vanishing points (the most confident)
+MAX_SHARED_VP_EVIDENCE = 100
 
 
 @dataclass(frozen=True)
@@ -280,42 +282,75 @@ class Calibrator:
             for item, (field, cell_to_pixel) in zip(loaded, fields, strict=True)
         ]
 
-    def calibrate_shared(self, images: Sequence[Any], camera: str = "auto", *, seed: int = 0) -> Calibration:
-        """One camera for all ``images`` (frames of a video, a photo series at one size): their
-        predicted fields are pooled into one robust solve, which averages out the per-frame
-        errors of the field. The frames must share one size.
+    def calibrate_shared(
+        self, images: Sequence[Any], camera: str = "auto", *, method: str = "fused", seed: int = 0
+    ) -> Calibration:
+        """One camera for all ``images`` (frames of a video, a photo series at one size).
+
+        Their predicted fields are pooled into one robust solve. With ``method="fused"`` (the
+        default) the pooled field's focal is then fused with every frame's vanishing-point
+        estimate (each an independent measurement of the one focal length, so their noise
+        averages out) and the FoV prior, as in :meth:`calibrate`; ``"field"`` returns the pooled
+        solve alone, ``"vp"`` the vanishing points and the prior without the network. The frames
+        must share one size.
 
         Raises:
-            ValueError: the images differ in size.
-            CalibrationError: the pooled fields give no consistent camera.
+            ValueError: the images differ in size, or an unknown method.
+            CalibrationError: the pooled fields give no consistent camera (``method="field"``).
         """
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         loaded = [_as_loaded(image) for image in images]
         if not loaded:
             raise ValueError("need at least one image")
         sizes = {item.size for item in loaded}
         if len(sizes) != 1:
             raise ValueError(f"shared-camera images must have one size, got {sorted(sizes)}")
-        fields = self.predict_fields([item.pixels for item in loaded])
-        cell_to_pixel = fields[0][1]
         size = loaded[0].size
-        chosen, full, simple = self.solve_field(
-            [f for f, _ in fields], cell_to_pixel, size, camera, seed=seed, **self._solver_options()
-        )
-        solve = full if chosen == "full" else simple
-        assert solve is not None
-        evidence = {"field": {"focal": solve.intrinsics.fx, "frames": len(loaded), "used": True, "weight": 1.0}}
+        chosen, full, simple, field_error = "simple", None, None, None
+        fields: list[tuple[np.ndarray | None, np.ndarray | None]] = [(None, None)]
+        if method != "vp":
+            fields = self.predict_fields([item.pixels for item in loaded])
+            try:
+                chosen, full, simple = self.solve_field(
+                    [f for f, _ in fields], fields[0][1], size, camera, seed=seed, **self._solver_options()
+                )
+            except CalibrationError as exc:
+                if method == "field":
+                    raise
+                field_error = str(exc)
+        cell_to_pixel = fields[0][1]
+        if method == "field" or (chosen == "full" and full is not None):
+            solve = full if chosen == "full" else simple
+            assert solve is not None
+            evidence = {"field": {"focal": solve.intrinsics.fx, "frames": len(loaded), "used": True, "weight": 1.0}}
+            return Calibration(
+                solve.intrinsics, chosen, camera, solve.inlier_ratio, fields[0][0], cell_to_pixel, full, simple,
+                method, evidence, math.nan,
+            )
+
+        width, height = size
+        pieces: list[FocalEvidence] = [prior_evidence(width, height)]
+        if simple is not None:
+            pieces.append(field_evidence(simple.intrinsics.fx, simple.inlier_ratio, self.field_sigma))
+        answered = []
+        for i, item in enumerate(loaded):
+            vp = estimate_from_vanishing_points(item.pixels, seed=seed)
+            if vp.intrinsics is not None and vp.confidence > 0:
+                answered.append(vanishing_point_evidence(vp.focal, vp.confidence, self.vp_sigma, self.vp_power))
+                answered[-1] = FocalEvidence(f"vanishing_points[{i}]", answered[-1].focal, answered[-1].sigma,
+                                             answered[-1].detail)
+        answered.sort(key=lambda e: e.sigma)
+        pieces.extend(answered[:MAX_SHARED_VP_EVIDENCE])
+        fused = fuse_focal(pieces)
+        evidence = dict(fused.evidence)
+        if field_error is not None:
+            evidence["field"] = {"used": False, "error": field_error}
+        f = fused.focal
+        intr = Intrinsics(f, f, (width - 1) / 2.0, (height - 1) / 2.0, width, height)
+        ratio = simple.inlier_ratio if simple is not None else math.nan
         return Calibration(
-            solve.intrinsics,
-            chosen,
-            camera,
-            solve.inlier_ratio,
-            fields[0][0],
-            cell_to_pixel,
-            full,
-            simple,
-            "field",
-            evidence,
-            math.nan,
+            intr, "simple", camera, ratio, fields[0][0], cell_to_pixel, full, simple, method, evidence, fused.sigma
         )
 
     def calibrate_with_field(

@@ -150,7 +150,7 @@ def _run_shared(args: argparse.Namespace, calibrator: Any) -> int:
     if not loaded:
         return fail("no readable image to calibrate", code=EXIT_SOME_FAILED)
     try:
-        result = calibrator.calibrate_shared(loaded, args.camera, seed=args.seed)
+        result = calibrator.calibrate_shared(loaded, args.camera, method=args.method, seed=args.seed)
     except (ValueError, CalibrationError) as exc:
         return fail(f"shared calibration failed: {exc}", code=EXIT_SOME_FAILED)
     record = {
