@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
+import math
 import pickle
 import resource
 import statistics
@@ -44,19 +45,21 @@ from wildcam.fusion import field_evidence, fuse_focal, prior_evidence, vanishing
 from wildcam.io import LoadedImage, load_image
 from wildcam.metrics import e_b, e_f
 from wildcam.model.weights import DEFAULT_WEIGHTS, sha256_of
-from wildcam.solvers import CalibrationError
+from wildcam.solvers import CalibrationError, SolverResult
 
 REPO = Path(__file__).resolve().parents[1]
 GENUINE = ("simple", "full", "auto", "vp", "fused", "fov60")
 EDITED = ("full", "fused", "fov60")
 #: fusion parameters searched (leave-one-source-out) for the fused rows
 GRID = {
-    "field_sigma": (0.1, 0.2, 0.3, 0.5, 1.0, 3.0),
+    "field_sigma": (0.2, 0.3, 0.5, 1.0, 3.0),
     "vp_sigma": (0.03, 0.06),
     "vp_power": (1.0, 2.0),
-    "max_aspect_deviation": (0.1, 0.2, 0.4),
-    "max_centre_deviation": (0.15, 0.3, 0.6),
-    "solver_threshold": (0.02, 0.05, 0.1),
+    "vp_min_confidence": (0.0, 0.2),
+    "max_aspect_deviation": (0.2, 0.4, 10.0),  # 10: never judged edited by its aspect
+    "max_centre_deviation": (0.3, 0.6, 10.0),
+    "solver_threshold": (0.02, 0.05),
+    "full_focal": ("field", "fused"),
 }
 
 
@@ -87,13 +90,18 @@ def collect(cal: Calibrator, item: LoadedImage, truth: Intrinsics, seed: int) ->
     return out
 
 
-def fused_focal(rec: dict, params: dict, use_field: bool = True) -> float:
+def fused_focal(rec: dict, params: dict, use_field: bool = True, field: SolverResult | None = None) -> float:
+    """The fused focal as :meth:`Calibrator.calibrate_with_field` computes it; ``field`` (the
+    4-DoF solve of a photo judged edited) replaces the 1-DoF field evidence."""
     w, h = rec["size"]
     pieces = [prior_evidence(w, h)]
     simple = rec["solves"][params["solver_threshold"]]["simple"]
-    if use_field and simple is not None:
+    if use_field and field is not None:
+        k = field.intrinsics
+        pieces.append(field_evidence(math.sqrt(k.fx * k.fy), field.inlier_ratio, params["field_sigma"]))
+    elif use_field and simple is not None:
         pieces.append(field_evidence(simple.intrinsics.fx, simple.inlier_ratio, params["field_sigma"]))
-    if rec["vp"] is not None:
+    if rec["vp"] is not None and rec["vp"][1] >= params["vp_min_confidence"]:
         pieces.append(vanishing_point_evidence(*rec["vp"], params["vp_sigma"], params["vp_power"]))
     return fuse_focal(pieces).focal
 
@@ -117,7 +125,11 @@ def variant(rec: dict, name: str, params: dict) -> tuple[Intrinsics, bool]:
     if name == "vp":
         return centred(fused_focal(rec, params, use_field=False)), False
     if chosen == "full" and solves["full"] is not None:  # "fused": the product's default
-        return solves["full"].intrinsics, False
+        k = solves["full"].intrinsics
+        if params["full_focal"] == "field":
+            return k, False
+        f, aspect = fused_focal(rec, params, field=solves["full"]), math.sqrt(k.fy / k.fx)
+        return Intrinsics(f / aspect, f * aspect, k.cx, k.cy, w, h), False
     return centred(fused_focal(rec, params)), False
 
 

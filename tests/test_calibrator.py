@@ -141,3 +141,20 @@ def test_shared_fused_calibration_pools_every_frames_vanishing_points():
     assert abs(only_vp.intrinsics.fx / f - 1) < 0.03 and "field" not in only_vp.evidence
     with pytest.raises(ValueError, match="method"):
         cal.calibrate_shared(frames, method="magic")
+
+
+def test_edited_photo_keeps_the_fields_aspect_and_centre_when_its_focal_is_fused():
+    genuine = Intrinsics.from_fov(60.0, 640, 480)
+    edited = genuine.scaled(1.6, 1.1).cropped(150, 20, 640, 480)
+    image = np.zeros((480, 640, 3), np.uint8)  # no lines: the evidence is the field and the prior
+    cal = Calibrator(network=PerfectNet(edited, 320))
+    as_field = cal.calibrate(image, "auto")
+    assert as_field.camera_model == "full" and as_field.intrinsics.K == pytest.approx(edited.K, rel=1e-4)
+    cal.full_focal = "fused"
+    fused = cal.calibrate(image, "auto")
+    k = fused.intrinsics
+    assert fused.camera_model == "full" and (k.cx, k.cy) == pytest.approx((edited.cx, edited.cy), rel=1e-4)
+    assert k.fy / k.fx == pytest.approx(edited.fy / edited.fx, rel=1e-4)
+    field_focal, prior_focal = np.sqrt(edited.fx * edited.fy), Intrinsics.from_fov(60.0, 640, 480).fx
+    assert min(field_focal, prior_focal) < np.sqrt(k.fx * k.fy) < max(field_focal, prior_focal)
+    assert set(fused.evidence) >= {"prior", "field"} and np.isfinite(fused.focal_sigma)

@@ -153,6 +153,10 @@ class Calibrator:
         self.field_sigma = float(fusion.get("field_sigma", DEFAULT_FIELD_SIGMA))
         self.vp_sigma = float(fusion.get("vp_sigma", VP_SIGMA_CONFIDENT))
         self.vp_power = float(fusion.get("vp_power", 1.0))
+        self.vp_min_confidence = float(fusion.get("vp_min_confidence", 0.0))
+        # "field": a photo judged edited gets the field's 4-DoF K as it is; "fused": its focal
+        # (geometric mean of fx, fy) is fused with the other evidence, aspect and c kept
+        self.full_focal = str(fusion.get("full_focal", "field"))
         self.solver_threshold = float(meta.get("solver_threshold", 0.02))
         self.auto_thresholds = {
             k: float(fusion[k]) for k in ("max_aspect_deviation", "max_centre_deviation") if k in fusion
@@ -336,7 +340,7 @@ class Calibrator:
         answered = []
         for i, item in enumerate(loaded):
             vp = estimate_from_vanishing_points(item.pixels, seed=seed)
-            if vp.intrinsics is not None and vp.confidence > 0:
+            if vp.intrinsics is not None and vp.confidence > 0 and vp.confidence >= self.vp_min_confidence:
                 answered.append(vanishing_point_evidence(vp.focal, vp.confidence, self.vp_sigma, self.vp_power))
                 answered[-1] = FocalEvidence(f"vanishing_points[{i}]", answered[-1].focal, answered[-1].sigma,
                                              answered[-1].detail)
@@ -377,9 +381,10 @@ class Calibrator:
                 if method == "field":
                     raise
                 field_error = str(exc)
-        # The field alone answers when asked to, and for an edited photo (chosen "full"): the
-        # vanishing points, EXIF and the prior all assume a genuine one.
-        if method == "field" or (chosen == "full" and full is not None):
+        # The field alone answers when asked to, and for an edited photo (chosen "full") unless
+        # the weights' card says fusing its focal measured better (``full_focal``).
+        edited = chosen == "full" and full is not None
+        if method == "field" or (edited and self.full_focal != "fused"):
             solve = full if chosen == "full" else simple
             assert solve is not None
             sigma = self.field_sigma if chosen == "simple" else math.nan
@@ -399,10 +404,14 @@ class Calibrator:
             )
 
         pieces: list[FocalEvidence] = [prior_evidence(width, height)]
-        if simple is not None:
+        if edited:
+            assert full is not None
+            k = full.intrinsics
+            pieces.append(field_evidence(math.sqrt(k.fx * k.fy), full.inlier_ratio, self.field_sigma))
+        elif simple is not None:
             pieces.append(field_evidence(simple.intrinsics.fx, simple.inlier_ratio, self.field_sigma))
         vp = estimate_from_vanishing_points(item.pixels, seed=seed)
-        if vp.intrinsics is not None and vp.confidence > 0:
+        if vp.intrinsics is not None and vp.confidence > 0 and vp.confidence >= self.vp_min_confidence:
             pieces.append(vanishing_point_evidence(vp.focal, vp.confidence, self.vp_sigma, self.vp_power))
         if use_exif:
             found = focal_from_exif(item.exif, width, height)
@@ -417,6 +426,15 @@ class Calibrator:
         if vp.intrinsics is None:
             evidence["vanishing_points"] = {"used": False, "reason": vp.reason}
         f = fused.focal
+        if edited:
+            assert full is not None
+            k = full.intrinsics
+            aspect = math.sqrt(k.fy / k.fx)
+            intr = Intrinsics(f / aspect, f * aspect, k.cx, k.cy, width, height)
+            return Calibration(
+                intr, "full", camera, full.inlier_ratio, field, cell_to_pixel, full, simple, method, evidence,
+                fused.sigma,
+            )
         intr = Intrinsics(f, f, (width - 1) / 2.0, (height - 1) / 2.0, width, height)
         ratio = simple.inlier_ratio if simple is not None else math.nan
         return Calibration(
