@@ -258,6 +258,22 @@ def test_cli_pose_with_given_intrinsics(capsys):
     assert "rotation" in out and "inliers" in out and "K2 (given)" in out
 
 
+def test_cli_pose_calibrates_and_refines_a_real_pair(capsys):
+    """Without K: each photo is calibrated by the shipped model, the focals are refined with the
+    matches, and the pose comes out close to the ground truth."""
+    if not DEFAULT_WEIGHTS.is_file():
+        pytest.skip("the shipped model is not built yet")
+    paths, (K1, K2), R, t = strecha_pair()
+    assert main(["pose", str(paths[0]), str(paths[1]), "--json"]) == 0
+    record = json.loads(capsys.readouterr().out)
+    refinement = record["focal_refinement"]
+    assert refinement is not None and refinement["skipped"] is None and refinement["inliers"] > 300
+    assert record["K1"]["source"] == "estimated, refined with matches"
+    for key, truth in (("K1", K1), ("K2", K2)):
+        assert abs(record[key]["fx"] / truth.fx - 1) < 0.15
+    assert max(pose_error(np.array(record["R"]), np.array(record["t"]), R, t)) < 5.0
+
+
 # ------------------------------------------------------------------------- CLI errors
 @pytest.fixture
 def two_images(tmp_path, rng):
