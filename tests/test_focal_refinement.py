@@ -89,5 +89,7 @@ def test_planar_scene_is_left_alone_and_bad_input_raises():
     assert refine_focals(x1[:5], x2[:5], g1, g2, sigma1=0.3, sigma2=0.3) is None
     with pytest.raises(ValueError, match="sigma1"):
         refine_focals(x1, x2, g1, g2, sigma1=0.0, sigma2=0.3)
+    with pytest.raises(ValueError, match="non-finite"):
+        refine_focals(np.full_like(x1, np.nan), x2, g1, g2, sigma1=0.3, sigma2=0.3)
     with pytest.raises(ValueError, match="differ in shape"):
         refine_focals(x1, x2[:-1], g1, g2, sigma1=0.3, sigma2=0.3)

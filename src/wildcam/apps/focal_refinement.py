@@ -172,6 +172,8 @@ def refine_focals(
     pts2 = np.asarray(pts2, dtype=np.float64).reshape(-1, 2)
     if pts1.shape != pts2.shape:
         raise ValueError(f"pts1 and pts2 differ in shape: {pts1.shape} vs {pts2.shape}")
+    if not (np.isfinite(pts1).all() and np.isfinite(pts2).all()):
+        raise ValueError("the matches contain non-finite coordinates")
     for name, s in (("sigma1", sigma1), ("sigma2", sigma2)):
         if not (math.isfinite(s) and s > 0):
             raise ValueError(f"{name} must be positive and finite, got {s}")
@@ -195,7 +197,7 @@ def refine_focals(
     x2 = np.column_stack([pts2[idx], np.ones(len(idx))])
 
     def neg_log_posterior(u1: np.ndarray, u2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Data and total costs of log-scales ``u1, u2`` (each ``(M,)``)."""
+        """``(data, prior)`` negative log terms of the log-scales ``u1, u2`` (each ``(M,)``)."""
         data = np.empty(len(u1))
         for start in range(0, len(u1), 256):
             part = slice(start, start + 256)
