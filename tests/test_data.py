@@ -313,6 +313,19 @@ def test_zoom_crop_is_an_exact_resize_crop_at_full_resolution(intr, seed, long_s
     np.testing.assert_allclose(_project(out_intr, X), _project(intr, X) @ T.T, atol=1e-7)
 
 
+def test_soften_loses_detail_but_keeps_the_frame():
+    noise = np.random.default_rng(0).integers(0, 256, (60, 80, 3), dtype=np.uint8)
+    soft = aug.soften(noise, 2.0)
+    assert soft.shape == noise.shape and soft.dtype == np.uint8
+    assert soft.astype(float).std() < 0.7 * noise.astype(float).std()
+    assert abs(soft.astype(float).mean() - noise.astype(float).mean()) < 3.0
+    assert np.array_equal(aug.soften(noise, 1.0), noise)
+    ramp = np.tile(np.arange(80, dtype=np.uint8), (60, 1))  # linear content survives in place
+    assert np.abs(aug.soften(ramp, 2.0)[:, 2:-2].astype(int) - ramp[:, 2:-2]).max() <= 1
+    with pytest.raises(ValueError, match="factor"):
+        aug.soften(noise, 0.5)
+
+
 def test_undistort_straightens_and_keeps_square_pixels():
     intr = Intrinsics(300.0, 300.0, 160.5, 119.0, 320, 240)
     dist = (-0.25, 0.08, 0.001, -0.0005, 0.0)

@@ -67,3 +67,32 @@ def test_tiny_run_checkpoints_and_resumes(tmp_path):
     assert torch.load(checkpoint, weights_only=True)["step"] == 3
     log = [json.loads(line) for line in (tmp_path / "tiny" / "log.jsonl").read_text().splitlines()]
     assert all("images_seen" in record for record in log)
+
+
+def test_wide_views_are_softened_and_keep_their_intrinsics():
+    import cv2
+
+    from wildcam.data.augment import PhotometricConfig
+    from wildcam.data.panorama import panorama_paths
+    from wildcam.train import TrainingStream
+
+    root = SHARED / "panoramas"
+    if not (root / "manifest.json").is_file():
+        pytest.skip("shared panoramas are absent")
+    cfg = TrainConfig(panorama_root=str(root), pano_max_width=1024, batch_size=1, long_sides=[160],
+                      max_view_upsampling=1.15)
+    identity = PhotometricConfig(brightness=0.0, contrast=0.0, saturation=0.0, gamma=(1.0, 1.0), p_gray=0.0,
+                                 p_blur=0.0, p_noise=0.0, p_jpeg=0.0)
+    streams = [TrainingStream(replace(cfg, soften_wide_views=p), panorama_paths(root)[:4], []) for p in (0.0, 1.0)]
+    for stream in streams:
+        stream.photometric = identity
+    sharpness = lambda img: cv2.Laplacian(cv2.cvtColor(img, cv2.COLOR_RGB2GRAY), cv2.CV_64F).var()  # noqa: E731
+    softened = 0
+    for step in range(6):
+        (_, [(plain, k0)]), (_, [(soft, k1)]) = (s.batch(step) for s in streams)
+        assert k0 == k1 and plain.shape == soft.shape  # the same view, geometry untouched
+        fov = np.degrees(2 * np.arctan(0.5 * max(k0.width, k0.height) / max(k0.fx, k0.fy)))
+        if fov >= 90:
+            assert sharpness(soft) < sharpness(plain)
+            softened += 1
+    assert softened > 0  # coarse panoramas only give wide views

@@ -43,6 +43,7 @@ from .data.augment import (
     crop,
     photometric_jitter,
     random_hflip,
+    soften,
     undistort,
 )
 from .data.datasets import ImageRecord, load_image, load_shared_sources
@@ -92,6 +93,11 @@ class TrainConfig:
     # panorama then gives only wide views instead of blurry narrow ones (blur would be a cue to
     # the focal length that real photos, always downscaled, do not have). None: 2x (session 1).
     max_view_upsampling: float | None = None
+    # Narrow views zoom into the panoramas' own (soft) detail, so they look softer than wide ones:
+    # a view is softened (down-up resize by U(soften_range)) with probability
+    # soften_wide_views * clip((FoV_long - 40) / 50, 0, 1), i.e. wide views only.
+    soften_wide_views: float = 0.0
+    soften_range: tuple[float, float] = (1.3, 2.0)
     val_every: int = 400
     val_images_per_source: int = 4
     val_views: int = 48
@@ -168,6 +174,11 @@ class TrainingStream:
         )
         spec = sample_view_params(rng, pano.width, config)
         image = render_view(pano, spec.intr, spec.R)
+        if self.cfg.soften_wide_views > 0:
+            intr = spec.intr
+            fov = math.degrees(2.0 * math.atan(0.5 * max(intr.width, intr.height) / max(intr.fx, intr.fy)))
+            if rng.random() < self.cfg.soften_wide_views * min(1.0, max(0.0, (fov - 40.0) / 50.0)):
+                image = soften(image, float(rng.uniform(*self.cfg.soften_range)))
         image, intr, _ = random_hflip(image, spec.intr, rng)
         return photometric_jitter(image, rng, self.photometric), intr
 
@@ -304,7 +315,7 @@ def real_validation_set(cfg: TrainConfig) -> ValidationSet:
 
 
 def view_validation_set(cfg: TrainConfig, panoramas: list[Path]) -> ValidationSet:
-    stream = TrainingStream(cfg, panoramas, [])
+    stream = TrainingStream(replace(cfg, soften_wide_views=0.0), panoramas, [])
     stream.photometric = PhotometricConfig(p_gray=0.0, p_blur=0.0, p_noise=0.0, p_jpeg=0.0)
     rng = np.random.default_rng([cfg.seed, 999_999])
     items = []

@@ -37,6 +37,7 @@ __all__ = [
     "resize_long_side",
     "resize_to",
     "train_resize_crop",
+    "soften",
     "undistort",
     "zoom_crop",
 ]
@@ -220,6 +221,24 @@ class PhotometricConfig:
     noise_sigma: tuple[float, float] = (1.0, 5.0)
     p_jpeg: float = 0.3
     jpeg_quality: tuple[int, int] = (30, 90)
+
+
+def soften(image: np.ndarray, factor: float) -> np.ndarray:
+    """Lose detail like an upsampled photo: area-downscale by ``factor`` (``>= 1``) and resize back
+    bilinearly to the same ``W x H``. Geometry is untouched (both resizes keep pixel centres), so
+    the image's K stays exact.
+
+    >>> soften(np.zeros((4, 6, 3), np.uint8), 2.0).shape
+    (4, 6, 3)
+    """
+    if not factor >= 1.0:
+        raise ValueError(f"factor must be >= 1, got {factor}")
+    h, w = image.shape[:2]
+    small_w, small_h = max(1, round(w / factor)), max(1, round(h / factor))
+    if (small_w, small_h) == (w, h):
+        return image.copy()
+    small = cv2.resize(image, (small_w, small_h), interpolation=cv2.INTER_AREA)
+    return cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
 
 
 def photometric_jitter(image: np.ndarray, rng: np.random.Generator,
