@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from .camera import Intrinsics
-from .cues.vanishing import estimate_from_vanishing_points
+from .cues.vanishing import VanishingPointResult, estimate_from_vanishing_points
 from .exif import focal_from_exif
 from .fusion import (
     VP_SIGMA_CONFIDENT,
@@ -201,6 +201,22 @@ class Calibrator:
     def _solver_options(self) -> dict[str, Any]:
         return {"threshold": self.solver_threshold, "auto_thresholds": self.auto_thresholds}
 
+    # -------------------------------------------------------------- fusion pieces
+    def _field_evidence(self, solve: SolverResult) -> FocalEvidence:
+        """The field's focal (geometric mean of fx, fy: the focal itself for a simple solve)."""
+        k = solve.intrinsics
+        return field_evidence(math.sqrt(k.fx * k.fy), solve.inlier_ratio, self.field_sigma)
+
+    def _vp_evidence(
+        self, pixels: np.ndarray, seed: int, name: str = "vanishing_points"
+    ) -> tuple[FocalEvidence | None, VanishingPointResult]:
+        """``(evidence or None, the estimator's result)`` of the vanishing points of one image;
+        None when it declines or its confidence is under the card's ``vp_min_confidence``."""
+        vp = estimate_from_vanishing_points(pixels, seed=seed)
+        if vp.intrinsics is None or not (vp.confidence > 0 and vp.confidence >= self.vp_min_confidence):
+            return None, vp
+        return vanishing_point_evidence(vp.focal, vp.confidence, self.vp_sigma, self.vp_power, name), vp
+
     @staticmethod
     def solve_field(
         field: np.ndarray,
@@ -336,15 +352,9 @@ class Calibrator:
         width, height = size
         pieces: list[FocalEvidence] = [prior_evidence(width, height)]
         if simple is not None:
-            pieces.append(field_evidence(simple.intrinsics.fx, simple.inlier_ratio, self.field_sigma))
-        answered = []
-        for i, item in enumerate(loaded):
-            vp = estimate_from_vanishing_points(item.pixels, seed=seed)
-            if vp.intrinsics is not None and vp.confidence > 0 and vp.confidence >= self.vp_min_confidence:
-                answered.append(vanishing_point_evidence(vp.focal, vp.confidence, self.vp_sigma, self.vp_power))
-                answered[-1] = FocalEvidence(f"vanishing_points[{i}]", answered[-1].focal, answered[-1].sigma,
-                                             answered[-1].detail)
-        answered.sort(key=lambda e: e.sigma)
+            pieces.append(self._field_evidence(simple))
+        per_frame = (self._vp_evidence(item.pixels, seed, f"vanishing_points[{i}]")[0] for i, item in enumerate(loaded))
+        answered = sorted((e for e in per_frame if e is not None), key=lambda e: e.sigma)
         pieces.extend(answered[:MAX_SHARED_VP_EVIDENCE])
         fused = fuse_focal(pieces)
         evidence = dict(fused.evidence)
@@ -404,15 +414,12 @@ class Calibrator:
             )
 
         pieces: list[FocalEvidence] = [prior_evidence(width, height)]
-        if edited:
-            assert full is not None
-            k = full.intrinsics
-            pieces.append(field_evidence(math.sqrt(k.fx * k.fy), full.inlier_ratio, self.field_sigma))
-        elif simple is not None:
-            pieces.append(field_evidence(simple.intrinsics.fx, simple.inlier_ratio, self.field_sigma))
-        vp = estimate_from_vanishing_points(item.pixels, seed=seed)
-        if vp.intrinsics is not None and vp.confidence > 0 and vp.confidence >= self.vp_min_confidence:
-            pieces.append(vanishing_point_evidence(vp.focal, vp.confidence, self.vp_sigma, self.vp_power))
+        field_solve = full if edited else simple
+        if field_solve is not None:
+            pieces.append(self._field_evidence(field_solve))
+        vp_piece, vp = self._vp_evidence(item.pixels, seed)
+        if vp_piece is not None:
+            pieces.append(vp_piece)
         if use_exif:
             found = focal_from_exif(item.exif, width, height)
             if found is not None:

@@ -139,12 +139,17 @@ def field_evidence(focal: float, inlier_ratio: float, base_sigma: float) -> Foca
 
 
 def vanishing_point_evidence(
-    focal: float, confidence: float, sigma_confident: float = VP_SIGMA_CONFIDENT, power: float = 1.0
+    focal: float,
+    confidence: float,
+    sigma_confident: float = VP_SIGMA_CONFIDENT,
+    power: float = 1.0,
+    name: str = "vanishing_points",
 ) -> FocalEvidence:
     """Vanishing points: confidence is the estimator's probability of being within 5 %; the
-    sigma grows as ``sigma_confident / confidence ** power`` (never below ``sigma_confident``)."""
+    sigma grows as ``sigma_confident / confidence ** power`` (never below ``sigma_confident``).
+    ``name`` tells several such estimates apart (e.g. one per frame)."""
     sigma = sigma_confident / max(confidence, 0.02) ** power
-    return FocalEvidence("vanishing_points", focal, sigma, {"confidence": confidence})
+    return FocalEvidence(name, focal, sigma, {"confidence": confidence})
 
 
 def exif_evidence(focal: float, method: str) -> FocalEvidence:
