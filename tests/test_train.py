@@ -96,3 +96,33 @@ def test_wide_views_are_softened_and_keep_their_intrinsics():
             assert sharpness(soft) < sharpness(plain)
             softened += 1
     assert softened > 0  # coarse panoramas only give wide views
+
+
+def test_global_slope_starts_as_no_change_and_draws_a_centred_linear_field(tmp_path):
+    from wildcam.model import IncidenceNet
+    from wildcam.model.weights import save_network
+    from wildcam.train import initial_network
+
+    base = IncidenceNet(pretrained=False, stride=4).eval()
+    path = save_network(base, tmp_path / "base.pt")
+    net = initial_network(TrainConfig(init_weights=str(path), network_options={"global_slope": True})).eval()
+    x = torch.randn(1, 3, 64, 96)
+    with torch.no_grad():
+        assert torch.allclose(net.forward_tangents(x), base.forward_tangents(x), atol=1e-5)
+        net.slope[-1].bias.copy_(torch.tensor([0.6, 0.3]))
+        added = net.forward_tangents(x) - base.forward_tangents(x)
+    # cell (i, j) stands for input pixel ((j + 0.5) 4 - 0.5, (i + 0.5) 4 - 0.5); centre (47.5, 31.5); half long side 48
+    cols = ((torch.arange(24) + 0.5) * 4 - 0.5 - 47.5) / 48
+    rows = ((torch.arange(16) + 0.5) * 4 - 0.5 - 31.5) / 48
+    assert torch.allclose(added[0, 0], 0.6 * cols[None, :].expand(16, 24), atol=1e-5)
+    assert torch.allclose(added[0, 1], 0.3 * rows[:, None].expand(16, 24), atol=1e-5)
+
+
+def test_network_options_may_only_add_modules(tmp_path):
+    from wildcam.model import IncidenceNet
+    from wildcam.model.weights import save_network
+    from wildcam.train import initial_network
+
+    path = save_network(IncidenceNet(pretrained=False, stride=4), tmp_path / "base.pt")
+    with pytest.raises(ValueError, match="change modules"):
+        initial_network(TrainConfig(init_weights=str(path), network_options={"head_channels": 32}))

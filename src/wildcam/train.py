@@ -71,6 +71,9 @@ class TrainConfig:
     p_calibrated: float = 0.1
     holdout_every: int = 10  # every n-th panorama (sorted) is held out for validation
     init_weights: str | None = None  # start from these weights (e.g. the shipped model)
+    # IncidenceNet options over the defaults (or over init_weights' architecture): a module
+    # they add to init_weights (e.g. ``global_slope``) starts from its own initialisation
+    network_options: dict[str, Any] = field(default_factory=dict)
     stride: int = 4
     long_sides: list[int] = field(default_factory=lambda: [224, 256, 288, 320])
     batch_size: int = 8
@@ -361,6 +364,30 @@ def evaluate(network: IncidenceNet, data: ValidationSet, long_side: int = 320) -
 
 
 # ---------------------------------------------------------------------------------------- train
+def initial_network(cfg: TrainConfig) -> IncidenceNet:
+    """The network a run starts from: ImageNet encoder, or ``init_weights`` with
+    ``network_options`` applied. Keys of ``init_weights`` must all load; the only keys allowed
+    to be missing are those of modules the options add."""
+    if not cfg.init_weights:
+        return IncidenceNet(pretrained=True, stride=cfg.stride, **cfg.network_options)
+    loaded, _ = load_network(cfg.init_weights, verify=False)
+    config = {**loaded.config, **cfg.network_options}
+    if config == loaded.config:
+        return loaded
+    network = IncidenceNet.from_config(config)
+    added = set(network.state_dict()) - set(loaded.state_dict())
+    try:
+        result = network.load_state_dict(loaded.state_dict(), strict=False)
+    except RuntimeError as exc:  # a shape mismatch
+        raise ValueError(f"network_options {cfg.network_options} change modules of {cfg.init_weights}: {exc}") from None
+    if result.unexpected_keys or set(result.missing_keys) - added:
+        raise ValueError(
+            f"network_options {cfg.network_options} change modules of {cfg.init_weights}: "
+            f"missing {sorted(set(result.missing_keys) - added)}, unexpected {sorted(result.unexpected_keys)}"
+        )
+    return network
+
+
 def _freeze_early_encoder(network: IncidenceNet, n_blocks: int) -> None:
     """Stop gradients through the stem and the first ``n_blocks`` encoder blocks."""
     frozen = ("encoder._conv_stem.", "encoder._bn0.", *(f"encoder._blocks.{i}." for i in range(n_blocks)))
@@ -448,10 +475,7 @@ def train(cfg: TrainConfig) -> Path:
     val_real = real_validation_set(cfg)
     val_views = view_validation_set(cfg, held_out)
 
-    if cfg.init_weights:
-        network, _ = load_network(cfg.init_weights, verify=False)
-    else:
-        network = IncidenceNet(pretrained=True, stride=cfg.stride)
+    network = initial_network(cfg)
     network.to(device).to(memory_format=torch.channels_last)
     _freeze_early_encoder(network, cfg.freeze_encoder_blocks)
     optimizer = torch.optim.AdamW(_param_groups(network, cfg), lr=cfg.lr, weight_decay=cfg.weight_decay)

@@ -35,6 +35,10 @@ default_conf: dict[str, Any] = {
     "encoder_head": True,  # use the 1280-channel pretrained head output at stride 32
     "padding": "same",  # encoder conv padding: "same" (TF, as the weights expect) or "symmetric"
     "drop_path": 0.0,  # encoder stochastic depth (training only)
+    # add a per-image linear field ``(sx * u, sy * v)`` regressed from the pooled stride-32
+    # features, with ``(u, v)`` the cell centres relative to the input's centre over half its
+    # long side: a direct path to a pinhole-shaped field whose slope is the field of view
+    "global_slope": False,
 }
 
 
@@ -114,6 +118,9 @@ class IncidenceNet(nn.Module):
             self.context = nn.Sequential(nn.Conv2d(enc_channels[-1], c, 1), nn.ReLU(inplace=True))
         h = int(config["head_channels"])
         self.head = nn.Sequential(_SepConv(c, h), nn.Conv2d(h, 2, 1))
+        self.slope: nn.Module | None = None
+        if config["global_slope"]:
+            self.slope = nn.Sequential(nn.Linear(enc_channels[-1], h), nn.ReLU(inplace=True), nn.Linear(h, 2))
         self._init_decoder()
 
     @classmethod
@@ -124,7 +131,7 @@ class IncidenceNet(nn.Module):
         return cls(pretrained=pretrained, stride=stride, **conf)
 
     def _init_decoder(self) -> None:
-        for module in (self.laterals, self.refine, self.context, self.head):
+        for module in (self.laterals, self.refine, self.context, self.head, self.slope):
             if module is None:
                 continue
             for m in module.modules():
@@ -139,6 +146,9 @@ class IncidenceNet(nn.Module):
         last = self.head[-1]
         nn.init.normal_(last.weight, std=1e-3)
         nn.init.zeros_(last.bias)
+        if self.slope is not None:  # starts as no change: added to a trained network, it keeps its output
+            nn.init.zeros_(self.slope[-1].weight)
+            nn.init.zeros_(self.slope[-1].bias)
 
     def forward_tangents(self, x: torch.Tensor) -> torch.Tensor:
         """``(B, 3, H, W)`` normalised images -> ``(B, 2, H / stride, W / stride)`` tangents."""
@@ -154,7 +164,21 @@ class IncidenceNet(nn.Module):
             lateral = self.laterals[level](features[level])
             y = lateral + F.interpolate(y, size=lateral.shape[-2:], mode="bilinear", align_corners=False)
             y = self.refine[level](y)
-        return self.head(y)
+        tangents = self.head(y)
+        if self.slope is not None:
+            tangents = tangents + self._linear_field(self.slope(features[-1].mean(dim=(2, 3))), x.shape[-2:])
+        return tangents
+
+    def _linear_field(self, slopes: torch.Tensor, input_size: tuple[int, int]) -> torch.Tensor:
+        """``(B, 2)`` slopes -> ``(B, 2, h, w)`` field ``(sx * u, sy * v)`` on the output grid; ``u, v``
+        are the output cells' input-pixel centres minus the input's centre, over half its long side."""
+        height, width = int(input_size[0]), int(input_size[1])
+        s, half = self.stride, 0.5 * max(height, width)
+        xs = ((torch.arange(width // s, device=slopes.device) + 0.5) * s - 0.5 - (width - 1) / 2) / half
+        ys = ((torch.arange(height // s, device=slopes.device) + 0.5) * s - 0.5 - (height - 1) / 2) / half
+        fx = slopes[:, 0, None, None] * xs.to(slopes.dtype)[None, None, :]
+        fy = slopes[:, 1, None, None] * ys.to(slopes.dtype)[None, :, None]
+        return torch.stack([fx.expand(-1, len(ys), -1), fy.expand(-1, -1, len(xs))], dim=1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """``(B, 3, H, W)`` normalised images -> ``(B, 3, H / stride, W / stride)`` unit rays, ``z > 0``."""
