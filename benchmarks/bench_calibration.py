@@ -41,7 +41,7 @@ from wildcam.camera import Intrinsics
 from wildcam.cues.vanishing import estimate_from_vanishing_points
 from wildcam.data.augment import random_resize_crop
 from wildcam.data.datasets import load_shared_sources
-from wildcam.fusion import field_evidence, fuse_focal, prior_evidence, vanishing_point_evidence
+from wildcam.fusion import FusionSettings, fuse_focal, prior_evidence
 from wildcam.io import LoadedImage, load_image
 from wildcam.metrics import e_b, e_f
 from wildcam.model.weights import DEFAULT_WEIGHTS, sha256_of
@@ -52,10 +52,9 @@ GENUINE = ("simple", "full", "auto", "vp", "fused", "fov60")
 EDITED = ("full", "fused", "fov60")
 #: fusion parameters searched (leave-one-source-out) for the fused rows
 GRID = {
-    "field_sigma": (0.2, 0.3, 0.5, 1.0, 3.0),
-    "vp_sigma": (0.03, 0.06),
-    "vp_power": (1.0, 2.0),
-    "vp_min_confidence": (0.0, 0.2),
+    "field_sigma": (0.2, 0.3, 0.5, 1.0),
+    "vp_sigma": (0.04, 0.08, 0.12),
+    "vp_odds_scale": (0.5, 1.0, 2.0, 4.0),
     "max_aspect_deviation": (0.2, 0.4, 10.0),  # 10: never judged edited by its aspect
     "max_centre_deviation": (0.3, 0.6, 10.0),
     "solver_threshold": (0.02, 0.05),
@@ -90,20 +89,25 @@ def collect(cal: Calibrator, item: LoadedImage, truth: Intrinsics, seed: int) ->
     return out
 
 
+_FUSED: dict[tuple, float] = {}  # (record id, settings, field used) -> fused focal; the grid search repeats them
+
+
 def fused_focal(rec: dict, params: dict, use_field: bool = True, field: SolverResult | None = None) -> float:
     """The fused focal as :meth:`Calibrator.calibrate_with_field` computes it; ``field`` (the
     4-DoF solve of a photo judged edited) replaces the 1-DoF field evidence."""
-    w, h = rec["size"]
-    pieces = [prior_evidence(w, h)]
-    simple = rec["solves"][params["solver_threshold"]]["simple"]
-    if use_field and field is not None:
-        k = field.intrinsics
-        pieces.append(field_evidence(math.sqrt(k.fx * k.fy), field.inlier_ratio, params["field_sigma"]))
-    elif use_field and simple is not None:
-        pieces.append(field_evidence(simple.intrinsics.fx, simple.inlier_ratio, params["field_sigma"]))
-    if rec["vp"] is not None and rec["vp"][1] >= params["vp_min_confidence"]:
-        pieces.append(vanishing_point_evidence(*rec["vp"], params["vp_sigma"], params["vp_power"]))
-    return fuse_focal(pieces).focal
+    settings = FusionSettings.from_card(params)
+    solve = field if field is not None else rec["solves"][params["solver_threshold"]]["simple"]
+    key = (id(rec), settings, id(solve) if use_field else None)
+    if key not in _FUSED:
+        w, h = rec["size"]
+        pieces = [prior_evidence(w, h)]
+        if use_field and solve is not None:
+            k = solve.intrinsics
+            pieces.append(settings.field(math.sqrt(k.fx * k.fy), solve.inlier_ratio))
+        if rec["vp"] is not None and (vp := settings.vanishing_points(*rec["vp"])) is not None:
+            pieces.append(vp)
+        _FUSED[key] = fuse_focal(pieces).focal
+    return _FUSED[key]
 
 
 def variant(rec: dict, name: str, params: dict) -> tuple[Intrinsics, bool]:
@@ -194,6 +198,7 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", help="write the fitted fusion parameters and the table here")
+    parser.add_argument("--no-timing", action="store_true", help="skip the speed and memory figures")
     parser.add_argument(
         "--cache",
         help="pickle of the per-image measurements (network solves and vanishing points): read when it was made "
@@ -293,6 +298,10 @@ def main_tables(cal: Calibrator, data: dict[str, list[dict]], args: argparse.Nam
         f"  worst source for fused vs FoV-60: {worst[0]} ({worst[1]['genuine']['fused'][0]:.3f} vs "
         f"{worst[1]['genuine']['fov60'][0]:.3f})"
     )
+    if args.no_timing:
+        if args.json:
+            Path(args.json).write_text(json.dumps({"fusion": shipped, "table": table}, indent=1))
+        return
     speed = timing(cal, 10)
     print(
         f"\nend to end per 640x480 photo (decode + network + solver), {args.threads} threads: "

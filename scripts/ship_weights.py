@@ -4,6 +4,8 @@ card (sha256, config, meta), adding settings measured afterwards on held-out cam
 Usage: ``python scripts/ship_weights.py runs/NAME/model.pt [--measured bench.json]``, where
 ``bench.json`` is written by ``benchmarks/bench_calibration.py --json`` (its ``fusion`` entry:
 solver threshold, auto-choice thresholds and fusion sigmas, fitted on all held-out sources).
+``python scripts/ship_weights.py --card-only --measured bench.json`` updates only the shipped
+card's measured settings (the weights file and its sha256 are untouched).
 """
 
 from __future__ import annotations
@@ -17,17 +19,33 @@ from wildcam.model.weights import DEFAULT_WEIGHTS, load_network, save_network
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("weights", type=Path)
+    parser.add_argument("weights", type=Path, nargs="?")
     parser.add_argument("--measured", type=Path, help="bench_calibration.py --json output")
+    parser.add_argument("--card-only", action="store_true", help="only update the shipped card's measured settings")
     args = parser.parse_args()
+    if args.card_only:
+        if not args.measured or args.weights:
+            parser.error("--card-only takes --measured and no weights file")
+        card_path = DEFAULT_WEIGHTS.with_suffix(".json")
+        card = json.loads(card_path.read_text())
+        _apply_measured(card["meta"], args.measured)
+        card_path.write_text(json.dumps(card, indent=2) + "\n")
+        print(f"updated {card_path} meta={json.dumps(card['meta'])}")
+        return
+    if args.weights is None:
+        parser.error("a weights file is required")
     network, meta = load_network(args.weights)
     if args.measured:
-        fitted = json.loads(args.measured.read_text())["fusion"]
-        meta["solver_threshold"] = fitted.pop("solver_threshold", meta.get("solver_threshold", 0.02))
-        meta["fusion"] = fitted
+        _apply_measured(meta, args.measured)
     DEFAULT_WEIGHTS.parent.mkdir(parents=True, exist_ok=True)
     save_network(network, DEFAULT_WEIGHTS, meta)
     print(f"shipped {DEFAULT_WEIGHTS} ({DEFAULT_WEIGHTS.stat().st_size / 2**20:.2f} MB) meta={json.dumps(meta)}")
+
+
+def _apply_measured(meta: dict, measured: Path) -> None:
+    fitted = json.loads(measured.read_text())["fusion"]
+    meta["solver_threshold"] = fitted.pop("solver_threshold", meta.get("solver_threshold", 0.02))
+    meta["fusion"] = fitted
 
 
 if __name__ == "__main__":

@@ -4,35 +4,46 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from wildcam.exif import focal_from_exif, intrinsics_from_exif
-from wildcam.fusion import FocalEvidence, fuse_focal, prior_evidence, vanishing_point_evidence
+from wildcam.fusion import (
+    OUTLIER_DENSITY,
+    FocalEvidence,
+    exif_evidence,
+    field_evidence,
+    fuse_focal,
+    prior_evidence,
+    vanishing_point_evidence,
+)
 
 
 def test_single_evidence_is_returned_unchanged():
     fused = fuse_focal([FocalEvidence("prior", 500.0, 0.3)])
-    assert fused.focal == pytest.approx(500.0) and fused.sigma == pytest.approx(0.3)
+    assert fused.focal == pytest.approx(500.0, rel=1e-4) and fused.sigma == pytest.approx(0.3, rel=1e-3)
     assert fused.used == ("prior",) and fused.rejected == ()
 
 
 def test_inverse_variance_mean_in_log_space():
     a, b = FocalEvidence("a", 400.0, 0.1), FocalEvidence("b", 900.0, 0.2)
-    fused = fuse_focal([a, b], outlier_sigmas=100)
+    fused = fuse_focal([a, b])
     expected = math.exp((math.log(400) / 0.01 + math.log(900) / 0.04) / (1 / 0.01 + 1 / 0.04))
-    assert fused.focal == pytest.approx(expected)
-    assert fused.sigma == pytest.approx(1 / math.sqrt(1 / 0.01 + 1 / 0.04))
+    assert fused.focal == pytest.approx(expected, rel=1e-4)
+    assert fused.sigma == pytest.approx(1 / math.sqrt(1 / 0.01 + 1 / 0.04), rel=1e-3)
     assert fused.evidence["a"]["weight"] == pytest.approx(0.8)
 
 
 def test_confident_outlier_is_rejected_when_the_rest_agree():
     prior = FocalEvidence("prior", 500.0, 0.35)
     field = FocalEvidence("field", 520.0, 0.05)
-    exif = FocalEvidence("exif", 1000.0, 0.08)  # e.g. the EXIF focal of a cropped photo
+    exif = exif_evidence(1000.0, "35mm")  # e.g. the EXIF focal of a cropped photo
     fused = fuse_focal([prior, field, exif])
-    assert fused.rejected == ("exif",)
+    assert fused.rejected == ("exif",) and fused.used == ("prior", "field")
     assert fused.focal == pytest.approx(math.exp((math.log(500) / 0.35**2 + math.log(520) / 0.05**2)
-                                                 / (1 / 0.35**2 + 1 / 0.05**2)))
+                                                 / (1 / 0.35**2 + 1 / 0.05**2)), rel=1e-3)
 
 
 def test_prior_alone_is_the_fov60_guess():
@@ -40,12 +51,47 @@ def test_prior_alone_is_the_fov60_guess():
     assert e.focal == pytest.approx(320 / math.tan(math.radians(30)))
 
 
-def test_low_confidence_vanishing_points_weigh_less_than_the_prior():
-    prior = prior_evidence(640, 480)
-    weak = vanishing_point_evidence(300.0, confidence=0.05)
-    assert weak.sigma > prior.sigma
-    fused = fuse_focal([prior, weak], outlier_sigmas=100)
-    assert fused.evidence["prior"]["weight"] > 0.5
+def test_vanishing_point_trust_grows_with_confidence_and_is_never_certain():
+    trusts = [vanishing_point_evidence(500.0, c).trust for c in (0.01, 0.05, 0.2, 0.9, 1.0)]
+    assert trusts == sorted(trusts) and 0 < trusts[0] and trusts[-1] < 1
+    assert vanishing_point_evidence(500.0, 1.0, odds_scale=1e6).trust == pytest.approx(0.99)
+
+
+def test_an_agreeing_cue_is_followed_and_a_distant_doubtful_one_ignored():
+    prior, field = prior_evidence(640, 480), field_evidence(600.0, 0.5, 0.3)
+    near = vanishing_point_evidence(520.0, confidence=0.3)
+    far = vanishing_point_evidence(2500.0, confidence=0.02)
+    assert fuse_focal([prior, field, near]).focal == pytest.approx(520.0, rel=0.02)
+    fused = fuse_focal([prior, field, far])
+    assert fused.rejected == ("vanishing_points",)
+    assert fused.focal == pytest.approx(fuse_focal([prior, field]).focal, rel=1e-3)
+
+
+def _log_posterior(log_f: np.ndarray, evidence: list[FocalEvidence]) -> np.ndarray:
+    total = np.zeros_like(log_f)
+    for e in evidence:
+        z = (log_f - math.log(e.focal)) / e.sigma
+        right = e.trust * np.exp(-0.5 * z * z) / (e.sigma * math.sqrt(2 * math.pi))
+        total += np.log(right + (1 - e.trust) * OUTLIER_DENSITY)
+    return total
+
+
+pieces = st.lists(
+    st.tuples(st.floats(100.0, 3000.0), st.floats(0.03, 0.5), st.floats(0.05, 1.0)), min_size=0, max_size=5
+)
+
+
+@settings(max_examples=60, deadline=None)
+@given(pieces)
+def test_fused_focal_is_the_posterior_median(items):
+    evidence = [FocalEvidence("prior", 600.0, 0.35)]
+    evidence += [FocalEvidence(f"e{i}", f, s, trust=t) for i, (f, s, t) in enumerate(items)]
+    fused = fuse_focal(evidence)
+    mu = [math.log(e.focal) for e in evidence]
+    grid = np.linspace(min(mu) - 3.0, max(mu) + 3.0, 60001)  # wider and finer than fuse_focal's own
+    density = np.exp(_log_posterior(grid, evidence) - _log_posterior(grid, evidence).max())
+    below = density[grid < math.log(fused.focal)].sum() / density.sum()
+    assert below == pytest.approx(0.5, abs=0.01)
 
 
 @pytest.mark.parametrize("bad", [dict(focal=0.0, sigma=0.1), dict(focal=100.0, sigma=0.0),
@@ -53,6 +99,11 @@ def test_low_confidence_vanishing_points_weigh_less_than_the_prior():
 def test_invalid_evidence_rejected(bad):
     with pytest.raises(ValueError):
         FocalEvidence("x", **bad)
+
+
+def test_a_certain_piece_is_required():
+    with pytest.raises(ValueError, match="trust 1"):
+        fuse_focal([FocalEvidence("vp", 500.0, 0.05, trust=0.5)])
 
 
 def test_duplicate_names_rejected():

@@ -22,15 +22,7 @@ import torch
 from .camera import Intrinsics
 from .cues.vanishing import VanishingPointResult, estimate_from_vanishing_points
 from .exif import focal_from_exif
-from .fusion import (
-    VP_SIGMA_CONFIDENT,
-    FocalEvidence,
-    exif_evidence,
-    field_evidence,
-    fuse_focal,
-    prior_evidence,
-    vanishing_point_evidence,
-)
+from .fusion import FocalEvidence, FusionSettings, exif_evidence, fuse_focal, prior_evidence
 from .io import LoadedImage, load_image
 from .model.network import IncidenceNet
 from .model.preprocess import ImageLayout, output_grid_transform, prepare_image, stack_prepared, valid_output_size
@@ -41,9 +33,7 @@ __all__ = ["Calibrator", "Calibration", "CAMERA_MODELS", "METHODS", "choose_came
 
 CAMERA_MODELS = ("auto", "simple", "full")
 METHODS = ("fused", "field", "vp")
-#: log-focal error of the learned field when the weights' card does not record one
-DEFAULT_FIELD_SIGMA = 0.3
-#: a shared calibration fuses at most this many frames' vanishing points (the most confident)
+#: a shared calibration fuses at most this many frames' vanishing points (the most trusted)
 MAX_SHARED_VP_EVIDENCE = 100
 
 
@@ -150,10 +140,7 @@ class Calibrator:
         self.network = network
         self.meta = meta
         fusion = dict(meta.get("fusion", {}))
-        self.field_sigma = float(fusion.get("field_sigma", DEFAULT_FIELD_SIGMA))
-        self.vp_sigma = float(fusion.get("vp_sigma", VP_SIGMA_CONFIDENT))
-        self.vp_power = float(fusion.get("vp_power", 1.0))
-        self.vp_min_confidence = float(fusion.get("vp_min_confidence", 0.0))
+        self.fusion = FusionSettings.from_card(fusion)
         # "field": a photo judged edited gets the field's 4-DoF K as it is; "fused": its focal
         # (geometric mean of fx, fy) is fused with the other evidence, aspect and c kept
         self.full_focal = str(fusion.get("full_focal", "field"))
@@ -205,7 +192,7 @@ class Calibrator:
     def _field_evidence(self, solve: SolverResult) -> FocalEvidence:
         """The field's focal (geometric mean of fx, fy: the focal itself for a simple solve)."""
         k = solve.intrinsics
-        return field_evidence(math.sqrt(k.fx * k.fy), solve.inlier_ratio, self.field_sigma)
+        return self.fusion.field(math.sqrt(k.fx * k.fy), solve.inlier_ratio)
 
     def _vp_evidence(
         self, pixels: np.ndarray, seed: int, name: str = "vanishing_points"
@@ -213,9 +200,9 @@ class Calibrator:
         """``(evidence or None, the estimator's result)`` of the vanishing points of one image;
         None when it declines or its confidence is under the card's ``vp_min_confidence``."""
         vp = estimate_from_vanishing_points(pixels, seed=seed)
-        if vp.intrinsics is None or not (vp.confidence > 0 and vp.confidence >= self.vp_min_confidence):
+        if vp.intrinsics is None:
             return None, vp
-        return vanishing_point_evidence(vp.focal, vp.confidence, self.vp_sigma, self.vp_power, name), vp
+        return self.fusion.vanishing_points(vp.focal, vp.confidence, name), vp
 
     @staticmethod
     def solve_field(
@@ -354,7 +341,7 @@ class Calibrator:
         if simple is not None:
             pieces.append(self._field_evidence(simple))
         per_frame = (self._vp_evidence(item.pixels, seed, f"vanishing_points[{i}]")[0] for i, item in enumerate(loaded))
-        answered = sorted((e for e in per_frame if e is not None), key=lambda e: e.sigma)
+        answered = sorted((e for e in per_frame if e is not None), key=lambda e: -e.trust)
         pieces.extend(answered[:MAX_SHARED_VP_EVIDENCE])
         fused = fuse_focal(pieces)
         evidence = dict(fused.evidence)
@@ -397,7 +384,7 @@ class Calibrator:
         if method == "field" or (edited and self.full_focal != "fused"):
             solve = full if chosen == "full" else simple
             assert solve is not None
-            sigma = self.field_sigma if chosen == "simple" else math.nan
+            sigma = self.fusion.field_sigma if chosen == "simple" else math.nan
             evidence = {"field": {"focal": solve.intrinsics.fx, "sigma": sigma, "used": True, "weight": 1.0}}
             return Calibration(
                 solve.intrinsics,

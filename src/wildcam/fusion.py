@@ -1,15 +1,19 @@
 """Fusing focal-length evidence: learned field, vanishing points, EXIF and a field-of-view prior.
 
 Each piece of evidence is a focal length with an uncertainty in log-focal units (``sigma`` of
-``log f``; 0.05 is about 5 %). The fused focal is the inverse-variance weighted mean in log
-space, made robust by dropping, one at a time, the evidence that disagrees most with the others
-(more than ``outlier_sigmas`` combined standard deviations) — so a confident but wrong cue (a
-non-Manhattan street for vanishing points, an EXIF focal of a cropped photo) is rejected when
-the rest agree, and reported as rejected.
+``log f``; 0.05 is about 5 %) and a ``trust``: the probability that it is right at all. A
+piece that is right says ``log f ~ N(log focal, sigma)``; one that is wrong says nothing
+(a flat density over a 20x range of focal lengths). The fused focal is the most probable
+``log f`` under the product of these mixtures (its posterior median):
 
-The prior is always present and always weakest: with nothing else the answer is the FoV-60°
-guess, and every other piece of evidence can only move it where it is confident. The sigmas
-below were chosen from held-out measurements (see MODEL.md and ``benchmarks/bench_fusion.py``).
+* with every trust at 1 it is the inverse-variance weighted mean in log space;
+* a trusted-but-not-certain cue that disagrees with the rest (a non-Manhattan street for
+  vanishing points, an EXIF focal of a cropped photo) is not averaged in part, it is explained
+  as wrong and reported as rejected; where it agrees it is followed closely.
+
+The prior is always present with trust 1: with nothing else the answer is the FoV-60° guess.
+The sigmas and trusts of the learned field and of the vanishing points are fitted on held-out
+cameras (``benchmarks/bench_calibration.py``) and recorded on the weights' card.
 """
 
 from __future__ import annotations
@@ -18,9 +22,14 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
+from .cues.vp_trust import SIGMA_RIGHT, trust
+
 __all__ = [
     "FocalEvidence",
     "FusedFocal",
+    "FusionSettings",
     "fuse_focal",
     "prior_evidence",
     "field_evidence",
@@ -28,30 +37,40 @@ __all__ = [
     "exif_evidence",
     "PRIOR_SIGMA",
     "EXIF_SIGMA",
+    "EXIF_TRUST",
 ]
 
 #: spread of log(f / f_60) over ordinary cameras (phones, compacts, webcams, driving cameras)
 PRIOR_SIGMA = 0.35
-#: EXIF focal lengths are nominal (+-5-10 %)
+#: EXIF focal lengths are nominal (+-5-10 %) ...
 EXIF_SIGMA = 0.08
-#: vanishing points: sigma of a confident answer, and how it widens as confidence drops
-VP_SIGMA_CONFIDENT = 0.04
+#: ... and belong to the photo as shot: a crop or resize makes them wrong (a modelling choice,
+#: not measured: the one EXIF folder uses its EXIF as ground truth)
+EXIF_TRUST = 0.9
+#: no cue is ever certain except the prior
+MAX_TRUST = 0.99
+#: density of a wrong answer: flat over 3 units of log f (a 20x range of focal lengths)
+OUTLIER_DENSITY = 1.0 / 3.0
 
 
 @dataclass(frozen=True)
 class FocalEvidence:
-    """One estimate of the focal length (pixels) with its log-space standard deviation."""
+    """One estimate of the focal length (pixels): its log-space standard deviation when right,
+    and ``trust``, the probability (0, 1] that it is right."""
 
     name: str
     focal: float
     sigma: float
     detail: dict[str, Any] = field(default_factory=dict)
+    trust: float = 1.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.focal) and self.focal > 0):
             raise ValueError(f"{self.name}: focal must be positive and finite, got {self.focal}")
         if not (math.isfinite(self.sigma) and self.sigma > 0):
             raise ValueError(f"{self.name}: sigma must be positive and finite, got {self.sigma}")
+        if not (0.0 < self.trust <= 1.0):
+            raise ValueError(f"{self.name}: trust must be in (0, 1], got {self.trust}")
 
 
 @dataclass(frozen=True)
@@ -72,57 +91,74 @@ class FusedFocal:
     evidence: dict[str, dict[str, Any]]
 
 
-def _weighted_mean(items: list[FocalEvidence]) -> tuple[float, float]:
-    weights = [1.0 / e.sigma**2 for e in items]
-    total = sum(weights)
-    mean = sum(w * math.log(e.focal) for w, e in zip(weights, items, strict=True)) / total
-    return mean, 1.0 / math.sqrt(total)
+def _log_mixtures(x: np.ndarray, mu: np.ndarray, sigma: np.ndarray, trust: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(log density (n,), responsibilities (n, k))`` of ``n`` points ``x`` under ``k`` pieces."""
+    z = (x[:, None] - mu[None, :]) / sigma[None, :]
+    right = trust * np.exp(-0.5 * z * z) / (sigma * math.sqrt(2.0 * math.pi))
+    wrong = (1.0 - trust) * OUTLIER_DENSITY
+    total = right + wrong
+    with np.errstate(divide="ignore"):
+        log_density = np.log(np.maximum(total, 1e-300)).sum(axis=1)
+    return log_density, right / np.maximum(total, 1e-300)
 
 
-def fuse_focal(evidence: list[FocalEvidence], *, outlier_sigmas: float = 3.0) -> FusedFocal:
-    """Robust inverse-variance mean of ``log f``.
+def fuse_focal(evidence: list[FocalEvidence], *, step: float = 1e-3) -> FusedFocal:
+    """Posterior median of ``log f`` under the product of the evidence's mixtures (see the module).
 
-    An item is an outlier when its distance to the mean of the *others* exceeds
-    ``outlier_sigmas * sqrt(sigma_item^2 + sigma_others^2)``; the worst one is dropped and the
-    test repeated. The last remaining item is never dropped.
+    The posterior is evaluated on a grid of ``step`` (log units) spanning every piece's
+    ``focal`` +- 4 sigma. The median is the estimate that minimises the expected absolute log
+    error, which e_f measures; where the posterior has two modes (a cue that may be wrong) it
+    goes with the one of larger probability mass, not the taller peak. ``sigma`` is the
+    posterior's standard deviation (wide when the evidence disagrees); a piece is used when
+    its probability of being right is at least 0.5 at the answer.
 
     >>> a = FocalEvidence("prior", 500.0, 0.35)
-    >>> b = FocalEvidence("vp", 600.0, 0.04)
+    >>> b = FocalEvidence("vp", 600.0, 0.04, trust=0.9)
     >>> round(fuse_focal([a, b]).focal)
-    599
+    598
+    >>> c = FocalEvidence("vp", 1500.0, 0.04, trust=0.3)
+    >>> fuse_focal([a, c]).rejected, round(fuse_focal([a, c]).focal)
+    (('vp',), 502)
     """
     if not evidence:
         raise ValueError("need at least one piece of evidence")
     names = [e.name for e in evidence]
     if len(set(names)) != len(names):
         raise ValueError(f"evidence names must be unique, got {names}")
-    kept = list(evidence)
-    rejected: list[FocalEvidence] = []
-    while len(kept) > 1:
-        worst, worst_score = None, outlier_sigmas
-        for item in kept:
-            others = [e for e in kept if e is not item]
-            mean, sigma = _weighted_mean(others)
-            score = abs(math.log(item.focal) - mean) / math.hypot(item.sigma, sigma)
-            if score > worst_score:
-                worst, worst_score = item, score
-        if worst is None:
-            break
-        kept.remove(worst)
-        rejected.append(worst)
-    mean, sigma = _weighted_mean(kept)
-    total = sum(1.0 / e.sigma**2 for e in kept)
+    if not any(e.trust == 1.0 for e in evidence):
+        raise ValueError("one piece of evidence (the prior) must have trust 1, or the posterior has flat tails")
+    mu = np.array([math.log(e.focal) for e in evidence])
+    sigma = np.array([e.sigma for e in evidence])
+    trust = np.array([e.trust for e in evidence])
+    lo, hi = float((mu - 4 * sigma).min()), float((mu + 4 * sigma).max())
+    grid = np.linspace(lo, hi, max(int(math.ceil((hi - lo) / step)), 2) + 1)
+    log_density, _ = _log_mixtures(grid, mu, sigma, trust)
+    mass = np.exp(log_density - log_density.max())
+    mass /= mass.sum()
+    cumulative = np.cumsum(mass)
+    k = int(np.searchsorted(cumulative, 0.5))
+    # grid point k carries the mass of the cell [grid_k - step / 2, grid_k + step / 2]
+    below = cumulative[k - 1] if k > 0 else 0.0
+    width = grid[1] - grid[0]
+    answer = grid[k] + width * ((0.5 - below) / max(mass[k], 1e-300) - 0.5)
+    mean = float((mass * grid).sum())
+    spread = math.sqrt(max(float((mass * (grid - mean) ** 2).sum()), 0.0))
+    _, resp = _log_mixtures(np.array([answer]), mu, sigma, trust)
+    r = resp[0]
+    precision = r / sigma**2
+    share = precision / float(precision.sum()) if precision.sum() > 0 else np.zeros_like(precision)
+    used = r >= 0.5
     table = {
-        e.name: {
-            "focal": e.focal,
-            "sigma": e.sigma,
-            "used": e in kept,
-            "weight": (1.0 / e.sigma**2) / total if e in kept else 0.0,
-            **e.detail,
-        }
-        for e in evidence
+        e.name: {"focal": e.focal, "sigma": e.sigma, "trust": e.trust, "used": bool(u), "weight": float(wt), **e.detail}
+        for e, u, wt in zip(evidence, used, share, strict=True)
     }
-    return FusedFocal(math.exp(mean), sigma, tuple(e.name for e in kept), tuple(e.name for e in rejected), table)
+    return FusedFocal(
+        math.exp(float(answer)),
+        spread,
+        tuple(e.name for e, u in zip(evidence, used, strict=True) if u),
+        tuple(e.name for e, u in zip(evidence, used, strict=True) if not u),
+        table,
+    )
 
 
 def prior_evidence(width: int, height: int, fov_deg: float = 60.0, sigma: float = PRIOR_SIGMA) -> FocalEvidence:
@@ -141,17 +177,52 @@ def field_evidence(focal: float, inlier_ratio: float, base_sigma: float) -> Foca
 def vanishing_point_evidence(
     focal: float,
     confidence: float,
-    sigma_confident: float = VP_SIGMA_CONFIDENT,
-    power: float = 1.0,
+    sigma: float = SIGMA_RIGHT,
+    odds_scale: float = 1.0,
     name: str = "vanishing_points",
 ) -> FocalEvidence:
-    """Vanishing points: confidence is the estimator's probability of being within 5 %; the
-    sigma grows as ``sigma_confident / confidence ** power`` (never below ``sigma_confident``).
-    ``name`` tells several such estimates apart (e.g. one per frame)."""
-    sigma = sigma_confident / max(confidence, 0.02) ** power
-    return FocalEvidence(name, focal, sigma, {"confidence": confidence})
+    """Vanishing points: ``confidence`` (0, 1] is the estimator's score, turned into the
+    probability of being right by :func:`wildcam.cues.vp_trust.trust` (its odds times
+    ``odds_scale``); a right answer has log-space ``sigma``. ``name`` tells several such
+    estimates apart (e.g. one per frame)."""
+    if not confidence > 0:
+        raise ValueError(f"{name}: confidence must be positive, got {confidence}")
+    belief = min(MAX_TRUST, trust(confidence, odds_scale))
+    return FocalEvidence(name, focal, sigma, {"confidence": confidence}, belief)
 
 
 def exif_evidence(focal: float, method: str) -> FocalEvidence:
     """EXIF focal length converted to pixels (nominal, +-5-10 %)."""
-    return FocalEvidence("exif", focal, EXIF_SIGMA, {"method": method})
+    return FocalEvidence("exif", focal, EXIF_SIGMA, {"method": method}, EXIF_TRUST)
+
+
+@dataclass(frozen=True)
+class FusionSettings:
+    """How much each cue is believed: fitted on held-out cameras and kept on the weights' card
+    (``meta["fusion"]``). One place builds the evidence, for the calibrator and the benchmark.
+
+    Attributes:
+        field_sigma: log-focal sigma of the learned field's 1-DoF focal at a good fit.
+        vp_sigma, vp_odds_scale: ``sigma`` and ``odds_scale`` of :func:`vanishing_point_evidence`.
+        vp_min_confidence: vanishing points under this confidence are not used at all.
+    """
+
+    field_sigma: float = 0.3
+    vp_sigma: float = SIGMA_RIGHT
+    vp_odds_scale: float = 1.0
+    vp_min_confidence: float = 0.0
+
+    @classmethod
+    def from_card(cls, fusion: dict[str, Any]) -> FusionSettings:
+        """Settings from a card's ``fusion`` dict; unknown keys (camera-choice settings) are ignored."""
+        names = cls.__dataclass_fields__
+        return cls(**{k: float(v) for k, v in fusion.items() if k in names})
+
+    def field(self, focal: float, inlier_ratio: float) -> FocalEvidence:
+        return field_evidence(focal, inlier_ratio, self.field_sigma)
+
+    def vanishing_points(self, focal: float, confidence: float, name: str = "vanishing_points") -> FocalEvidence | None:
+        """The evidence of one vanishing-point answer, or None when its confidence is too low."""
+        if not (confidence > 0 and confidence >= self.vp_min_confidence):
+            return None
+        return vanishing_point_evidence(focal, confidence, self.vp_sigma, self.vp_odds_scale, name)
