@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
-import math
 import pickle
 import resource
 import statistics
@@ -36,16 +35,16 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from wildcam.calibrator import Calibrator, choose_camera_model
+from wildcam.calibrator import Calibrator, choose_camera_model, field_answers_alone, fuse_intrinsics
 from wildcam.camera import Intrinsics
 from wildcam.cues.vanishing import estimate_from_vanishing_points
 from wildcam.data.augment import random_resize_crop
 from wildcam.data.datasets import load_shared_sources
-from wildcam.fusion import FusionSettings, fuse_focal, prior_evidence
+from wildcam.fusion import FusionSettings
 from wildcam.io import LoadedImage, load_image
 from wildcam.metrics import e_b, e_f
 from wildcam.model.weights import DEFAULT_WEIGHTS, sha256_of
-from wildcam.solvers import CalibrationError, SolverResult
+from wildcam.solvers import CalibrationError
 
 REPO = Path(__file__).resolve().parents[1]
 GENUINE = ("simple", "full", "auto", "vp", "fused", "fov60")
@@ -89,33 +88,31 @@ def collect(cal: Calibrator, item: LoadedImage, truth: Intrinsics, seed: int) ->
     return out
 
 
-_FUSED: dict[tuple, float] = {}  # (record id, settings, field used) -> fused focal; the grid search repeats them
+_FUSED: dict[tuple, Intrinsics] = {}  # the grid search repeats the same fusions
 
 
-def fused_focal(rec: dict, params: dict, use_field: bool = True, field: SolverResult | None = None) -> float:
-    """The fused focal as :meth:`Calibrator.calibrate_with_field` computes it; ``field`` (the
-    4-DoF solve of a photo judged edited) replaces the 1-DoF field evidence."""
+def fused(rec: dict, chosen: str, params: dict, use_field: bool = True) -> Intrinsics:
+    """:func:`wildcam.calibrator.fuse_intrinsics` of one record (memoised)."""
     settings = FusionSettings.from_card(params)
-    solve = field if field is not None else rec["solves"][params["solver_threshold"]]["simple"]
-    key = (id(rec), settings, id(solve) if use_field else None)
+    key = (id(rec), chosen, settings, use_field, params["solver_threshold"])
     if key not in _FUSED:
-        w, h = rec["size"]
-        pieces = [prior_evidence(w, h)]
-        if use_field and solve is not None:
-            k = solve.intrinsics
-            pieces.append(settings.field(math.sqrt(k.fx * k.fy), solve.inlier_ratio))
-        if rec["vp"] is not None and (vp := settings.vanishing_points(*rec["vp"])) is not None:
-            pieces.append(vp)
-        _FUSED[key] = fuse_focal(pieces).focal
+        solves = rec["solves"][params["solver_threshold"]]
+        _FUSED[key] = fuse_intrinsics(
+            rec["size"], chosen, solves["full"], solves["simple"], settings,
+            vanishing_points=rec["vp"], use_field=use_field,
+        )[0]
     return _FUSED[key]
 
 
 def variant(rec: dict, name: str, params: dict) -> tuple[Intrinsics, bool]:
-    """``(K, field_failed)`` of one variant; a failed field solve is scored as the FoV-60 guess."""
+    """``(K, field_failed)`` of one variant; a failed field solve is scored as the FoV-60 guess.
+    ``fused`` and ``vp`` are what :meth:`Calibrator.calibrate_with_field` answers with those
+    parameters (``vp``: ``method="vp"``, the prior and the vanishing points)."""
     w, h = rec["size"]
-    centred = lambda f: Intrinsics(f, f, (w - 1) / 2, (h - 1) / 2, w, h)  # noqa: E731
     if name == "fov60":
         return fov60(w, h), False
+    if name == "vp":
+        return fused(rec, "simple", params, use_field=False), False
     solves = rec["solves"][params["solver_threshold"]]
     if name in ("simple", "full"):
         solve = solves[name]
@@ -126,15 +123,9 @@ def variant(rec: dict, name: str, params: dict) -> tuple[Intrinsics, bool]:
     if name == "auto":
         solve = solves[chosen]
         return (solve.intrinsics, False) if solve is not None else (fov60(w, h), True)
-    if name == "vp":
-        return centred(fused_focal(rec, params, use_field=False)), False
-    if chosen == "full" and solves["full"] is not None:  # "fused": the product's default
-        k = solves["full"].intrinsics
-        if params["full_focal"] == "field":
-            return k, False
-        f, aspect = fused_focal(rec, params, field=solves["full"]), math.sqrt(k.fy / k.fx)
-        return Intrinsics(f / aspect, f * aspect, k.cx, k.cy, w, h), False
-    return centred(fused_focal(rec, params)), False
+    if field_answers_alone("fused", chosen, solves["full"], params["full_focal"]):
+        return solves["full"].intrinsics, False
+    return fused(rec, chosen, params), False
 
 
 def per_source_error(records: list[dict], name: str, params: dict, key: str = "genuine") -> tuple[float, float]:

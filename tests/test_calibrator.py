@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import torch
@@ -158,3 +160,25 @@ def test_edited_photo_keeps_the_fields_aspect_and_centre_when_its_focal_is_fused
     field_focal, prior_focal = np.sqrt(edited.fx * edited.fy), Intrinsics.from_fov(60.0, 640, 480).fx
     assert min(field_focal, prior_focal) < np.sqrt(k.fx * k.fy) < max(field_focal, prior_focal)
     assert set(fused.evidence) >= {"prior", "field"} and np.isfinite(fused.focal_sigma)
+
+
+def _solve(intr, model):
+    return SolverResult(intr, model, 0.8, 0.8, 100.0, 10, 0.01, 0.01, 0.01)
+
+
+def test_fuse_intrinsics_keeps_an_edited_photos_aspect_and_centre():
+    from wildcam.calibrator import fuse_intrinsics
+    from wildcam.fusion import FusionSettings
+
+    full = _solve(Intrinsics(400.0, 600.0, 250.0, 260.0, 640, 480), "full")
+    simple = _solve(Intrinsics(480.0, 480.0, 319.5, 239.5, 640, 480), "simple")
+    settings = FusionSettings(field_sigma=0.05)
+    edited, model, fused = fuse_intrinsics((640, 480), "full", full, simple, settings)
+    assert model == "full" and (edited.cx, edited.cy) == (250.0, 260.0)
+    assert edited.fy / edited.fx == pytest.approx(1.5)
+    assert math.sqrt(edited.fx * edited.fy) == pytest.approx(fused.focal)
+    genuine, model, _ = fuse_intrinsics((640, 480), "simple", full, simple, settings)
+    assert model == "simple" and genuine.fx == genuine.fy and (genuine.cx, genuine.cy) == (319.5, 239.5)
+    assert genuine.fx == pytest.approx(480.0, rel=0.05)  # a confident field dominates the prior
+    prior_only, _, fused = fuse_intrinsics((640, 480), "simple", full, simple, settings, use_field=False)
+    assert fused.used == ("prior",) and prior_only.fx == pytest.approx(Intrinsics.from_fov(60.0, 640, 480).fx, rel=1e-3)

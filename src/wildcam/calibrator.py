@@ -22,14 +22,22 @@ import torch
 from .camera import Intrinsics
 from .cues.vanishing import VanishingPointResult, estimate_from_vanishing_points
 from .exif import focal_from_exif
-from .fusion import FocalEvidence, FusionSettings, exif_evidence, fuse_focal, prior_evidence
+from .fusion import FocalEvidence, FusedFocal, FusionSettings, exif_evidence, fuse_focal, prior_evidence
 from .io import LoadedImage, load_image
 from .model.network import IncidenceNet
 from .model.preprocess import ImageLayout, output_grid_transform, prepare_image, stack_prepared, valid_output_size
 from .model.weights import load_network
 from .solvers import CalibrationError, SolverResult, solve_1dof, solve_4dof
 
-__all__ = ["Calibrator", "Calibration", "CAMERA_MODELS", "METHODS", "choose_camera_model"]
+__all__ = [
+    "Calibrator",
+    "Calibration",
+    "CAMERA_MODELS",
+    "METHODS",
+    "choose_camera_model",
+    "field_answers_alone",
+    "fuse_intrinsics",
+]
 
 CAMERA_MODELS = ("auto", "simple", "full")
 METHODS = ("fused", "field", "vp")
@@ -112,6 +120,53 @@ def choose_camera_model(
     aspect = abs(math.log(k.fx / k.fy))
     centre = max(2 * abs(k.cx - (k.width - 1) / 2) / k.width, 2 * abs(k.cy - (k.height - 1) / 2) / k.height)
     return "full" if aspect > max_aspect_deviation or centre > max_centre_deviation else "simple"
+
+
+def field_answers_alone(method: str, chosen: str, full: SolverResult | None, full_focal: str) -> bool:
+    """Whether the field's own solve is the answer: when asked for (``method="field"``), and for
+    a photo judged edited (``chosen == "full"``) unless its focal is to be fused
+    (``full_focal == "fused"``, from the weights' card)."""
+    return method == "field" or (chosen == "full" and full is not None and full_focal != "fused")
+
+
+def fuse_intrinsics(
+    size: tuple[int, int],
+    chosen: str,
+    full: SolverResult | None,
+    simple: SolverResult | None,
+    settings: FusionSettings,
+    *,
+    vanishing_points: tuple[float, float] | None = None,
+    exif: tuple[float, str] | None = None,
+    use_field: bool = True,
+) -> tuple[Intrinsics, str, FusedFocal]:
+    """K from the fused focal: the FoV-60 prior, the field's focal (its 4-DoF solve for a photo
+    judged edited, else its 1-DoF one; unless ``use_field`` is False), the vanishing points'
+    ``(focal, confidence)`` and the EXIF ``(focal, method)`` when given.
+
+    Returns ``(K, camera model, fusion)``: an edited photo (``chosen == "full"`` with a full
+    solve) keeps the field's aspect ``fy / fx`` and principal point around the fused focal
+    (their geometric mean); otherwise K is the simple camera (square pixels, centred).
+    """
+    width, height = size
+    edited = chosen == "full" and full is not None
+    pieces: list[FocalEvidence] = [prior_evidence(width, height)]
+    field_solve = full if edited else simple
+    if use_field and field_solve is not None:
+        k = field_solve.intrinsics
+        pieces.append(settings.field(math.sqrt(k.fx * k.fy), field_solve.inlier_ratio))
+    if vanishing_points is not None and (vp := settings.vanishing_points(*vanishing_points)) is not None:
+        pieces.append(vp)
+    if exif is not None:
+        pieces.append(exif_evidence(*exif))
+    fused = fuse_focal(pieces)
+    f = fused.focal
+    if edited:
+        assert full is not None
+        k = full.intrinsics
+        aspect = math.sqrt(k.fy / k.fx)
+        return Intrinsics(f / aspect, f * aspect, k.cx, k.cy, width, height), "full", fused
+    return Intrinsics(f, f, (width - 1) / 2.0, (height - 1) / 2.0, width, height), "simple", fused
 
 
 class Calibrator:
@@ -378,61 +433,31 @@ class Calibrator:
                 if method == "field":
                     raise
                 field_error = str(exc)
-        # The field alone answers when asked to, and for an edited photo (chosen "full") unless
-        # the weights' card says fusing its focal measured better (``full_focal``).
-        edited = chosen == "full" and full is not None
-        if method == "field" or (edited and self.full_focal != "fused"):
+        if field_answers_alone(method, chosen, full, self.full_focal):
             solve = full if chosen == "full" else simple
             assert solve is not None
             sigma = self.fusion.field_sigma if chosen == "simple" else math.nan
             evidence = {"field": {"focal": solve.intrinsics.fx, "sigma": sigma, "used": True, "weight": 1.0}}
             return Calibration(
-                solve.intrinsics,
-                chosen,
-                camera,
-                solve.inlier_ratio,
-                field,
-                cell_to_pixel,
-                full,
-                simple,
-                method,
-                evidence,
-                sigma,
+                solve.intrinsics, chosen, camera, solve.inlier_ratio, field, cell_to_pixel, full, simple, method,
+                evidence, sigma,
             )
-
-        pieces: list[FocalEvidence] = [prior_evidence(width, height)]
-        field_solve = full if edited else simple
-        if field_solve is not None:
-            pieces.append(self._field_evidence(field_solve))
-        vp_piece, vp = self._vp_evidence(item.pixels, seed)
-        if vp_piece is not None:
-            pieces.append(vp_piece)
-        if use_exif:
-            found = focal_from_exif(item.exif, width, height)
-            if found is not None:
-                pieces.append(exif_evidence(*found))
-        if method == "vp":
-            pieces = [p for p in pieces if p.name in ("prior", "vanishing_points")]
-        fused = fuse_focal(pieces)
+        vp = estimate_from_vanishing_points(item.pixels, seed=seed)
+        vp_answer = (vp.focal, vp.confidence) if vp.intrinsics is not None else None
+        exif = focal_from_exif(item.exif, width, height) if use_exif and method != "vp" else None
+        intr, model, fused = fuse_intrinsics(
+            (width, height), chosen, full, simple, self.fusion,
+            vanishing_points=vp_answer, exif=exif, use_field=method != "vp",
+        )
         evidence = dict(fused.evidence)
         if field_error is not None:
             evidence["field"] = {"used": False, "error": field_error}
-        if vp.intrinsics is None:
-            evidence["vanishing_points"] = {"used": False, "reason": vp.reason}
-        f = fused.focal
-        if edited:
-            assert full is not None
-            k = full.intrinsics
-            aspect = math.sqrt(k.fy / k.fx)
-            intr = Intrinsics(f / aspect, f * aspect, k.cx, k.cy, width, height)
-            return Calibration(
-                intr, "full", camera, full.inlier_ratio, field, cell_to_pixel, full, simple, method, evidence,
-                fused.sigma,
-            )
-        intr = Intrinsics(f, f, (width - 1) / 2.0, (height - 1) / 2.0, width, height)
-        ratio = simple.inlier_ratio if simple is not None else math.nan
+        if "vanishing_points" not in evidence:
+            evidence["vanishing_points"] = {"used": False, "reason": vp.reason or "confidence too low"}
+        solve = full if model == "full" else simple
+        ratio = solve.inlier_ratio if solve is not None else math.nan
         return Calibration(
-            intr, "simple", camera, ratio, field, cell_to_pixel, full, simple, method, evidence, fused.sigma
+            intr, model, camera, ratio, field, cell_to_pixel, full, simple, method, evidence, fused.sigma
         )
 
 
