@@ -12,7 +12,8 @@ For every undistorted source of ``../shared/data/calibrated`` except the trainin
   size, seeded per image): e_f and e_b of ``full`` and of the baseline.
 
 Prints per-source means, their average over sources (each source counts once), the signed
-median f_hat / f, and the end-to-end time per 640x480 photo. The fusion's confidence
+median f_hat / f of fused, the share of photos whose vanishing points are trusted (probability
+of being right >= 0.5), and the end-to-end time per 640x480 photo. The fusion's confidence
 parameters are fitted leave-one-source-out: each source's fused row uses parameters fitted on
 the other sources only; the parameters fitted on all sources are printed (and written with
 ``--json``) for the weights' card. ``exif_consumer``'s ground truth
@@ -257,7 +258,7 @@ def main_tables(cal: Calibrator, data: dict[str, list[dict]], args: argparse.Nam
         + " ".join(f"{v:>6}" for v in GENUINE)
         + " | edited e_f/e_b: "
         + " ".join(f"{v:>13}" for v in EDITED)
-        + " | f/f fused  vp-answered"
+        + " | f/f fused  vp-trusted"
     )
     table: dict[str, dict] = {}
     for name, recs in data.items():
@@ -265,7 +266,9 @@ def main_tables(cal: Calibrator, data: dict[str, list[dict]], args: argparse.Nam
         genuine = {v: per_source_error(recs, v, params) for v in GENUINE}
         edited = {v: per_source_error(recs, v, params, "edited") for v in EDITED}
         ratio = np.median([variant(r["genuine"], "fused", params)[0].fx / r["genuine"]["truth"].fx for r in recs])
-        answered = np.mean([r["genuine"]["vp"] is not None for r in recs])
+        settings = FusionSettings.from_card(params)
+        vps = [settings.vanishing_points(*r["genuine"]["vp"]) if r["genuine"]["vp"] else None for r in recs]
+        answered = np.mean([vp is not None and vp.trust >= 0.5 for vp in vps])
         fails = sum(variant(r["genuine"], "simple", params)[1] for r in recs)
         table[name] = {"n": len(recs), "genuine": genuine, "edited": edited, "ratio": ratio, "field_failed": fails}
         print(
