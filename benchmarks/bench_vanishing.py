@@ -39,6 +39,7 @@ import numpy as np
 from PIL import Image, ImageOps
 
 from wildcam.cues.vanishing import estimate_from_vanishing_points
+from wildcam.cues.vp_trust import confidence_for_trust, trust
 
 DEFAULT_ROOT = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "calibrated"
 SKIP = {"chessboard_opencv"}
@@ -152,12 +153,12 @@ def fmt_row(r: Row) -> str:
 def coverage(r: Row) -> str:
     """Mean and median e_f of the VP estimate against the share answered, per threshold."""
     conf, e_vp, e_fov = np.array(r.conf), np.array(r.e_vp), np.array(r.e_fov)
-    lines = ["confidence >=   answered   mean e_f  median e_f  (fov60 mean e_f on them)"]
-    for c in (0.1, 0.3, 0.5, 0.7, 0.9):
+    lines = ["confidence >=  (trust)   answered   mean e_f  median e_f  (fov60 mean e_f on them)"]
+    for c in (0.05, 0.1, 0.3, 0.5, 0.7, 0.9):
         ans = (conf >= c) & np.isfinite(e_vp)
         if ans.any():
-            lines.append(f"{c:12.1f}  {ans.mean():9.2f}  {np.mean(e_vp[ans]):9.3f}  {np.median(e_vp[ans]):10.3f}"
-                         f"  ({np.mean(e_fov[ans]):.3f})")
+            lines.append(f"{c:12.2f}  ({trust(c):.2f})  {ans.mean():9.2f}  {np.mean(e_vp[ans]):9.3f}"
+                         f"  {np.median(e_vp[ans]):10.3f}  ({np.mean(e_fov[ans]):.3f})")
     return "\n".join(lines)
 
 
@@ -189,6 +190,9 @@ def main() -> None:
     ap.add_argument("--root", type=Path, default=DEFAULT_ROOT)
     ap.add_argument("--max-images", type=int, default=0, help="per folder, evenly spaced (0: all)")
     ap.add_argument("--min-confidence", type=float, default=0.5)
+    ap.add_argument("--min-trust", type=float, default=None,
+                    help="instead of --min-confidence: the confidence whose fitted trust (probability of "
+                         "being right, wildcam.cues.vp_trust) is this")
     ap.add_argument("--max-dist", type=float, default=0.01, help="largest distortion shift kept (of long side)")
     ap.add_argument("--only", nargs="*", default=None, help="folder names to run")
     ap.add_argument("--verbose", action="store_true")
@@ -198,13 +202,16 @@ def main() -> None:
                     help="override VanishingPointOptions fields, e.g. --set focal_sweep=0")
     args = ap.parse_args()
     args.options = {k: _literal(v) for k, v in (item.split("=", 1) for item in args.set)}
+    if args.min_trust is not None:
+        args.min_confidence = confidence_for_trust(args.min_trust)
 
     folders = [p for p in sorted(args.root.iterdir()) if (p / "manifest.json").exists() and p.name not in SKIP]
     if args.only:
         folders = [p for p in folders if p.name in args.only]
     header = (f"{'source':28s} {'n':>4s} {'answ':>6s}  {'e_f':>6s} {'med':>6s} {'f/fx':>6s} {'fov60':>6s} "
               f"{'all':>6s} {'fov60':>6s} {'ms':>6s} {'cpu':>6s}")
-    print(f"confidence >= {args.min_confidence}; columns 4-7 over answered images, 8-9 over all")
+    print(f"confidence >= {args.min_confidence:.3f} (trust {trust(args.min_confidence):.2f}); "
+          "columns 4-7 over answered images, 8-9 over all")
     print(header)
     print("-" * len(header))
     estimate_from_vanishing_points(np.zeros((480, 640), np.uint8))  # warm-up

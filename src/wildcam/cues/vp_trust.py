@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["TRUST_SLOPE", "TRUST_BIAS", "SIGMA_RIGHT", "TOLERANCE", "trust"]
+__all__ = ["TRUST_SLOPE", "TRUST_BIAS", "SIGMA_RIGHT", "TOLERANCE", "trust", "confidence_for_trust"]
 
 #: ``a`` and ``b`` of the Platt scaling (``scripts/fit_vp_trust.py``, 369 answers)
 TRUST_SLOPE = 1.0538
@@ -37,3 +37,14 @@ def trust(confidence: float, odds_scale: float = 1.0) -> float:
         return 0.0
     logit = TRUST_SLOPE * math.log(confidence) + TRUST_BIAS + math.log(odds_scale)
     return 1.0 / (1.0 + math.exp(-max(min(logit, 50.0), -50.0)))
+
+
+def confidence_for_trust(probability: float) -> float:
+    """The confidence whose :func:`trust` (as fitted) is ``probability`` in (0, 1).
+
+    >>> round(trust(confidence_for_trust(0.5)), 6)
+    0.5
+    """
+    if not 0.0 < probability < 1.0:
+        raise ValueError(f"probability must be in (0, 1), got {probability}")
+    return math.exp((math.log(probability / (1.0 - probability)) - TRUST_BIAS) / TRUST_SLOPE)
