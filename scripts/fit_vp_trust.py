@@ -208,7 +208,7 @@ def main() -> None:
     right = np.array([r["log_ratio"] for r in answered])[y > 0]
     sigma = float(1.4826 * np.median(np.abs(right - np.median(right))))
     print(f"right (|log err| < {args.tolerance}): {y.mean():.2f} of answers; their sigma of log f {sigma:.3f}")
-    for name, score in (("fitted trust", predicted), ("old confidence", old)):
+    for name, score in (("fitted trust (in-sample)", predicted), ("the confidence", old)):
         print(f"\nreliability of {name}: bin, n, mean predicted, measured right rate")
         edges = np.quantile(score, np.linspace(0, 1, 6))
         for lo, hi in zip(edges[:-1], edges[1:], strict=True):
