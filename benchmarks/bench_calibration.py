@@ -191,6 +191,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", help="write the fitted fusion parameters and the table here")
     parser.add_argument("--no-timing", action="store_true", help="skip the speed and memory figures")
+    parser.add_argument("--long-side", type=int, help="network input long side (default: the weights' own)")
     parser.add_argument(
         "--cache",
         help="pickle of the per-image measurements (network solves and vanishing points): read when it was made "
@@ -198,7 +199,7 @@ def main() -> None:
     )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    cal = Calibrator(args.weights)
+    cal = Calibrator(args.weights, long_side=args.long_side)
     sources: dict[str, list] = {}
     for name, records in load_shared_sources(args.root).items():  # one source per folder (camera set)
         folder = name.split("/")[0]
@@ -207,6 +208,7 @@ def main() -> None:
 
     weights_file = Path(args.weights) if args.weights else DEFAULT_WEIGHTS
     key = {"weights_sha256": sha256_of(weights_file), "max_per_source": args.max_per_source, "seed": args.seed,
+           **({"long_side": args.long_side} if args.long_side else {}),
            "sources": sorted(sources)}
     data = load_cache(args.cache, key) if args.cache else None
     if data is None:
