@@ -72,7 +72,7 @@ def _log_posterior(log_f: np.ndarray, evidence: list[FocalEvidence]) -> np.ndarr
     for e in evidence:
         z = (log_f - math.log(e.focal)) / e.sigma
         right = e.trust * np.exp(-0.5 * z * z) / (e.sigma * math.sqrt(2 * math.pi))
-        total += np.log(right + (1 - e.trust) * OUTLIER_DENSITY)
+        total += np.log(np.maximum(right + (1 - e.trust) * OUTLIER_DENSITY, 1e-300))
     return total
 
 
