@@ -74,7 +74,7 @@ def evaluate_source(name: str, records: list[ImageRecord], calibrator: Calibrato
         else:
             truth, T = intr, np.eye(3)
         try:
-            estimate = calibrator.calibrate(image, "full", method="field", seed=args.seed).intrinsics
+            estimate = calibrator.calibrate(image, "full", method=args.method, seed=args.seed).intrinsics
         except CalibrationError:
             estimate = None
             rows["fail"] += 1
@@ -95,6 +95,8 @@ def evaluate_source(name: str, records: list[ImageRecord], calibrator: Calibrato
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--weights", type=Path, help="weights file (default: the shipped model)")
+    parser.add_argument("--method", choices=("field", "fused"), default="field",
+                        help="calibration method; fused keeps the field's aspect and principal point")
     parser.add_argument("--max-per-source", type=int, default=10, help="images per source folder (default 10)")
     parser.add_argument("--root", type=Path, default=ROOT, help="the calibrated folders")
     parser.add_argument("--long-side", type=int, default=640, help="originals are downsized to this (default 640)")
