@@ -93,3 +93,28 @@ def test_planar_scene_is_left_alone_and_bad_input_raises():
         refine_focals(np.full_like(x1, np.nan), x2, g1, g2, sigma1=0.3, sigma2=0.3)
     with pytest.raises(ValueError, match="differ in shape"):
         refine_focals(x1, x2[:-1], g1, g2, sigma1=0.3, sigma2=0.3)
+
+
+def test_pair_prior_is_zero_at_agreement_and_grows_with_the_gap():
+    from wildcam.apps.focal_refinement import _pair_prior
+
+    gaps = np.array([0.0, 0.01, 0.05, 0.2, 1.0])
+    values = _pair_prior(gaps, 0.5)
+    assert values[0] == pytest.approx(0.0) and np.all(np.diff(values) > 0)
+    assert np.allclose(_pair_prior(gaps, 1e-12), 0.5 * (gaps / 0.5) ** 2, atol=1e-6)  # two unrelated cameras
+
+
+def test_photos_of_one_size_with_weak_matches_are_pulled_together():
+    rng = np.random.default_rng(7)
+    X = np.column_stack([rng.uniform(-3, 3, 80), rng.uniform(-2, 2, 80), rng.uniform(4, 10, 80)])
+    R, t = rotation([0.3, 1.0, 0.2], 20), np.array([-1.0, 0.2, 0.1])
+    x1 = project(K1, X) + rng.normal(0, 2.0, (80, 2))
+    x2 = project(K1, X @ R.T + t) + rng.normal(0, 2.0, (80, 2))
+    g1 = Intrinsics(540.0, 540.0, K1.cx, K1.cy, 640, 480)
+    g2 = Intrinsics(480.0, 480.0, K1.cx, K1.cy, 640, 480)
+    apart = refine_focals(x1, x2, g1, g2, sigma1=0.15, sigma2=0.15, same_camera_probability=0.0, threshold_px=6.0)
+    pulled = refine_focals(x1, x2, g1, g2, sigma1=0.15, sigma2=0.15, threshold_px=6.0)
+    gap = lambda r: abs(np.log(r.K1.fx / r.K2.fx))  # noqa: E731
+    assert gap(pulled) < 0.5 * gap(apart)
+    with pytest.raises(ValueError, match="same_camera_probability"):
+        refine_focals(x1, x2, g1, g2, sigma1=0.15, sigma2=0.15, same_camera_probability=1.0)

@@ -17,7 +17,13 @@ one height) it still fixes one combination of them.
   principal point and of lens distortion are shared by all matches, so they are not
   independent evidence; the value was chosen on the Strecha pairs of ``bench_pose.py``);
 * **prior:** each image's calibrated focal with its log-space sigma (``Calibration.focal_sigma``
-  or the FoV prior's 0.35).
+  or the FoV prior's 0.35), and a prior on the pair: with probability ``same_camera_probability``
+  the two photos come from one camera (their fields of view agree within ``SAME_CAMERA_SIGMA``),
+  otherwise they are unrelated (``OTHER_CAMERA_SIGMA``). By default that probability is
+  ``SAME_SIZE_PROBABILITY`` for two photos of one size, else ``OTHER_SIZE_PROBABILITY``:
+  these are modelling choices, not fitted. A pair whose calibrations agree within their
+  uncertainty is then pulled together, which is right for one camera and costs little for two
+  cameras of similar field of view; calibrations that disagree stay independent.
 
 The search is a log-spaced grid over +-3 prior sigmas, then a zoom around its few best local
 minima. With ``same_camera`` the two focals are one unknown. The principal points and each K's
@@ -40,6 +46,15 @@ import numpy as np
 from ..camera import Intrinsics
 
 __all__ = ["FocalRefinement", "refine_focals", "fundamental_matrix"]
+
+#: prior probability that two photos of one size come from one camera (and zoom) ...
+SAME_SIZE_PROBABILITY = 0.5
+#: ... and that two photos of different sizes show one field of view
+OTHER_SIZE_PROBABILITY = 0.1
+#: log-space spread of the field-of-view difference of one camera (zoom and rounding) ...
+SAME_CAMERA_SIGMA = 0.02
+#: ... and of two unrelated cameras
+OTHER_CAMERA_SIGMA = 0.5
 
 
 @dataclass(frozen=True)
@@ -124,6 +139,18 @@ def _sampson_sq(Fs: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
     return num / np.maximum(den, 1e-300)
 
 
+def _pair_prior(gap: np.ndarray, same: float) -> np.ndarray:
+    """Negative log prior of log field-of-view differences ``gap``: one camera with probability
+    ``same`` (spread ``SAME_CAMERA_SIGMA``), else two (``OTHER_CAMERA_SIGMA``); 0 at ``gap = 0``."""
+
+    def mixture(g: np.ndarray) -> np.ndarray:
+        one = same * np.exp(-0.5 * (g / SAME_CAMERA_SIGMA) ** 2) / SAME_CAMERA_SIGMA
+        two = (1.0 - same) * np.exp(-0.5 * (g / OTHER_CAMERA_SIGMA) ** 2) / OTHER_CAMERA_SIGMA
+        return one + two
+
+    return -np.log(mixture(gap) / mixture(np.zeros(1)))
+
+
 def _scaled_K(K: Intrinsics, scale: np.ndarray) -> np.ndarray:
     """``(M, 3, 3)`` copies of ``K`` with both focals multiplied by ``scale (M,)``."""
     out = np.repeat(K.K[None], len(scale), axis=0)
@@ -141,6 +168,7 @@ def refine_focals(
     sigma1: float,
     sigma2: float,
     same_camera: bool = False,
+    same_camera_probability: float | None = None,
     threshold_px: float = 1.0,
     sigma_px: float = 0.5,
     temper: float = 300.0,
@@ -156,6 +184,8 @@ def refine_focals(
         sigma1, sigma2: their log-space focal standard deviations (e.g. 0.35 for a FoV guess).
         same_camera: the two photos share one focal length (scales are tied and the prior is the
             product of both).
+        same_camera_probability: without ``same_camera``, the prior probability that they come
+            from one camera (see the module); None: by their sizes; 0: unrelated.
         threshold_px: inlier threshold of the fundamental-matrix RANSAC.
         sigma_px: scale of the robust (Cauchy) Sampson loss in pixels.
         temper: the data log-likelihood is divided by this (the matches are not independent
@@ -177,6 +207,12 @@ def refine_focals(
     for name, s in (("sigma1", sigma1), ("sigma2", sigma2)):
         if not (math.isfinite(s) and s > 0):
             raise ValueError(f"{name} must be positive and finite, got {s}")
+    if same_camera_probability is None:
+        same_camera_probability = SAME_SIZE_PROBABILITY if K1.size == K2.size else OTHER_SIZE_PROBABILITY
+    if not 0.0 <= same_camera_probability < 1.0:
+        raise ValueError(f"same_camera_probability must be in [0, 1), got {same_camera_probability}")
+    # log field-of-view difference of the given K: log(f1 / L1) - log(f2 / L2), L the long side
+    fov_gap = math.log(K1.fx / max(K1.size)) - math.log(K2.fx / max(K2.size))
     fit = fundamental_matrix(pts1, pts2, threshold_px=threshold_px, seed=seed)
     if fit is None:
         return None
@@ -205,6 +241,8 @@ def refine_focals(
             r2 = _sampson_sq(Fs, x1, x2)
             data[part] = np.log1p(r2 / sigma_px**2).sum(axis=1)
         prior = 0.5 * (u1 / sigma1) ** 2 + 0.5 * (u2 / sigma2) ** 2
+        if not same_camera and same_camera_probability > 0:
+            prior = prior + _pair_prior(fov_gap + u1 - u2, same_camera_probability)
         return data / temper, prior
 
     # In the shared case the second scale follows the first: K2's focal equals K1's.
