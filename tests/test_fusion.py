@@ -101,6 +101,11 @@ def test_invalid_evidence_rejected(bad):
         FocalEvidence("x", **bad)
 
 
+def test_a_very_narrow_piece_is_resolved():
+    fused = fuse_focal([FocalEvidence("prior", 500.0, 0.35), FocalEvidence("exact", 612.3, 1e-5)])
+    assert fused.focal == pytest.approx(612.3, rel=1e-5) and fused.used == ("prior", "exact")
+
+
 def test_a_certain_piece_is_required():
     with pytest.raises(ValueError, match="trust 1"):
         fuse_focal([FocalEvidence("vp", 500.0, 0.05, trust=0.5)])

@@ -105,8 +105,8 @@ def _log_mixtures(x: np.ndarray, mu: np.ndarray, sigma: np.ndarray, trust: np.nd
 def fuse_focal(evidence: list[FocalEvidence], *, step: float = 1e-3) -> FusedFocal:
     """Posterior median of ``log f`` under the product of the evidence's mixtures (see the module).
 
-    The posterior is evaluated on a grid of ``step`` (log units) spanning every piece's
-    ``focal`` +- 4 sigma. The median is the estimate that minimises the expected absolute log
+    The posterior is evaluated on a grid of ``step`` (log units; finer when a piece is narrower
+    than 8 steps) spanning every piece's ``focal`` +- 4 sigma. The median is the estimate that minimises the expected absolute log
     error, which e_f measures; where the posterior has two modes (a cue that may be wrong) it
     goes with the one of larger probability mass, not the taller peak. ``sigma`` is the
     posterior's standard deviation (wide when the evidence disagrees); a piece is used when
@@ -131,6 +131,7 @@ def fuse_focal(evidence: list[FocalEvidence], *, step: float = 1e-3) -> FusedFoc
     sigma = np.array([e.sigma for e in evidence])
     trust = np.array([e.trust for e in evidence])
     lo, hi = float((mu - 4 * sigma).min()), float((mu + 4 * sigma).max())
+    step = max(min(step, float(sigma.min()) / 8.0), (hi - lo) / 200_000)  # resolve the narrowest piece
     grid = np.linspace(lo, hi, max(int(math.ceil((hi - lo) / step)), 2) + 1)
     log_density, _ = _log_mixtures(grid, mu, sigma, trust)
     mass = np.exp(log_density - log_density.max())
