@@ -44,9 +44,11 @@ __all__ = [
 PRIOR_SIGMA = 0.35
 #: EXIF focal lengths are nominal (+-5-10 %) ...
 EXIF_SIGMA = 0.08
-#: ... and belong to the photo as shot: a crop or resize makes them wrong (a modelling choice,
-#: not measured: the one EXIF folder uses its EXIF as ground truth)
-EXIF_TRUST = 0.9
+#: ... and belong to the photo as shot: a crop or resize makes them wrong. Most photos whose
+#: EXIF survives are unedited, and the learned field is biased towards ~55 deg, so a lower trust
+#: drops right EXIF focals of narrow shots: on exif_consumer (``benchmarks/bench_exif.py``)
+#: 0.9 / 0.97 / 0.99 gave genuine e_f 0.283 / 0.228 / 0.216 with --exif (0.378 without).
+EXIF_TRUST = 0.99
 #: no cue is ever certain except the prior
 MAX_TRUST = 0.99
 #: density of a wrong answer: flat over 3 units of log f (a 20x range of focal lengths)
@@ -106,11 +108,12 @@ def fuse_focal(evidence: list[FocalEvidence], *, step: float = 1e-3) -> FusedFoc
     """Posterior median of ``log f`` under the product of the evidence's mixtures (see the module).
 
     The posterior is evaluated on a grid of ``step`` (log units; finer when a piece is narrower
-    than 8 steps) spanning every piece's ``focal`` +- 4 sigma. The median is the estimate that minimises the expected absolute log
-    error, which e_f measures; where the posterior has two modes (a cue that may be wrong) it
-    goes with the one of larger probability mass, not the taller peak. ``sigma`` is the
-    posterior's standard deviation (wide when the evidence disagrees); a piece is used when
-    its probability of being right is at least 0.5 at the answer.
+    than 8 steps) spanning every piece's ``focal`` +- 4 sigma. The median is the estimate that
+    minimises the expected absolute log error, which e_f measures. Where the posterior has two
+    modes (a cue that may be wrong) it goes with the one of larger probability mass, not the
+    taller peak. ``sigma`` is the posterior's standard deviation (wide when the evidence
+    disagrees); a piece is used when its probability of being right is at least 0.5 at the
+    answer.
 
     >>> a = FocalEvidence("prior", 500.0, 0.35)
     >>> b = FocalEvidence("vp", 600.0, 0.04, trust=0.9)

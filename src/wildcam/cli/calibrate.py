@@ -123,9 +123,11 @@ def run(args: argparse.Namespace) -> int:
 
 
 def exif_agreement(result: Any) -> dict[str, Any]:
-    """Does the image content agree with its EXIF focal? The fusion keeps the EXIF focal only
-    when it is consistent with the other evidence (within three combined sigmas); a rejected one
-    suggests an edit (crop or resize) or wrong metadata: the paper's "broader impact" use."""
+    """Does the image content agree with its EXIF focal? The fusion rejects the EXIF focal when
+    the other evidence makes it more likely wrong than right (:mod:`wildcam.fusion`); a rejected
+    one suggests an edit (crop or resize) or wrong metadata: the paper's "broader impact" use.
+    Measured (``benchmarks/bench_exif.py``), the check is weak: the learned field cannot tell a
+    zoomed-in photo from a genuine narrow one."""
     exif = (result.evidence or {}).get("exif")
     if not exif:
         return {"available": False}
