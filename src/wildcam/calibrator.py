@@ -59,7 +59,7 @@ class Calibration:
         full: the 4-DoF solve (None if it failed or the field was not used).
         simple: the 1-DoF solve (None if it failed or was not asked for).
         method: ``"fused"``, ``"field"`` or ``"vp"``.
-        evidence: each focal estimate considered (focal, sigma, weight, used), by name.
+        evidence: each focal estimate considered (focal, sigma, trust, weight, used), by name.
         focal_sigma: log-space standard deviation of the focal length (a confidence: 0.05 is
             about +-5 %); NaN when unknown.
     """
