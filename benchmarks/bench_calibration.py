@@ -6,10 +6,12 @@ For every undistorted source of ``../shared/data/calibrated`` except the trainin
 (``cubefaces`` by default), per image:
 
 * genuine photo: e_f of ``--method field`` with ``--camera simple`` / ``full`` / ``auto``, of the
-  vanishing points alone, of ``fused`` (the default), and of the FoV-60 baseline (60 degrees
-  across the long side, centred principal point);
+  vanishing points alone, of ``fused`` (the default: ``--camera auto``), of the default method
+  with ``--camera simple`` / ``full`` (``f-simple``, ``f-full``), and of the FoV-60 baseline
+  (60 degrees across the long side, centred principal point);
 * edited photo (the paper's protocol: each axis resized by U(1, 2), cropped back to the original
-  size, seeded per image): e_f and e_b of ``full`` and of the baseline.
+  size, seeded per image): e_f and e_b of ``full`` (the field alone), ``fused``, ``f-full`` and
+  the baseline.
 
 Prints per-source means, their average over sources (each source counts once), the signed
 median f_hat / f of fused, the share of photos whose vanishing points are trusted (probability
@@ -48,8 +50,10 @@ from wildcam.model.weights import DEFAULT_WEIGHTS, sha256_of
 from wildcam.solvers import CalibrationError
 
 REPO = Path(__file__).resolve().parents[1]
-GENUINE = ("simple", "full", "auto", "vp", "fused", "fov60")
-EDITED = ("full", "fused", "fov60")
+#: simple / full / auto: the field alone (``--method field``); vp: ``--method vp``; fused: the
+#: default (``--camera auto``); f-simple / f-full: the default method with ``--camera simple|full``
+GENUINE = ("simple", "full", "auto", "vp", "fused", "f-simple", "f-full", "fov60")
+EDITED = ("full", "fused", "f-full", "fov60")
 #: fusion parameters searched (leave-one-source-out) for the fused rows
 GRID = {
     "field_sigma": (0.2, 0.3, 0.5, 1.0),
@@ -118,6 +122,14 @@ def variant(rec: dict, name: str, params: dict) -> tuple[Intrinsics, bool]:
     if name in ("simple", "full"):
         solve = solves[name]
         return (solve.intrinsics, False) if solve is not None else (fov60(w, h), True)
+    if name == "f-simple":
+        return fused(rec, "simple", params), False
+    if name == "f-full":  # with a failed 4-DoF solve the calibrator fuses the prior and vanishing points
+        if solves["full"] is None:
+            return fused(rec, "simple", params, use_field=False), False
+        if field_answers_alone("fused", "full", solves["full"], params["full_focal"]):
+            return solves["full"].intrinsics, False
+        return fused(rec, "full", params), False
     thresholds = {k: params[k] for k in ("max_aspect_deviation", "max_centre_deviation")}
     have = solves["full"] or solves["simple"]
     chosen = choose_camera_model(solves["full"], solves["simple"], **thresholds) if have else "simple"
