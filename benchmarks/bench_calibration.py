@@ -149,10 +149,16 @@ def per_source_error(records: list[dict], name: str, params: dict, key: str = "g
     )
 
 
+#: second stage: how much of the field's aspect and principal point a fused 4-DoF answer keeps
+FULL_GRID = {"full_aspect_weight": (1.0, 0.5, 0.25), "full_centre_weight": (1.0, 0.5)}
+
+
 def fit_params(data: dict[str, list[dict]]) -> dict:
     """Fusion and camera-choice parameters minimising, over sources, the mean of the default
     product's (``fused``) e_f on genuine and on edited photos: the default must serve both,
-    since a user's photo may have been cropped or resized."""
+    since a user's photo may have been cropped or resized. Then, with those, the weights of
+    ``FULL_GRID`` minimising the mean e_f + e_b of ``fused`` and ``f-full`` (``--camera full``),
+    genuine and edited."""
     best, best_score = None, float("inf")
     for values in itertools.product(*GRID.values()):
         params = dict(zip(GRID, values, strict=True))
@@ -160,6 +166,20 @@ def fit_params(data: dict[str, list[dict]]) -> dict:
             [
                 per_source_error(recs, "fused", params)[0] + per_source_error(recs, "fused", params, "edited")[0]
                 for recs in data.values()
+            ]
+        )
+        if score < best_score:
+            best, best_score = params, score
+    assert best is not None
+    stage_one, best_score = best, float("inf")
+    for values in itertools.product(*FULL_GRID.values()):
+        params = {**stage_one, **dict(zip(FULL_GRID, values, strict=True))}
+        score = np.mean(
+            [
+                sum(per_source_error(recs, name, params, kind))
+                for recs in data.values()
+                for name in ("fused", "f-full")
+                for kind in ("genuine", "edited")
             ]
         )
         if score < best_score:

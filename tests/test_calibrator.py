@@ -182,3 +182,14 @@ def test_fuse_intrinsics_keeps_an_edited_photos_aspect_and_centre():
     assert genuine.fx == pytest.approx(480.0, rel=0.05)  # a confident field dominates the prior
     prior_only, _, fused = fuse_intrinsics((640, 480), "simple", full, simple, settings, use_field=False)
     assert fused.used == ("prior",) and prior_only.fx == pytest.approx(Intrinsics.from_fov(60.0, 640, 480).fx, rel=1e-3)
+
+
+def test_fuse_intrinsics_weights_the_fields_aspect_and_centre_towards_the_genuine_camera():
+    from wildcam.calibrator import fuse_intrinsics
+    from wildcam.fusion import FusionSettings
+
+    full = _solve(Intrinsics(400.0, 600.0, 250.0, 260.0, 640, 480), "full")
+    settings = FusionSettings(field_sigma=0.05, full_aspect_weight=0.5, full_centre_weight=0.5)
+    k, model, _ = fuse_intrinsics((640, 480), "full", full, None, settings)
+    assert model == "full" and k.fy / k.fx == pytest.approx(1.5**0.5)
+    assert (k.cx, k.cy) == (pytest.approx(0.5 * (250.0 + 319.5)), pytest.approx(0.5 * (260.0 + 239.5)))

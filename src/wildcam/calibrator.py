@@ -145,7 +145,8 @@ def fuse_intrinsics(
     ``(focal, confidence)`` and the EXIF ``(focal, method)`` when given.
 
     Returns ``(K, camera model, fusion)``: an edited photo (``chosen == "full"`` with a full
-    solve) keeps the field's aspect ``fy / fx`` and principal point around the fused focal
+    solve) gets the field's aspect ``fy / fx`` and principal point, weighted towards the genuine
+    camera by ``settings.full_aspect_weight`` / ``full_centre_weight``, around the fused focal
     (their geometric mean); otherwise K is the simple camera (square pixels, centred).
     """
     width, height = size
@@ -164,8 +165,10 @@ def fuse_intrinsics(
     if edited:
         assert full is not None
         k = full.intrinsics
-        aspect = math.sqrt(k.fy / k.fx)
-        return Intrinsics(f / aspect, f * aspect, k.cx, k.cy, width, height), "full", fused
+        aspect = math.sqrt(k.fy / k.fx) ** settings.full_aspect_weight
+        cx = (width - 1) / 2.0 + settings.full_centre_weight * (k.cx - (width - 1) / 2.0)
+        cy = (height - 1) / 2.0 + settings.full_centre_weight * (k.cy - (height - 1) / 2.0)
+        return Intrinsics(f / aspect, f * aspect, cx, cy, width, height), "full", fused
     return Intrinsics(f, f, (width - 1) / 2.0, (height - 1) / 2.0, width, height), "simple", fused
 
 

@@ -209,12 +209,18 @@ class FusionSettings:
         field_sigma: log-focal sigma of the learned field's 1-DoF focal at a good fit.
         vp_sigma, vp_odds_scale: ``sigma`` and ``odds_scale`` of :func:`vanishing_point_evidence`.
         vp_min_confidence: vanishing points under this confidence are not used at all.
+        full_aspect_weight, full_centre_weight: a fused 4-DoF answer takes the field's
+            ``log(fy / fx)`` and principal-point offset from the centre times these: the
+            posterior mean when the field is a noisy measurement of them and the genuine camera
+            (square pixels, centred) is the prior; 1 keeps the field's values.
     """
 
     field_sigma: float = 0.3
     vp_sigma: float = SIGMA_RIGHT
     vp_odds_scale: float = 1.0
     vp_min_confidence: float = 0.0
+    full_aspect_weight: float = 1.0
+    full_centre_weight: float = 1.0
 
     @classmethod
     def from_card(cls, fusion: dict[str, Any]) -> FusionSettings:
