@@ -116,5 +116,6 @@ def test_photos_of_one_size_with_weak_matches_are_pulled_together():
     pulled = refine_focals(x1, x2, g1, g2, sigma1=0.15, sigma2=0.15, threshold_px=6.0)
     gap = lambda r: abs(np.log(r.K1.fx / r.K2.fx))  # noqa: E731
     assert gap(pulled) < 0.5 * gap(apart)
+    assert pulled.to_dict()["same_camera_probability"] == 0.5 and apart.same_camera_probability == 0.0
     with pytest.raises(ValueError, match="same_camera_probability"):
         refine_focals(x1, x2, g1, g2, sigma1=0.15, sigma2=0.15, same_camera_probability=1.0)

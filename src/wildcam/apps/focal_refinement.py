@@ -72,6 +72,8 @@ class FocalRefinement:
         skipped: why the focals were left as given (None when they were refined): a homography
             explains the matches as well as the fundamental matrix does (a planar scene or a
             pure rotation, where the matches carry no focal information).
+        same_camera_probability: the pair prior's probability of one camera (1 with
+            ``same_camera``).
     """
 
     K1: Intrinsics
@@ -83,6 +85,7 @@ class FocalRefinement:
     n_inliers: int
     data_weight: float
     skipped: str | None = None
+    same_camera_probability: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -93,6 +96,7 @@ class FocalRefinement:
             "sigma2": self.sigma2,
             "inliers": self.n_inliers,
             "data_weight": self.data_weight,
+            "same_camera_probability": self.same_camera_probability,
         }
 
 
@@ -225,7 +229,8 @@ def refine_focals(
     if H is not None and h_mask is not None and h_mask.sum() >= homography_ratio * n_inliers:
         reason = (f"a homography explains {int(h_mask.sum())} of the {n_inliers} epipolar inliers "
                   "(planar scene or pure rotation)")
-        return FocalRefinement(K1, K2, 1.0, 1.0, sigma1, sigma2, n_inliers, 0.0, skipped=reason)
+        return FocalRefinement(K1, K2, 1.0, 1.0, sigma1, sigma2, n_inliers, 0.0, skipped=reason,
+                               same_camera_probability=1.0 if same_camera else same_camera_probability)
     idx = np.flatnonzero(inliers)
     if len(idx) > max_points:
         idx = idx[np.linspace(0, len(idx) - 1, max_points).round().astype(int)]
@@ -310,4 +315,5 @@ def refine_focals(
         sigma2=sd2,
         n_inliers=n_inliers,
         data_weight=float(min(1.0, max(0.0, 1.0 - shrink))),
+        same_camera_probability=1.0 if same_camera else same_camera_probability,
     )
