@@ -36,6 +36,7 @@ __all__ = [
     "METHODS",
     "choose_camera_model",
     "field_answers_alone",
+    "field_piece",
     "fuse_intrinsics",
 ]
 
@@ -129,6 +130,13 @@ def field_answers_alone(method: str, chosen: str, full: SolverResult | None, ful
     return method == "field" or (chosen == "full" and full is not None and full_focal != "fused")
 
 
+def field_piece(settings: FusionSettings, solve: SolverResult) -> FocalEvidence:
+    """The field's focal evidence: the geometric mean of a solve's fx, fy (the focal itself for a
+    simple solve) with its inlier ratio."""
+    k = solve.intrinsics
+    return settings.field(math.sqrt(k.fx * k.fy), solve.inlier_ratio)
+
+
 def fuse_intrinsics(
     size: tuple[int, int],
     chosen: str,
@@ -154,8 +162,7 @@ def fuse_intrinsics(
     pieces: list[FocalEvidence] = [prior_evidence(width, height)]
     field_solve = full if edited else simple
     if use_field and field_solve is not None:
-        k = field_solve.intrinsics
-        pieces.append(settings.field(math.sqrt(k.fx * k.fy), field_solve.inlier_ratio))
+        pieces.append(field_piece(settings, field_solve))
     if vanishing_points is not None and (vp := settings.vanishing_points(*vanishing_points)) is not None:
         pieces.append(vp)
     if exif is not None:
@@ -247,11 +254,6 @@ class Calibrator:
         return {"threshold": self.solver_threshold, "auto_thresholds": self.auto_thresholds}
 
     # -------------------------------------------------------------- fusion pieces
-    def _field_evidence(self, solve: SolverResult) -> FocalEvidence:
-        """The field's focal (geometric mean of fx, fy: the focal itself for a simple solve)."""
-        k = solve.intrinsics
-        return self.fusion.field(math.sqrt(k.fx * k.fy), solve.inlier_ratio)
-
     def _vp_evidence(
         self, pixels: np.ndarray, seed: int, name: str = "vanishing_points"
     ) -> tuple[FocalEvidence | None, VanishingPointResult]:
@@ -397,7 +399,7 @@ class Calibrator:
         width, height = size
         pieces: list[FocalEvidence] = [prior_evidence(width, height)]
         if simple is not None:
-            pieces.append(self._field_evidence(simple))
+            pieces.append(field_piece(self.fusion, simple))
         per_frame = (self._vp_evidence(item.pixels, seed, f"vanishing_points[{i}]")[0] for i, item in enumerate(loaded))
         answered = sorted((e for e in per_frame if e is not None), key=lambda e: -e.trust)
         pieces.extend(answered[:MAX_SHARED_VP_EVIDENCE])

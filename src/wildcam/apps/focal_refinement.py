@@ -215,6 +215,7 @@ def refine_focals(
         same_camera_probability = SAME_SIZE_PROBABILITY if K1.size == K2.size else OTHER_SIZE_PROBABILITY
     if not 0.0 <= same_camera_probability < 1.0:
         raise ValueError(f"same_camera_probability must be in [0, 1), got {same_camera_probability}")
+    reported_probability = 1.0 if same_camera else same_camera_probability
     # log field-of-view difference of the given K: log(f1 / L1) - log(f2 / L2), L the long side
     fov_gap = math.log(K1.fx / max(K1.size)) - math.log(K2.fx / max(K2.size))
     fit = fundamental_matrix(pts1, pts2, threshold_px=threshold_px, seed=seed)
@@ -230,7 +231,7 @@ def refine_focals(
         reason = (f"a homography explains {int(h_mask.sum())} of the {n_inliers} epipolar inliers "
                   "(planar scene or pure rotation)")
         return FocalRefinement(K1, K2, 1.0, 1.0, sigma1, sigma2, n_inliers, 0.0, skipped=reason,
-                               same_camera_probability=1.0 if same_camera else same_camera_probability)
+                               same_camera_probability=reported_probability)
     idx = np.flatnonzero(inliers)
     if len(idx) > max_points:
         idx = idx[np.linspace(0, len(idx) - 1, max_points).round().astype(int)]
@@ -315,5 +316,5 @@ def refine_focals(
         sigma2=sd2,
         n_inliers=n_inliers,
         data_weight=float(min(1.0, max(0.0, 1.0 - shrink))),
-        same_camera_probability=1.0 if same_camera else same_camera_probability,
+        same_camera_probability=reported_probability,
     )
