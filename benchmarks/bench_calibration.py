@@ -18,8 +18,11 @@ median f_hat / f of fused, the share of photos whose vanishing points are truste
 of being right >= 0.5), and the end-to-end time per 640x480 photo. The fusion's confidence
 parameters are fitted leave-one-source-out: each source's fused row uses parameters fitted on
 the other sources only; the parameters fitted on all sources are printed (and written with
-``--json``) for the weights' card. ``exif_consumer``'s ground truth
-is its EXIF focal, so EXIF is never used as evidence here.
+``--json``) for the weights' card. Like ``wildcam calibrate``, the fused rows use a photo's
+EXIF focal when it has one (``--method vp``, the ``vp`` row, does not): of the folders here only
+``exif_consumer`` keeps EXIF, and its ground truth *is* its EXIF focal, so its fused rows show
+what EXIF gives when the fusion keeps it (photos whose EXIF was stripped get the other cues).
+Edited photos carry no EXIF.
 """
 
 from __future__ import annotations
@@ -43,6 +46,7 @@ from wildcam.camera import Intrinsics
 from wildcam.cues.vanishing import estimate_from_vanishing_points
 from wildcam.data.augment import random_resize_crop
 from wildcam.data.datasets import load_shared_sources
+from wildcam.exif import focal_from_exif
 from wildcam.fusion import FusionSettings
 from wildcam.io import LoadedImage, load_image
 from wildcam.metrics import e_b, e_f
@@ -78,7 +82,7 @@ def collect(cal: Calibrator, item: LoadedImage, truth: Intrinsics, seed: int) ->
     solver threshold of ``THRESHOLDS``, and the vanishing-point estimate."""
     w, h = item.size
     field, c2p = cal.predict_fields([item.pixels])[0]
-    out = {"truth": truth, "size": (w, h), "solves": {}, "vp": None}
+    out = {"truth": truth, "size": (w, h), "solves": {}, "vp": None, "exif": focal_from_exif(item.exif, w, h)}
     for threshold in THRESHOLDS:
         solves = out["solves"].setdefault(threshold, {"full": None, "simple": None})
         for camera in ("full", "simple"):
@@ -96,15 +100,16 @@ def collect(cal: Calibrator, item: LoadedImage, truth: Intrinsics, seed: int) ->
 _FUSED: dict[tuple, Intrinsics] = {}  # the grid search repeats the same fusions
 
 
-def fused(rec: dict, chosen: str, params: dict, use_field: bool = True) -> Intrinsics:
-    """:func:`wildcam.calibrator.fuse_intrinsics` of one record (memoised)."""
+def fused(rec: dict, chosen: str, params: dict, use_field: bool = True, use_exif: bool = True) -> Intrinsics:
+    """:func:`wildcam.calibrator.fuse_intrinsics` of one record (memoised); the EXIF focal is
+    used when the photo has one and ``use_exif`` (the default product does, ``--method vp`` not)."""
     settings = FusionSettings.from_card(params)
-    key = (id(rec), chosen, settings, use_field, params["solver_threshold"])
+    key = (id(rec), chosen, settings, use_field, use_exif, params["solver_threshold"])
     if key not in _FUSED:
         solves = rec["solves"][params["solver_threshold"]]
         _FUSED[key] = fuse_intrinsics(
             rec["size"], chosen, solves["full"], solves["simple"], settings,
-            vanishing_points=rec["vp"], use_field=use_field,
+            vanishing_points=rec["vp"], exif=rec.get("exif") if use_exif else None, use_field=use_field,
         )[0]
     return _FUSED[key]
 
@@ -117,7 +122,7 @@ def variant(rec: dict, name: str, params: dict) -> tuple[Intrinsics, bool]:
     if name == "fov60":
         return fov60(w, h), False
     if name == "vp":
-        return fused(rec, "simple", params, use_field=False), False
+        return fused(rec, "simple", params, use_field=False, use_exif=False), False
     solves = rec["solves"][params["solver_threshold"]]
     if name in ("simple", "full"):
         solve = solves[name]
@@ -240,6 +245,7 @@ def main() -> None:
 
     weights_file = Path(args.weights) if args.weights else DEFAULT_WEIGHTS
     key = {"weights_sha256": sha256_of(weights_file), "max_per_source": args.max_per_source, "seed": args.seed,
+           "records": "with exif",
            **({"long_side": args.long_side} if args.long_side else {}),
            "sources": sorted(sources)}
     data = load_cache(args.cache, key) if args.cache else None

@@ -50,7 +50,7 @@ def main() -> None:
         zoom = math.sqrt(truth_edit.fx * truth_edit.fy / (record.intr.fx * record.intr.fy))
         for kind, image, truth in (("genuine", item, record.intr), ("edited", edited, truth_edit)):
             with_exif = cal.calibrate(image, use_exif=True, seed=args.seed)
-            without = cal.calibrate(image, seed=args.seed)
+            without = cal.calibrate(image, use_exif=False, seed=args.seed)
             exif = (with_exif.evidence or {}).get("exif")
             if exif is None:
                 continue

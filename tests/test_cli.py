@@ -152,3 +152,10 @@ def test_exif_focal_is_used_as_evidence_and_checked(capsys, tmp_path):
     assert evidence["focal"] == pytest.approx(33 * 800 / 43.2666, rel=1e-3)
     assert records[0]["exif_check"]["available"] is True
     assert isinstance(records[0]["exif_check"]["agrees"], bool)
+    # EXIF is used by default; --no-exif ignores it
+    code, default, err = run_cli(capsys, "calibrate", tagged, "--json", "--camera", "simple")
+    assert code == 0, err
+    assert default[0]["evidence"]["exif"]["focal"] == pytest.approx(evidence["focal"])
+    code, ignored, err = run_cli(capsys, "calibrate", tagged, "--no-exif", "--json", "--camera", "simple")
+    assert code == 0, err
+    assert "exif" not in ignored[0]["evidence"] and "exif_check" not in ignored[0]

@@ -72,7 +72,12 @@ def _log_posterior(log_f: np.ndarray, evidence: list[FocalEvidence]) -> np.ndarr
     for e in evidence:
         z = (log_f - math.log(e.focal)) / e.sigma
         right = e.trust * np.exp(-0.5 * z * z) / (e.sigma * math.sqrt(2 * math.pi))
-        total += np.log(np.maximum(right + (1 - e.trust) * OUTLIER_DENSITY, 1e-300))
+        if e.tail_sigma is None:
+            wrong = OUTLIER_DENSITY
+        else:
+            zt = (log_f - math.log(e.focal)) / e.tail_sigma
+            wrong = np.exp(-0.5 * zt * zt) / (e.tail_sigma * math.sqrt(2 * math.pi))
+        total += np.log(np.maximum(right + (1 - e.trust) * wrong, 1e-300))
     return total
 
 
@@ -82,13 +87,13 @@ pieces = st.lists(
 
 
 @settings(max_examples=60, deadline=None)
-@given(pieces)
-def test_fused_focal_is_the_posterior_median(items):
-    evidence = [FocalEvidence("prior", 600.0, 0.35)]
+@given(pieces, st.sampled_from([0.0, 0.05, 0.3]))
+def test_fused_focal_is_the_posterior_median(items, tail):
+    evidence = [prior_evidence(640, 480, tail_probability=tail)]
     evidence += [FocalEvidence(f"e{i}", f, s, trust=t) for i, (f, s, t) in enumerate(items)]
     fused = fuse_focal(evidence)
     mu = [math.log(e.focal) for e in evidence]
-    grid = np.linspace(min(mu) - 3.0, max(mu) + 3.0, 60001)  # wider and finer than fuse_focal's own
+    grid = np.linspace(min(mu) - 6.0, max(mu) + 6.0, 120001)  # wider and finer than fuse_focal's own
     density = np.exp(_log_posterior(grid, evidence) - _log_posterior(grid, evidence).max())
     below = density[grid < math.log(fused.focal)].sum() / density.sum()
     assert below == pytest.approx(0.5, abs=0.01)
@@ -106,9 +111,30 @@ def test_a_very_narrow_piece_is_resolved():
     assert fused.focal == pytest.approx(612.3, rel=1e-5) and fused.used == ("prior", "exact")
 
 
-def test_a_certain_piece_is_required():
-    with pytest.raises(ValueError, match="trust 1"):
+def test_a_proper_piece_is_required():
+    with pytest.raises(ValueError, match="proper"):
         fuse_focal([FocalEvidence("vp", 500.0, 0.05, trust=0.5)])
+    tailed = FocalEvidence("prior", 500.0, 0.35, trust=0.9, tail_sigma=1.0)
+    assert tailed.proper and fuse_focal([tailed]).focal == pytest.approx(500.0, rel=1e-3)
+
+
+def test_tail_must_be_wider_than_the_piece():
+    with pytest.raises(ValueError, match="tail_sigma"):
+        FocalEvidence("prior", 500.0, 0.35, trust=0.9, tail_sigma=0.2)
+
+
+def test_the_prior_tail_lets_a_telephoto_exif_focal_through():
+    # a 19-degree shot (1.5 log units from the 60-degree guess): a Gaussian prior explains its
+    # correct EXIF focal as wrong; with the heavy tail it is kept and followed
+    telephoto = 1904.0
+    gaussian = fuse_focal([prior_evidence(640, 480, tail_probability=0.0), exif_evidence(telephoto, "f35")])
+    tailed = fuse_focal([prior_evidence(640, 480, tail_probability=0.05), exif_evidence(telephoto, "f35")])
+    assert gaussian.rejected == ("exif",)
+    assert "exif" in tailed.used and tailed.focal == pytest.approx(telephoto, rel=0.06)  # its sigma is 8 %
+    # an ordinary focal is followed either way, and the tail barely moves it
+    ordinary = [fuse_focal([prior_evidence(640, 480, tail_probability=t), exif_evidence(600.0, "f35")]).focal
+                for t in (0.0, 0.05)]
+    assert ordinary[1] == pytest.approx(ordinary[0], rel=0.01)
 
 
 def test_duplicate_names_rejected():

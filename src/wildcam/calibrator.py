@@ -22,7 +22,7 @@ import torch
 from .camera import Intrinsics
 from .cues.vanishing import VanishingPointResult, estimate_from_vanishing_points
 from .exif import focal_from_exif
-from .fusion import FocalEvidence, FusedFocal, FusionSettings, exif_evidence, fuse_focal, prior_evidence
+from .fusion import FocalEvidence, FusedFocal, FusionSettings, exif_evidence, fuse_focal
 from .io import LoadedImage, load_image
 from .model.network import IncidenceNet
 from .model.preprocess import ImageLayout, output_grid_transform, prepare_image, stack_prepared, valid_output_size
@@ -159,7 +159,7 @@ def fuse_intrinsics(
     """
     width, height = size
     edited = chosen == "full" and full is not None
-    pieces: list[FocalEvidence] = [prior_evidence(width, height)]
+    pieces: list[FocalEvidence] = [settings.prior(width, height)]
     field_solve = full if edited else simple
     if use_field and field_solve is not None:
         pieces.append(field_piece(settings, field_solve))
@@ -305,7 +305,7 @@ class Calibrator:
 
     # -------------------------------------------------------------- public API
     def calibrate(
-        self, image: Any, camera: str = "auto", *, method: str = "fused", use_exif: bool = False, seed: int = 0
+        self, image: Any, camera: str = "auto", *, method: str = "fused", use_exif: bool = True, seed: int = 0
     ) -> Calibration:
         """Calibrate one image: a path, a :class:`~wildcam.io.LoadedImage` or an ``(H, W, 3)``
         uint8 RGB array. See :meth:`calibrate_batch`."""
@@ -317,7 +317,7 @@ class Calibrator:
         camera: str = "auto",
         *,
         method: str = "fused",
-        use_exif: bool = False,
+        use_exif: bool = True,
         seed: int = 0,
     ) -> list[Calibration]:
         """Calibrate several images (network batched where sizes allow).
@@ -330,7 +330,8 @@ class Calibrator:
                 ``use_exif``, and a FoV-60 prior combined by :func:`wildcam.fusion.fuse_focal`;
                 only for a simple camera — an edited photo chosen as ``full`` keeps the field's
                 4-DoF answer).
-            use_exif: add the EXIF focal of loaded images as evidence (fused) .
+            use_exif: add the EXIF focal of loaded images, when they have one, as evidence (fused;
+                default). Arrays carry no EXIF.
             seed: seed of every random draw.
 
         Raises:
@@ -397,7 +398,7 @@ class Calibrator:
             )
 
         width, height = size
-        pieces: list[FocalEvidence] = [prior_evidence(width, height)]
+        pieces: list[FocalEvidence] = [self.fusion.prior(width, height)]
         if simple is not None:
             pieces.append(field_piece(self.fusion, simple))
         per_frame = (self._vp_evidence(item.pixels, seed, f"vanishing_points[{i}]")[0] for i, item in enumerate(loaded))
@@ -422,7 +423,7 @@ class Calibrator:
         camera: str = "auto",
         *,
         method: str = "fused",
-        use_exif: bool = False,
+        use_exif: bool = True,
         seed: int = 0,
     ) -> Calibration:
         """Calibrate ``item`` from its already predicted field (see :meth:`predict_fields`; None

@@ -11,7 +11,10 @@ piece that is right says ``log f ~ N(log focal, sigma)``; one that is wrong says
   vanishing points, an EXIF focal of a cropped photo) is not averaged in part, it is explained
   as wrong and reported as rejected; where it agrees it is followed closely.
 
-The prior is always present with trust 1: with nothing else the answer is the FoV-60° guess.
+The prior is always present and proper: ``log f`` is normal around the FoV-60° guess, with a
+heavy tail (a wider normal of probability ``PRIOR_TAIL_PROBABILITY``) for zoomed-in and very
+wide shots, so strong evidence far from 60° (a telephoto's EXIF focal) is believed rather than
+outvoted. With nothing else the answer is the FoV-60° guess.
 The sigmas and trusts of the learned field and of the vanishing points are fitted on held-out
 cameras (``benchmarks/bench_calibration.py``) and recorded on the weights' card.
 """
@@ -36,12 +39,24 @@ __all__ = [
     "vanishing_point_evidence",
     "exif_evidence",
     "PRIOR_SIGMA",
+    "PRIOR_TAIL_PROBABILITY",
+    "PRIOR_TAIL_SIGMA",
     "EXIF_SIGMA",
     "EXIF_TRUST",
 ]
 
 #: spread of log(f / f_60) over ordinary cameras (phones, compacts, webcams, driving cameras)
 PRIOR_SIGMA = 0.35
+#: the prior's heavy tail: with this probability a photo is not an ordinary wide-to-normal shot
+#: (a zoom lens at its long end, a fisheye-like wide camera) and ``log f`` is spread with
+#: ``PRIOR_TAIL_SIGMA`` around the same centre. A modelling choice: consumer zoom compacts take
+#: many photos at 15-30 deg (``exif_consumer``: 8 of 14 EXIF focals lie 1 to 1.6 log units from
+#: the 60-deg guess), where a Gaussian prior alone outvotes even a correct EXIF focal. A heavier
+#: tail also lets distant vanishing points through: measured (``bench_calibration.py``,
+#: leave-one-source-out) 0 / 0.05 / 0.15 gave fused genuine e_f 0.104 / 0.095 / 0.091,
+#: exif_consumer 0.281 / 0.221 / 0.171, but eth3d_office 0.069 / 0.071 / 0.104.
+PRIOR_TAIL_PROBABILITY = 0.05
+PRIOR_TAIL_SIGMA = 1.0
 #: EXIF focal lengths are nominal (+-5-10 %) ...
 EXIF_SIGMA = 0.08
 #: ... and belong to the photo as shot: a crop or resize makes them wrong. Most photos whose
@@ -65,6 +80,14 @@ class FocalEvidence:
     sigma: float
     detail: dict[str, Any] = field(default_factory=dict)
     trust: float = 1.0
+    #: when set, a wrong answer is not flat but ``N(log focal, tail_sigma)``: a heavy-tailed,
+    #: proper density (the prior's), so the evidence constrains the answer even when wrong
+    tail_sigma: float | None = None
+
+    @property
+    def proper(self) -> bool:
+        """Whether the evidence alone is a proper density over ``log f`` (no flat part)."""
+        return self.trust == 1.0 or self.tail_sigma is not None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.focal) and self.focal > 0):
@@ -73,6 +96,8 @@ class FocalEvidence:
             raise ValueError(f"{self.name}: sigma must be positive and finite, got {self.sigma}")
         if not (0.0 < self.trust <= 1.0):
             raise ValueError(f"{self.name}: trust must be in (0, 1], got {self.trust}")
+        if self.tail_sigma is not None and not (math.isfinite(self.tail_sigma) and self.tail_sigma > self.sigma):
+            raise ValueError(f"{self.name}: tail_sigma must be finite and wider than sigma, got {self.tail_sigma}")
 
 
 @dataclass(frozen=True)
@@ -93,11 +118,17 @@ class FusedFocal:
     evidence: dict[str, dict[str, Any]]
 
 
-def _log_mixtures(x: np.ndarray, mu: np.ndarray, sigma: np.ndarray, trust: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(log density (n,), responsibilities (n, k))`` of ``n`` points ``x`` under ``k`` pieces."""
+def _log_mixtures(
+    x: np.ndarray, mu: np.ndarray, sigma: np.ndarray, trust: np.ndarray, tail: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(log density (n,), responsibilities (n, k))`` of ``n`` points ``x`` under ``k`` pieces;
+    ``tail`` is each piece's ``tail_sigma`` (NaN: a wrong answer is flat)."""
     z = (x[:, None] - mu[None, :]) / sigma[None, :]
     right = trust * np.exp(-0.5 * z * z) / (sigma * math.sqrt(2.0 * math.pi))
-    wrong = (1.0 - trust) * OUTLIER_DENSITY
+    with np.errstate(invalid="ignore"):
+        zt = (x[:, None] - mu[None, :]) / tail[None, :]
+        tailed = np.exp(-0.5 * zt * zt) / (tail * math.sqrt(2.0 * math.pi))
+    wrong = (1.0 - trust) * np.where(np.isnan(tail)[None, :], OUTLIER_DENSITY, tailed)
     total = right + wrong
     with np.errstate(divide="ignore"):
         log_density = np.log(np.maximum(total, 1e-300)).sum(axis=1)
@@ -128,15 +159,19 @@ def fuse_focal(evidence: list[FocalEvidence], *, step: float = 1e-3) -> FusedFoc
     names = [e.name for e in evidence]
     if len(set(names)) != len(names):
         raise ValueError(f"evidence names must be unique, got {names}")
-    if not any(e.trust == 1.0 for e in evidence):
-        raise ValueError("one piece of evidence (the prior) must have trust 1, or the posterior has flat tails")
+    if not any(e.proper for e in evidence):
+        raise ValueError(
+            "one piece of evidence (the prior) must be proper (trust 1 or a tail), or the posterior has flat tails"
+        )
     mu = np.array([math.log(e.focal) for e in evidence])
     sigma = np.array([e.sigma for e in evidence])
     trust = np.array([e.trust for e in evidence])
-    lo, hi = float((mu - 4 * sigma).min()), float((mu + 4 * sigma).max())
+    tail = np.array([np.nan if e.tail_sigma is None else e.tail_sigma for e in evidence])
+    reach = np.where(np.isnan(tail), sigma, np.fmax(sigma, tail))
+    lo, hi = float((mu - 4 * reach).min()), float((mu + 4 * reach).max())
     step = max(min(step, float(sigma.min()) / 8.0), (hi - lo) / 200_000)  # resolve the narrowest piece
     grid = np.linspace(lo, hi, max(int(math.ceil((hi - lo) / step)), 2) + 1)
-    log_density, _ = _log_mixtures(grid, mu, sigma, trust)
+    log_density, _ = _log_mixtures(grid, mu, sigma, trust, tail)
     mass = np.exp(log_density - log_density.max())
     mass /= mass.sum()
     cumulative = np.cumsum(mass)
@@ -147,13 +182,14 @@ def fuse_focal(evidence: list[FocalEvidence], *, step: float = 1e-3) -> FusedFoc
     answer = grid[k] + width * ((0.5 - below) / max(mass[k], 1e-300) - 0.5)
     mean = float((mass * grid).sum())
     spread = math.sqrt(max(float((mass * (grid - mean) ** 2).sum()), 0.0))
-    _, resp = _log_mixtures(np.array([answer]), mu, sigma, trust)
+    _, resp = _log_mixtures(np.array([answer]), mu, sigma, trust, tail)
     r = resp[0]
     precision = r / sigma**2
     share = precision / float(precision.sum()) if precision.sum() > 0 else np.zeros_like(precision)
     used = r >= 0.5
     table = {
         e.name: {"focal": e.focal, "sigma": e.sigma, "trust": e.trust, "used": bool(u), "weight": float(wt), **e.detail}
+        | ({"tail_sigma": e.tail_sigma} if e.tail_sigma is not None else {})
         for e, u, wt in zip(evidence, used, share, strict=True)
     }
     return FusedFocal(
@@ -165,10 +201,19 @@ def fuse_focal(evidence: list[FocalEvidence], *, step: float = 1e-3) -> FusedFoc
     )
 
 
-def prior_evidence(width: int, height: int, fov_deg: float = 60.0, sigma: float = PRIOR_SIGMA) -> FocalEvidence:
-    """The FoV guess: ``fov_deg`` across the long side."""
+def prior_evidence(
+    width: int,
+    height: int,
+    fov_deg: float = 60.0,
+    sigma: float = PRIOR_SIGMA,
+    tail_probability: float = PRIOR_TAIL_PROBABILITY,
+) -> FocalEvidence:
+    """The FoV guess: ``fov_deg`` across the long side, log-normal with ``sigma``, and with
+    ``tail_probability`` of the wide ``PRIOR_TAIL_SIGMA`` instead (0: no tail)."""
     focal = 0.5 * max(width, height) / math.tan(math.radians(fov_deg) / 2)
-    return FocalEvidence("prior", focal, sigma, {"fov_deg": fov_deg})
+    if tail_probability <= 0:
+        return FocalEvidence("prior", focal, sigma, {"fov_deg": fov_deg})
+    return FocalEvidence("prior", focal, sigma, {"fov_deg": fov_deg}, 1.0 - tail_probability, PRIOR_TAIL_SIGMA)
 
 
 def field_evidence(focal: float, inlier_ratio: float, base_sigma: float) -> FocalEvidence:
@@ -209,6 +254,7 @@ class FusionSettings:
         field_sigma: log-focal sigma of the learned field's 1-DoF focal at a good fit.
         vp_sigma, vp_odds_scale: ``sigma`` and ``odds_scale`` of :func:`vanishing_point_evidence`.
         vp_min_confidence: vanishing points under this confidence are not used at all.
+        prior_tail_probability: the FoV prior's heavy tail (:func:`prior_evidence`).
         full_aspect_weight, full_centre_weight: a fused 4-DoF answer takes the field's
             ``log(fy / fx)`` and principal-point offset from the centre times these: the
             posterior mean when the field is a noisy measurement of them and the genuine camera
@@ -219,6 +265,7 @@ class FusionSettings:
     vp_sigma: float = SIGMA_RIGHT
     vp_odds_scale: float = 1.0
     vp_min_confidence: float = 0.0
+    prior_tail_probability: float = PRIOR_TAIL_PROBABILITY
     full_aspect_weight: float = 1.0
     full_centre_weight: float = 1.0
 
@@ -227,6 +274,10 @@ class FusionSettings:
         """Settings from a card's ``fusion`` dict; unknown keys (camera-choice settings) are ignored."""
         names = cls.__dataclass_fields__
         return cls(**{k: float(v) for k, v in fusion.items() if k in names})
+
+    def prior(self, width: int, height: int) -> FocalEvidence:
+        """The FoV-60 prior for a ``width`` x ``height`` photo."""
+        return prior_evidence(width, height, tail_probability=self.prior_tail_probability)
 
     def field(self, focal: float, inlier_ratio: float) -> FocalEvidence:
         return field_evidence(focal, inlier_ratio, self.field_sigma)

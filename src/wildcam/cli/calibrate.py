@@ -30,13 +30,15 @@ def add_parser(subparsers: Any) -> None:
         "--method",
         choices=("fused", "field", "vp"),
         default="fused",
-        help="fused (default): learned field + vanishing points (+ EXIF with --exif) + a FoV prior; "
+        help="fused (default): learned field + vanishing points + EXIF focal (when present) + a FoV prior; "
         "field: the learned field alone; vp: vanishing points alone",
     )
     p.add_argument(
         "--exif",
-        action="store_true",
-        help="use the EXIF focal length as evidence and report whether the content agrees with it",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="use the EXIF focal length, when the photo has one, as evidence and report whether the "
+        "content agrees with it (default; --no-exif ignores EXIF)",
     )
     p.add_argument(
         "--shared",
@@ -104,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
             "k_for": "displayed image (EXIF orientation applied)",
             "exif_orientation": loaded.orientation,
         }
-        if args.exif:
+        if args.exif and args.method != "field":
             record["exif_check"] = exif_agreement(result)
         if args.save_field is not None and result.field is not None:
             target = field_path(args.save_field, path, many)
