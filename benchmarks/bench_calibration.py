@@ -61,6 +61,7 @@ EDITED = ("full", "fused", "f-full", "fov60")
 #: fusion parameters searched (leave-one-source-out) for the fused rows
 GRID = {
     "field_sigma": (0.2, 0.3, 0.5, 1.0),
+    "field_trust": (1.0, 0.8, 0.5),
     "vp_sigma": (0.04, 0.08, 0.12),
     "vp_odds_scale": (0.5, 1.0, 2.0, 4.0),
     "max_aspect_deviation": (0.2, 0.4, 10.0),  # 10: never judged edited by its aspect

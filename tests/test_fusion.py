@@ -162,3 +162,22 @@ def test_exif_focal_plane_resolution_scaled_to_displayed_size():
 def test_no_exif_focal():
     assert focal_from_exif({}, 100, 100) is None
     assert intrinsics_from_exif({"make": "x"}, 100, 100) is None
+
+
+def test_a_doubtful_field_yields_to_distant_evidence_that_agrees():
+    # an 18-degree shot: EXIF and vanishing points say so, the field reads it as ordinary
+    prior = prior_evidence(640, 480)
+    exif = exif_evidence(2071.0, "f35")
+    vp = vanishing_point_evidence(2000.0, 0.4, sigma=0.12, odds_scale=2.0)
+    believed = fuse_focal([prior, field_evidence(640.0, 0.8, 0.2, trust=1.0), exif, vp])
+    doubted = fuse_focal([prior, field_evidence(640.0, 0.8, 0.2, trust=0.5), exif, vp])
+    assert believed.rejected == ("exif", "vanishing_points")
+    assert doubted.used == ("exif", "vanishing_points") and "field" in doubted.rejected
+    assert doubted.focal == pytest.approx(2071.0, rel=0.05)
+    # alone against an agreeing prior and field, EXIF is at least no longer ignored
+    alone = [fuse_focal([prior, field_evidence(640.0, 0.8, 0.2, trust=t), exif]).focal for t in (1.0, 0.5)]
+    assert alone[1] > 1.2 * alone[0]
+    # where they agree, the doubt costs nothing
+    agree = [fuse_focal([prior, field_evidence(600.0, 0.8, 0.2, trust=t), exif_evidence(620.0, "f35")]).focal
+             for t in (1.0, 0.5)]
+    assert agree[1] == pytest.approx(agree[0], rel=0.01)

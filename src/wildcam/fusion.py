@@ -216,11 +216,12 @@ def prior_evidence(
     return FocalEvidence("prior", focal, sigma, {"fov_deg": fov_deg}, 1.0 - tail_probability, PRIOR_TAIL_SIGMA)
 
 
-def field_evidence(focal: float, inlier_ratio: float, base_sigma: float) -> FocalEvidence:
+def field_evidence(focal: float, inlier_ratio: float, base_sigma: float, trust: float = 1.0) -> FocalEvidence:
     """The learned field's 1-DoF focal. ``base_sigma`` is the field's log-focal error measured on
-    held-out cameras (recorded with the weights); a poor fit (low inlier ratio) widens it."""
+    held-out cameras (recorded with the weights); a poor fit (low inlier ratio) widens it.
+    ``trust`` is the probability that the field is right at all (fitted with the weights)."""
     widen = math.sqrt(0.8 / min(max(inlier_ratio, 0.1), 0.8))
-    return FocalEvidence("field", focal, base_sigma * widen, {"inlier_ratio": inlier_ratio})
+    return FocalEvidence("field", focal, base_sigma * widen, {"inlier_ratio": inlier_ratio}, trust)
 
 
 def vanishing_point_evidence(
@@ -252,6 +253,8 @@ class FusionSettings:
 
     Attributes:
         field_sigma: log-focal sigma of the learned field's 1-DoF focal at a good fit.
+        field_trust: probability that the field's focal is right at all (1: always believed;
+            lower lets strong evidence far from it, e.g. a telephoto's EXIF, overrule it).
         vp_sigma, vp_odds_scale: ``sigma`` and ``odds_scale`` of :func:`vanishing_point_evidence`.
         vp_min_confidence: vanishing points under this confidence are not used at all.
         prior_tail_probability: the FoV prior's heavy tail (:func:`prior_evidence`).
@@ -262,6 +265,7 @@ class FusionSettings:
     """
 
     field_sigma: float = 0.3
+    field_trust: float = 1.0
     vp_sigma: float = SIGMA_RIGHT
     vp_odds_scale: float = 1.0
     vp_min_confidence: float = 0.0
@@ -280,7 +284,7 @@ class FusionSettings:
         return prior_evidence(width, height, tail_probability=self.prior_tail_probability)
 
     def field(self, focal: float, inlier_ratio: float) -> FocalEvidence:
-        return field_evidence(focal, inlier_ratio, self.field_sigma)
+        return field_evidence(focal, inlier_ratio, self.field_sigma, min(self.field_trust, 1.0))
 
     def vanishing_points(self, focal: float, confidence: float, name: str = "vanishing_points") -> FocalEvidence | None:
         """The evidence of one vanishing-point answer, or None when its confidence is too low."""
