@@ -15,6 +15,7 @@ from wildcam.apps.restore import (
     ASPECT_TOL,
     CENTRE_TOL,
     box_iou,
+    clip_box,
     draw_restoration,
     edit_box,
     exif_intrinsics,
@@ -353,3 +354,13 @@ def test_cli_end_to_end_exif(shipped_weights, tmp_path, capsys):
     assert record["case"] == 1 and record["original_K_source"] == "exif (focal_length_35mm)"
     assert record["original_K"]["width"] == 640
     assert record["original_K"]["fx"] == pytest.approx(38.0 * 800 / math.hypot(36.0, 24.0))
+
+
+def test_case1_box_is_clipped_to_the_original_frame():
+    original = Intrinsics(500.0, 500.0, 319.5, 239.5, 640, 480)
+    wider = Intrinsics(400.0, 500.0, 319.5, 239.5, 640, 480)  # an estimate that "sees" beyond the frame in x
+    result = restore_known(wider, original)
+    outline = result.footprint()
+    assert outline[0] < -0.5 and outline[2] > 639.5  # 800 px wide in the original
+    assert result.box == pytest.approx((-0.5, -0.5, 639.5, 479.5))
+    assert clip_box((700.0, 0.0, 900.0, 10.0), frame_box(640, 480)) == frame_box(640, 480)
