@@ -67,7 +67,6 @@ GRID = {
     "max_aspect_deviation": (0.2, 0.4, 10.0),  # 10: never judged edited by its aspect
     "max_centre_deviation": (0.3, 0.6, 10.0),
     "solver_threshold": (0.02, 0.05),
-    "full_focal": ("field", "fused"),
 }
 
 
@@ -156,18 +155,26 @@ def per_source_error(records: list[dict], name: str, params: dict, key: str = "g
 
 
 #: second stage: how much of the field's aspect and principal point a fused 4-DoF answer keeps
-FULL_GRID = {"full_aspect_weight": (1.0, 0.5, 0.25), "full_centre_weight": (1.0, 0.5)}
+#: (``full_focal``: whether a 4-DoF answer is the field's own or has its focal fused; it only
+#: matters for 4-DoF answers, so it is fitted here, where ``--camera full`` is in the objective)
+FULL_GRID = {
+    "full_focal": ("fused", "field"),
+    "full_aspect_weight": (1.0, 0.5, 0.25),
+    "full_centre_weight": (1.0, 0.5),
+}
+#: ``full_focal`` while the first stage is fitted
+STAGE_ONE_FULL_FOCAL = "fused"
 
 
 def fit_params(data: dict[str, list[dict]]) -> dict:
     """Fusion and camera-choice parameters minimising, over sources, the mean of the default
     product's (``fused``) e_f on genuine and on edited photos: the default must serve both,
-    since a user's photo may have been cropped or resized. Then, with those, the weights of
+    since a user's photo may have been cropped or resized. Then, with those, the settings of
     ``FULL_GRID`` minimising the mean e_f + e_b of ``fused`` and ``f-full`` (``--camera full``),
     genuine and edited."""
     best, best_score = None, float("inf")
     for values in itertools.product(*GRID.values()):
-        params = dict(zip(GRID, values, strict=True))
+        params = {**dict(zip(GRID, values, strict=True)), "full_focal": STAGE_ONE_FULL_FOCAL}
         score = np.mean(
             [
                 per_source_error(recs, "fused", params)[0] + per_source_error(recs, "fused", params, "edited")[0]
@@ -246,7 +253,7 @@ def main() -> None:
 
     weights_file = Path(args.weights) if args.weights else DEFAULT_WEIGHTS
     key = {"weights_sha256": sha256_of(weights_file), "max_per_source": args.max_per_source, "seed": args.seed,
-           "records": "with exif",
+           "records": "with exif, simple from full",
            **({"long_side": args.long_side} if args.long_side else {}),
            "sources": sorted(sources)}
     data = load_cache(args.cache, key) if args.cache else None

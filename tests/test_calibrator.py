@@ -193,3 +193,14 @@ def test_fuse_intrinsics_weights_the_fields_aspect_and_centre_towards_the_genuin
     k, model, _ = fuse_intrinsics((640, 480), "full", full, None, settings)
     assert model == "full" and k.fy / k.fx == pytest.approx(1.5**0.5)
     assert (k.cx, k.cy) == (pytest.approx(0.5 * (250.0 + 319.5)), pytest.approx(0.5 * (260.0 + 239.5)))
+
+
+def test_simple_camera_falls_back_to_the_4dof_fit_when_no_centred_camera_fits():
+    w, h = 1241, 376
+    off_centre = Intrinsics(700.0, 760.0, 0.25 * w, 0.5 * h, w, h)  # principal point far off centre
+    cal = Calibrator(network=PerfectNet(off_centre, 320), long_side=320)
+    result = cal.calibrate(np.zeros((h, w, 3), np.uint8), "simple", method="field")
+    assert result.camera_model == "simple"
+    assert result.simple.extra["from_full"] and "1-DoF" in result.simple.extra["simple_error"]
+    assert result.intrinsics.fx == result.intrinsics.fy == pytest.approx(math.sqrt(700.0 * 760.0), rel=1e-4)
+    assert (result.intrinsics.cx, result.intrinsics.cy) == ((w - 1) / 2, (h - 1) / 2)

@@ -10,6 +10,7 @@ mode and never changes, and every random draw comes from the ``seed`` argument.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -121,6 +122,18 @@ def choose_camera_model(
     aspect = abs(math.log(k.fx / k.fy))
     centre = max(2 * abs(k.cx - (k.width - 1) / 2) / k.width, 2 * abs(k.cy - (k.height - 1) / 2) / k.height)
     return "full" if aspect > max_aspect_deviation or centre > max_centre_deviation else "simple"
+
+
+def simple_from_full(full: SolverResult, reason: str) -> SolverResult:
+    """The simple camera (``f = sqrt(fx fy)``, centred principal point) of a 4-DoF solve, for a
+    field that no 1-DoF camera fits; its inlier ratios and residuals are the 4-DoF fit's, and
+    ``extra`` records ``from_full`` and why the 1-DoF solve failed."""
+    k = full.intrinsics
+    f = math.sqrt(k.fx * k.fy)
+    intr = Intrinsics(f, f, (k.width - 1) / 2.0, (k.height - 1) / 2.0, k.width, k.height)
+    return dataclasses.replace(
+        full, intrinsics=intr, camera_model="simple", extra={**full.extra, "from_full": True, "simple_error": reason}
+    )
 
 
 def field_answers_alone(method: str, chosen: str, full: SolverResult | None, full_focal: str) -> bool:
@@ -278,7 +291,10 @@ class Calibrator:
         """Run the solvers a ``camera`` choice needs; returns ``(chosen model, full, simple)``.
 
         ``threshold`` is the solvers' inlier threshold on tangents; ``auto_thresholds`` are the
-        keyword arguments of :func:`choose_camera_model`.
+        keyword arguments of :func:`choose_camera_model`. With ``camera="simple"``, a field that
+        no 1-DoF camera fits gets the simple camera of its 4-DoF fit (:func:`simple_from_full`;
+        measured on the held-out folders this answers the wide KITTI frames whose field has its
+        principal point off centre).
 
         Raises:
             CalibrationError: no solver found a consistent camera.
@@ -298,6 +314,14 @@ class Calibrator:
                 simple = solve_1dof(field, **kwargs)
             except CalibrationError as exc:
                 errors.append(f"1-DoF: {exc}")
+        if camera == "simple" and simple is None:
+            # the field fits no centred square-pixel camera (typically its principal point is off,
+            # e.g. on very wide images): the simple camera of its 4-DoF fit is still an answer
+            try:
+                full = solve_4dof(field, **kwargs)
+                simple = simple_from_full(full, errors[-1])
+            except CalibrationError as exc:
+                errors.append(f"4-DoF: {exc}")
         if full is None and simple is None:
             raise CalibrationError("; ".join(errors))
         chosen = choose_camera_model(full, simple, **(auto_thresholds or {})) if camera == "auto" else camera
