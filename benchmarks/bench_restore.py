@@ -21,12 +21,16 @@ resizes or centred crops, and flags genuine photos whose principal point is off 
 image whose field gives no 4-DoF camera counts as "genuine, full frame" (column ``fail``).
 Averages are over sources, as in the paper.
 
-Run: ``python benchmarks/bench_restore.py [--weights PATH] [--max-per-source 10]``
+``--fit-tolerances`` also fits the Case 2 rule's two tolerances (the shipped defaults of
+:mod:`wildcam.apps.restore` come from it) and scores them leave-one-source-out.
+
+Run: ``python benchmarks/bench_restore.py [--weights PATH] [--max-per-source 10] [--fit-tolerances]``
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import math
 import sys
 import time
@@ -38,6 +42,7 @@ import torch
 
 from wildcam.apps.restore import box_iou, edit_box, frame_box, restore_known, restore_unknown
 from wildcam.calibrator import Calibrator
+from wildcam.camera import Intrinsics
 from wildcam.data.augment import random_resize_crop, resize_long_side
 from wildcam.data.datasets import ImageRecord, load_image, load_shared_sources
 from wildcam.solvers import CalibrationError
@@ -64,7 +69,7 @@ def evaluate_source(name: str, records: list[ImageRecord], calibrator: Calibrato
     chosen = sorted(rng.choice(len(records), size=n, replace=False).tolist())
     edited_flags = rng.permutation(n) < (n + 1) // 2
     rows = {"iou": [], "iou_base": [], "iou_oracle": [], "correct": [], "correct_base": [], "correct_oracle": [],
-            "fail": 0}
+            "fail": 0, "case2": []}
     for i, (index, edited) in enumerate(zip(chosen, edited_flags, strict=True)):
         record = records[index]
         image, intr, _ = resize_long_side(load_image(record.path), record.intr, min(args.long_side,
@@ -85,11 +90,47 @@ def evaluate_source(name: str, records: list[ImageRecord], calibrator: Calibrato
             rows["iou_base"].append(box_iou(frame_box(*intr.size), true_box))
             rows["iou_oracle"].append(box_iou(restore_known(truth, intr).box, true_box))
         said_edited = False if estimate is None else restore_unknown(estimate).edited
+        if estimate is not None:
+            rows["case2"].append((bool(edited), *case2_measures(estimate)))
         rows["correct"].append(said_edited == bool(edited))
         rows["correct_base"].append(not edited)
         rows["correct_oracle"].append(restore_unknown(truth).edited == bool(edited))
     rows["n"], rows["n_edited"] = n, int(edited_flags.sum())
     return rows
+
+
+def case2_measures(estimate: Intrinsics) -> tuple[float, float]:
+    """What the Case 2 rule thresholds: ``|log(fx / fy)|`` and the larger principal-point offset
+    from the centre in e_b units."""
+    w, h = estimate.size
+    offset = max(2 * abs(estimate.cx - (w - 1) / 2) / w, 2 * abs(estimate.cy - (h - 1) / 2) / h)
+    return abs(math.log(estimate.fx / estimate.fy)), offset
+
+
+#: Case 2 tolerances searched by ``--fit-tolerances``
+ASPECT_GRID = (0.02, 0.05, 0.1, 0.15, 0.2, 0.3)
+CENTRE_GRID = (0.04, 0.08, 0.15, 0.25, 0.35, 0.5)
+
+
+def fit_tolerances(case2: dict[str, list[tuple[bool, float, float]]]) -> None:
+    """Print the Case 2 tolerances that maximise the mean per-source accuracy, fitted on all
+    sources and leave-one-source-out (each source scored with the pair fitted on the others)."""
+
+    def accuracy(rows: list[tuple[bool, float, float]], tol: tuple[float, float]) -> float:
+        return float(np.mean([(a > tol[0] or c > tol[1]) == edited for edited, a, c in rows]))
+
+    def best(sources: list[str]) -> tuple[float, float]:
+        pairs = itertools.product(ASPECT_GRID, CENTRE_GRID)
+        return max(pairs, key=lambda tol: np.mean([accuracy(case2[s], tol) for s in sources]))
+
+    names = sorted(case2)
+    held_out = []
+    for name in names:
+        tol = best([n for n in names if n != name])
+        held_out.append(accuracy(case2[name], tol))
+        print(f"  held out {name:<22} tolerances fitted on the others {tol}: accuracy {held_out[-1]:.3f}")
+    print(f"Case 2 tolerances fitted on all sources: {best(names)}; "
+          f"leave-one-source-out accuracy {np.mean(held_out):.3f}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -102,6 +143,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--long-side", type=int, default=640, help="originals are downsized to this (default 640)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
+    parser.add_argument("--fit-tolerances", action="store_true",
+                        help="also fit the Case 2 tolerances (aspect, centre) on these sources, leave-one-source-out")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     calibrator = Calibrator(args.weights)
@@ -116,12 +159,13 @@ def main(argv: list[str] | None = None) -> int:
               f"{'acc':>6} {'base':>6} {'oracle':>6}")
     print(header)
     print("-" * len(header))
-    table, fails, total = [], 0, 0
+    table, fails, total, case2 = [], 0, 0, {}
     for name, records in groups.items():
         r = evaluate_source(name, records, calibrator, args)
         row = (mean(r["iou"]), mean(r["iou_base"]), mean(r["iou_oracle"]), mean(r["correct"]),
                mean(r["correct_base"]), mean(r["correct_oracle"]))
         table.append(row)
+        case2[name] = r["case2"]
         fails, total = fails + r["fail"], total + r["n"]
         print(f"{name:<22} {r['n']:>3} {r['n_edited']:>4} {r['fail']:>4} | {row[0]:6.3f} {row[1]:6.3f} {row[2]:6.3f} | "
               f"{row[3]:6.3f} {row[4]:6.3f} {row[5]:6.3f}", flush=True)
@@ -130,6 +174,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'average (of sources)':<22} {total:>3} {'':>4} {fails:>4} | {avg[0]:6.3f} {avg[1]:6.3f} {avg[2]:6.3f} | "
           f"{avg[3]:6.3f} {avg[4]:6.3f} {avg[5]:6.3f}")
     print(f"targets: mIoU >= 0.75 (baseline ~0.52), accuracy >= 0.85; {time.perf_counter() - start:.0f} s")
+    if args.fit_tolerances:
+        fit_tolerances(case2)
     return 0
 
 

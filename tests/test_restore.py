@@ -191,7 +191,7 @@ def test_case2_genuine_and_thresholds():
     assert restore_unknown(above).edited and "fx/fy" in restore_unknown(above).reasons[0]
     off = Intrinsics(500.0, 500.0, 319.5, 239.5 - 1.1 * CENTRE_TOL * 240, 640, 480)
     assert restore_unknown(off).edited and "y off centre" in restore_unknown(off).reasons[0]
-    assert restore_unknown(off, centre_tol=0.2).edited is False
+    assert restore_unknown(off, centre_tol=1.2 * CENTRE_TOL).edited is False
 
 
 def test_restore_image_checks():

@@ -14,6 +14,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+from ..apps.restore import ASPECT_TOL, CENTRE_TOL, SCALE_TOL, SHIFT_TOL
 from .common import EXIT_OK, EXIT_SOME_FAILED, EXIT_USAGE, add_model_options, emit_json, fail, parse_K
 
 __all__ = ["add_parser", "calibrate_or_fail", "check_image_output", "parse_size"]
@@ -62,17 +63,21 @@ def add_parser(subparsers: Any) -> None:
         type=Path,
         help="write the restored image with the photo's outline drawn (Case 1: the box)",
     )
-    p.add_argument("--scale-tol", type=float, help="Case 1: largest |log scale| of a genuine photo (default 0.10)")
+    p.add_argument(
+        "--scale-tol", type=float, help=f"Case 1: largest |log scale| of a genuine photo (default {SCALE_TOL})"
+    )
     p.add_argument(
         "--shift-tol",
         type=float,
-        help="Case 1: largest crop offset of a genuine photo, fraction of the side (default 0.10)",
+        help=f"Case 1: largest crop offset of a genuine photo, fraction of the side (default {SHIFT_TOL})",
     )
-    p.add_argument("--aspect-tol", type=float, help="Case 2: largest |log(fx/fy)| of a genuine photo (default 0.05)")
+    p.add_argument(
+        "--aspect-tol", type=float, help=f"Case 2: largest |log(fx/fy)| of a genuine photo (default {ASPECT_TOL})"
+    )
     p.add_argument(
         "--centre-tol",
         type=float,
-        help="Case 2: largest principal-point offset of a genuine photo, e_b units (default 0.08)",
+        help=f"Case 2: largest principal-point offset of a genuine photo, e_b units (default {CENTRE_TOL})",
     )
     add_model_options(p)
     p.set_defaults(run=run)
