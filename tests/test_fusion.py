@@ -181,3 +181,12 @@ def test_a_doubtful_field_yields_to_distant_evidence_that_agrees():
     agree = [fuse_focal([prior, field_evidence(600.0, 0.8, 0.2, trust=t), exif_evidence(620.0, "f35")]).focal
              for t in (1.0, 0.5)]
     assert agree[1] == pytest.approx(agree[0], rel=0.01)
+
+
+def test_implausible_exif_focals_are_ignored():
+    assert focal_from_exif({"focal_length_35mm": 0.5}, 640, 480) is None
+    assert focal_from_exif({"focal_length_35mm": 65535.0}, 640, 480) is None
+    # the focal-plane route is checked the same way (a 0.05 mm focal on a 5 mm-wide sensor)
+    assert focal_from_exif({"focal_length_mm": 0.05, "focal_plane_x_resolution": 128.0,
+                            "focal_plane_resolution_unit": 4}, 640, 480) is None
+    assert focal_from_exif({"focal_length_35mm": 600.0}, 640, 480) is not None  # a long telephoto

@@ -9,7 +9,9 @@ Two routes, in order of preference:
    the image's actual width when it was resized since.
 
 Both give a nominal focal (+-5-10 %) for the full, uncropped frame, with the principal point
-assumed at the centre.
+assumed at the centre. A focal whose 35 mm equivalent lies outside ``PLAUSIBLE_35MM_RANGE``
+(broken or placeholder metadata, e.g. a focal length of 0.1 or 65 535) is ignored: EXIF is
+trusted strongly by the fusion, so an implausible value must not reach it.
 """
 
 from __future__ import annotations
@@ -19,18 +21,33 @@ from typing import Any
 
 from .camera import Intrinsics
 
-__all__ = ["focal_from_exif", "intrinsics_from_exif"]
+__all__ = ["PLAUSIBLE_35MM_RANGE", "focal_from_exif", "intrinsics_from_exif"]
 
 _FULL_FRAME_DIAGONAL_MM = math.hypot(36.0, 24.0)
 _UNIT_MM = {2: 25.4, 3: 10.0, 4: 1.0, 5: 1e-3}
+#: 35 mm-equivalent focal lengths (mm) that real lenses have: a circular fisheye to a 2400 mm
+#: super-telephoto (FoV across the long side ~150 deg to ~0.9 deg)
+PLAUSIBLE_35MM_RANGE = (4.0, 2400.0)
 
 
 def focal_from_exif(exif: dict[str, Any], width: int, height: int) -> tuple[float, str] | None:
-    """``(focal_px, method)`` for an image of ``width`` x ``height`` (as displayed), or None.
+    """``(focal_px, method)`` for an image of ``width`` x ``height`` (as displayed), or None
+    (no usable focal, or an implausible one).
 
     >>> focal_from_exif({"focal_length_35mm": 28.0}, 4000, 3000)[0]  # doctest: +ELLIPSIS
     3235.7...
+    >>> focal_from_exif({"focal_length_35mm": 65535.0}, 4000, 3000) is None
+    True
     """
+    found = _focal_from_exif(exif, width, height)
+    if found is None:
+        return None
+    equivalent_mm = found[0] * _FULL_FRAME_DIAGONAL_MM / math.hypot(width, height)
+    low, high = PLAUSIBLE_35MM_RANGE
+    return found if low <= equivalent_mm <= high else None
+
+
+def _focal_from_exif(exif: dict[str, Any], width: int, height: int) -> tuple[float, str] | None:
     f35 = exif.get("focal_length_35mm")
     if f35 and f35 > 0:
         return float(f35) * math.hypot(width, height) / _FULL_FRAME_DIAGONAL_MM, "focal_length_35mm"
