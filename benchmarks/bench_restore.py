@@ -42,7 +42,6 @@ import torch
 
 from wildcam.apps.restore import box_iou, edit_box, frame_box, restore_known, restore_unknown
 from wildcam.calibrator import Calibrator
-from wildcam.camera import Intrinsics
 from wildcam.data.augment import random_resize_crop, resize_long_side
 from wildcam.data.datasets import ImageRecord, load_image, load_shared_sources
 from wildcam.solvers import CalibrationError
@@ -89,22 +88,17 @@ def evaluate_source(name: str, records: list[ImageRecord], calibrator: Calibrato
             rows["iou"].append(box_iou(box, true_box))
             rows["iou_base"].append(box_iou(frame_box(*intr.size), true_box))
             rows["iou_oracle"].append(box_iou(restore_known(truth, intr).box, true_box))
-        said_edited = False if estimate is None else restore_unknown(estimate).edited
+        said_edited = False
         if estimate is not None:
-            rows["case2"].append((bool(edited), *case2_measures(estimate)))
+            case2 = restore_unknown(estimate)
+            said_edited = case2.edited
+            m = case2.measures
+            rows["case2"].append((bool(edited), abs(m["log_aspect"]), max(m["centre_x"], m["centre_y"])))
         rows["correct"].append(said_edited == bool(edited))
         rows["correct_base"].append(not edited)
         rows["correct_oracle"].append(restore_unknown(truth).edited == bool(edited))
     rows["n"], rows["n_edited"] = n, int(edited_flags.sum())
     return rows
-
-
-def case2_measures(estimate: Intrinsics) -> tuple[float, float]:
-    """What the Case 2 rule thresholds: ``|log(fx / fy)|`` and the larger principal-point offset
-    from the centre in e_b units."""
-    w, h = estimate.size
-    offset = max(2 * abs(estimate.cx - (w - 1) / 2) / w, 2 * abs(estimate.cy - (h - 1) / 2) / h)
-    return abs(math.log(estimate.fx / estimate.fy)), offset
 
 
 #: Case 2 tolerances searched by ``--fit-tolerances``

@@ -167,7 +167,7 @@ def fuse_focal(evidence: list[FocalEvidence], *, step: float = 1e-3) -> FusedFoc
     sigma = np.array([e.sigma for e in evidence])
     trust = np.array([e.trust for e in evidence])
     tail = np.array([np.nan if e.tail_sigma is None else e.tail_sigma for e in evidence])
-    reach = np.where(np.isnan(tail), sigma, np.fmax(sigma, tail))
+    reach = np.where(np.isnan(tail), sigma, tail)  # a tail is always wider than its piece
     lo, hi = float((mu - 4 * reach).min()), float((mu + 4 * reach).max())
     step = max(min(step, float(sigma.min()) / 8.0), (hi - lo) / 200_000)  # resolve the narrowest piece
     grid = np.linspace(lo, hi, max(int(math.ceil((hi - lo) / step)), 2) + 1)
@@ -257,7 +257,6 @@ class FusionSettings:
             lower lets strong evidence far from it, e.g. a telephoto's EXIF, overrule it).
         vp_sigma, vp_odds_scale: ``sigma`` and ``odds_scale`` of :func:`vanishing_point_evidence`.
         vp_min_confidence: vanishing points under this confidence are not used at all.
-        prior_tail_probability: the FoV prior's heavy tail (:func:`prior_evidence`).
         full_aspect_weight, full_centre_weight: a fused 4-DoF answer takes the field's
             ``log(fy / fx)`` and principal-point offset from the centre times these: the
             posterior mean when the field is a noisy measurement of them and the genuine camera
@@ -269,7 +268,6 @@ class FusionSettings:
     vp_sigma: float = SIGMA_RIGHT
     vp_odds_scale: float = 1.0
     vp_min_confidence: float = 0.0
-    prior_tail_probability: float = PRIOR_TAIL_PROBABILITY
     full_aspect_weight: float = 1.0
     full_centre_weight: float = 1.0
 
@@ -280,11 +278,11 @@ class FusionSettings:
         return cls(**{k: float(v) for k, v in fusion.items() if k in names})
 
     def prior(self, width: int, height: int) -> FocalEvidence:
-        """The FoV-60 prior for a ``width`` x ``height`` photo."""
-        return prior_evidence(width, height, tail_probability=self.prior_tail_probability)
+        """The FoV-60 prior for a ``width`` x ``height`` photo (:func:`prior_evidence`)."""
+        return prior_evidence(width, height)
 
     def field(self, focal: float, inlier_ratio: float) -> FocalEvidence:
-        return field_evidence(focal, inlier_ratio, self.field_sigma, min(self.field_trust, 1.0))
+        return field_evidence(focal, inlier_ratio, self.field_sigma, self.field_trust)
 
     def vanishing_points(self, focal: float, confidence: float, name: str = "vanishing_points") -> FocalEvidence | None:
         """The evidence of one vanishing-point answer, or None when its confidence is too low."""
