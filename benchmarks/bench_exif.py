@@ -26,6 +26,7 @@ import torch
 from wildcam.calibrator import Calibrator
 from wildcam.data.augment import random_resize_crop
 from wildcam.data.datasets import read_manifest
+from wildcam.exif import focal_from_exif
 from wildcam.io import LoadedImage, load_image
 from wildcam.metrics import e_f
 
@@ -48,12 +49,15 @@ def main() -> None:
         pixels, truth_edit, _ = random_resize_crop(item.pixels, record.intr, rng, (1.0, 2.0))
         edited = LoadedImage(pixels=pixels, path=item.path, exif=item.exif)
         zoom = math.sqrt(truth_edit.fx * truth_edit.fy / (record.intr.fx * record.intr.fy))
+        if focal_from_exif(item.exif, *item.size) is None:
+            continue
         for kind, image, truth in (("genuine", item, record.intr), ("edited", edited, truth_edit)):
-            with_exif = cal.calibrate(image, use_exif=True, seed=args.seed)
-            without = cal.calibrate(image, use_exif=False, seed=args.seed)
-            exif = (with_exif.evidence or {}).get("exif")
-            if exif is None:
-                continue
+            field, cell_to_pixel = cal.predict_fields([image.pixels])[0]  # one network pass for both
+            with_exif, without = (
+                cal.calibrate_with_field(image, field, cell_to_pixel, use_exif=use, seed=args.seed)
+                for use in (True, False)
+            )
+            exif = with_exif.evidence["exif"]
             rows.append({"kind": kind, "zoom": zoom if kind == "edited" else 1.0, "kept": bool(exif["used"]),
                          "e_f": e_f(with_exif.intrinsics, truth), "e_f_no_exif": e_f(without.intrinsics, truth)})
     print(f"{len({r['zoom'] for r in rows if r['kind'] == 'edited'})} photos with an EXIF focal in {args.folder}")
