@@ -17,6 +17,9 @@ ratio (b)/(a) at 20 degrees (the issue's target: >= 0.8, and clearly above (c)).
 All Strecha images come from one camera with a FoV of ~58 degrees, so (c) is nearly exact there;
 ``--crop F`` cuts each image to a random window of ``F..1`` times its size (seeded, per image,
 K cropped accordingly), which gives every image its own camera, as in the paper's setting.
+``--zoom LO,HI`` instead zooms the second photo of each pair: a centred window of ``U(LO, HI)``
+times its size, resized back to the full size (K updated), so the two photos have one size but
+different fields of view, like two cameras (or two zoom settings) with one sensor format.
 
 The manifest's poses follow Strecha: ``x_cam = R^T (X - C)``. The relative pose of camera 2
 with respect to camera 1 (``x2 = R_rel x1 + t_rel``) is therefore ``R_rel = R2^T R1`` and
@@ -98,6 +101,7 @@ class View:
     R: np.ndarray
     C: np.ndarray
     crop: tuple[int, int, int, int] | None = None  # x0, y0, w, h
+    resize_to: tuple[int, int] | None = None  # (w, h) the crop is resized to (a zoom)
     cache: dict = field(default_factory=dict)
 
     def pixels(self) -> np.ndarray:
@@ -106,6 +110,8 @@ class View:
             if self.crop is not None:
                 x0, y0, w, h = self.crop
                 image = np.ascontiguousarray(image[y0 : y0 + h, x0 : x0 + w])
+            if self.resize_to is not None:
+                image = cv2.resize(image, self.resize_to, interpolation=cv2.INTER_LINEAR)
             self.cache["pixels"] = image
         return self.cache["pixels"]
 
@@ -141,6 +147,18 @@ def load_views(data: Path, all_scenes: bool, crop: float, seed: int) -> list[Vie
             )
         )
     return views
+
+
+def zoomed(view: View, low: float, high: float, rng: np.random.Generator) -> View:
+    """A copy of ``view`` zoomed in: a centred window of ``U(low, high)`` times its size, resized
+    back to the full size, with K updated."""
+    width, height = view.K.size
+    scale = rng.uniform(low, high)
+    w, h = round(width * scale), round(height * scale)
+    x0, y0 = (width - w) // 2, (height - h) // 2
+    K = view.K.cropped(x0, y0, w, h).resized(width, height)
+    return View(f"{view.name} zoom {scale:.2f}", view.scene, view.index, view.path, K, view.R, view.C,
+                (x0, y0, w, h), (width, height))
 
 
 def make_pairs(views: list[View], gaps: list[int], max_pairs: int) -> list[tuple[View, View]]:
@@ -207,6 +225,11 @@ def main(argv: list[str] | None = None) -> int:
         default=1.0,
         help="crop each image to a random window of CROP..1 of its size (default 1: no crop)",
     )
+    parser.add_argument(
+        "--zoom",
+        help="LO,HI: zoom the second photo of each pair to a centred window of U(LO, HI) of its size, resized back "
+        "(one image size, two fields of view)",
+    )
     parser.add_argument("--all-scenes", action="store_true", help="include the subset scenes castle-P19, Herz-Jesus-P8")
     parser.add_argument("--threads", type=int, default=1, help="torch and OpenCV threads (default 1)")
     parser.add_argument("--seed", type=int, default=0)
@@ -219,6 +242,12 @@ def main(argv: list[str] | None = None) -> int:
     if not 0.1 <= args.crop <= 1.0:
         print(f"--crop must be within 0.1-1, got {args.crop}", file=sys.stderr)
         return 2
+    zoom = None
+    if args.zoom:
+        zoom = tuple(float(v) for v in args.zoom.split(","))
+        if len(zoom) != 2 or not 0.1 <= zoom[0] <= zoom[1] <= 1.0 or args.crop < 1.0:
+            print(f"--zoom takes LO,HI with 0.1 <= LO <= HI <= 1, without --crop; got {args.zoom}", file=sys.stderr)
+            return 2
     torch.set_num_threads(args.threads)  # this script's process only: the machine is shared
     cv2.setNumThreads(args.threads)
     check_relative_pose(np.random.default_rng(args.seed))
@@ -228,9 +257,12 @@ def main(argv: list[str] | None = None) -> int:
     calibrator = Calibrator(args.weights)
     views = load_views(args.data, args.all_scenes, args.crop, args.seed)
     pairs = make_pairs(views, [int(g) for g in args.gaps.split(",")], args.max_pairs)
+    if zoom is not None:
+        zoom_rng = np.random.default_rng([args.seed, 1])
+        pairs = [(first, zoomed(second, *zoom, zoom_rng)) for first, second in pairs]
     wall, cpu = time.perf_counter(), time.process_time()
 
-    variants = VARIANTS + ((SHARED, SHARED_REFINED) if args.crop == 1.0 else ())
+    variants = VARIANTS + ((SHARED, SHARED_REFINED) if args.crop == 1.0 and zoom is None else ())
     errors: dict[str, list[float]] = {v: [] for v in variants}
     inlier_ratio: dict[str, list[float]] = {v: [] for v in variants}
     n_matches = []
@@ -312,7 +344,7 @@ def main(argv: list[str] | None = None) -> int:
     scenes = sorted({p[0].scene for p in pairs})
     print(
         f"\n{len(pairs)} pairs from {len(scenes)} scenes ({', '.join(scenes)}), gaps {args.gaps}, "
-        f"{len(list(used))} images; crop {args.crop:g}"
+        f"{len(list(used))} images; crop {args.crop:g}" + (f"; second photo zoomed {args.zoom}" if zoom else "")
     )
     print(
         f"SIFT at long side {args.max_side}, {args.max_features} features, ratio 0.8 + mutual; "

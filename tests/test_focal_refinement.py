@@ -104,7 +104,7 @@ def test_pair_prior_is_zero_at_agreement_and_grows_with_the_gap():
     assert np.allclose(_pair_prior(gaps, 1e-12), 0.5 * (gaps / 0.5) ** 2, atol=1e-6)  # two unrelated cameras
 
 
-def test_photos_of_one_size_with_weak_matches_are_pulled_together():
+def test_a_same_camera_prior_pulls_weakly_matched_photos_together():
     rng = np.random.default_rng(7)
     X = np.column_stack([rng.uniform(-3, 3, 80), rng.uniform(-2, 2, 80), rng.uniform(4, 10, 80)])
     R, t = rotation([0.3, 1.0, 0.2], 20), np.array([-1.0, 0.2, 0.1])
@@ -112,8 +112,8 @@ def test_photos_of_one_size_with_weak_matches_are_pulled_together():
     x2 = project(K1, X @ R.T + t) + rng.normal(0, 2.0, (80, 2))
     g1 = Intrinsics(540.0, 540.0, K1.cx, K1.cy, 640, 480)
     g2 = Intrinsics(480.0, 480.0, K1.cx, K1.cy, 640, 480)
-    apart = refine_focals(x1, x2, g1, g2, sigma1=0.15, sigma2=0.15, same_camera_probability=0.0, threshold_px=6.0)
-    pulled = refine_focals(x1, x2, g1, g2, sigma1=0.15, sigma2=0.15, threshold_px=6.0)
+    apart = refine_focals(x1, x2, g1, g2, sigma1=0.15, sigma2=0.15, threshold_px=6.0)  # default: independent
+    pulled = refine_focals(x1, x2, g1, g2, sigma1=0.15, sigma2=0.15, same_camera_probability=0.5, threshold_px=6.0)
     gap = lambda r: abs(np.log(r.K1.fx / r.K2.fx))  # noqa: E731
     assert gap(pulled) < 0.5 * gap(apart)
     assert pulled.to_dict()["same_camera_probability"] == 0.5 and apart.same_camera_probability == 0.0

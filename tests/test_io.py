@@ -77,3 +77,24 @@ def test_huge_image_refused_before_decoding(tmp_path):
     Image.new("L", (3000, 3000)).save(path)
     with pytest.raises(ImageLoadError, match="over the limit"):
         load_image(path, max_pixels=1_000_000)
+
+
+def test_same_camera_from_exif_needs_every_field_to_agree(tmp_path):
+    from wildcam.exif import same_camera_from_exif
+
+    path = tmp_path / "zoomed.jpg"
+    exif = Image.Exif()
+    exif[0x010F], exif[0x0110] = "Apple", "iPhone 6"
+    exif.get_ifd(0x8769).update({0x920A: 4.15, 0xA405: 29.0, 0xA404: 2.0})
+    Image.fromarray(np.zeros((30, 40, 3), np.uint8)).save(path, exif=exif)
+    zoomed = load_image(path).exif
+    assert zoomed["digital_zoom_ratio"] == 2.0 and zoomed["focal_length_35mm"] == 29.0
+    plain = {k: v for k, v in zoomed.items() if k != "digital_zoom_ratio"}
+    size = (40, 30)
+    assert same_camera_from_exif(plain, size, dict(plain), size) is not None
+    assert same_camera_from_exif(plain, size, {**plain, "digital_zoom_ratio": 1.0}, size) is not None
+    assert same_camera_from_exif(plain, size, zoomed, size) is None  # digital zoom differs
+    assert same_camera_from_exif(plain, size, plain, (30, 40)) is None  # another size
+    assert same_camera_from_exif(plain, size, {**plain, "model": "iPhone 7"}, size) is None
+    assert same_camera_from_exif(plain, size, {**plain, "focal_length_35mm": 52.0}, size) is None
+    assert same_camera_from_exif({}, size, {}, size) is None  # no EXIF: never tied

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -272,6 +273,38 @@ def test_cli_pose_calibrates_and_refines_a_real_pair(capsys):
     for key, truth in (("K1", K1), ("K2", K2)):
         assert abs(record[key]["fx"] / truth.fx - 1) < 0.15
     assert max(pose_error(np.array(record["R"]), np.array(record["t"]), R, t)) < 5.0
+
+
+def _save_with_exif(source: Path, target: Path, focal_mm: float, width: int = 768) -> None:
+    """``source`` downscaled to ``width`` and saved as JPEG with a camera's EXIF."""
+    image = Image.open(source).convert("RGB")
+    image = image.resize((width, round(image.height * width / image.width)))
+    exif = Image.Exif()
+    exif[0x010F], exif[0x0110] = "Canon", "EOS D60"
+    exif.get_ifd(0x8769)[0x920A] = focal_mm
+    image.save(target, exif=exif, quality=92)
+
+
+def test_cli_pose_reads_one_camera_from_exif(tmp_path, capsys):
+    """Two photos of one size whose EXIF names one camera and focal length get one K; a
+    different focal length keeps them apart."""
+    if not DEFAULT_WEIGHTS.is_file():
+        pytest.skip("the shipped model is not built yet")
+    paths, *_ = strecha_pair()
+    a, b, c = tmp_path / "a.jpg", tmp_path / "b.jpg", tmp_path / "c.jpg"
+    _save_with_exif(paths[0], a, 20.0)
+    _save_with_exif(paths[1], b, 20.0)
+    _save_with_exif(paths[1], c, 28.0)
+    assert main(["pose", str(a), str(b), "--json"]) == 0
+    record = json.loads(capsys.readouterr().out)
+    assert record["same_camera"] == "EXIF: Canon EOS D60 at 20 mm, one image size"
+    assert record["K1"]["source"].startswith("estimated, shared")
+    assert record["K1"]["fx"] == pytest.approx(record["K2"]["fx"])
+    assert record["focal_refinement"]["same_camera_probability"] == 1.0
+    assert main(["pose", str(a), str(c), "--json"]) == 0
+    record = json.loads(capsys.readouterr().out)
+    assert record["same_camera"] is None and record["K1"]["source"].startswith("estimated")
+    assert "shared" not in record["K1"]["source"]
 
 
 # ------------------------------------------------------------------------- CLI errors

@@ -21,7 +21,7 @@ from typing import Any
 
 from .camera import Intrinsics
 
-__all__ = ["PLAUSIBLE_35MM_RANGE", "focal_from_exif", "intrinsics_from_exif"]
+__all__ = ["PLAUSIBLE_35MM_RANGE", "focal_from_exif", "intrinsics_from_exif", "same_camera_from_exif"]
 
 _FULL_FRAME_DIAGONAL_MM = math.hypot(36.0, 24.0)
 _UNIT_MM = {2: 25.4, 3: 10.0, 4: 1.0, 5: 1e-3}
@@ -71,3 +71,32 @@ def intrinsics_from_exif(exif: dict[str, Any], width: int, height: int) -> Intri
         return None
     focal = found[0]
     return Intrinsics(focal, focal, (width - 1) / 2.0, (height - 1) / 2.0, width, height)
+
+
+def same_camera_from_exif(
+    exif1: dict[str, Any], size1: tuple[int, int], exif2: dict[str, Any], size2: tuple[int, int]
+) -> str | None:
+    """Why two photos were taken by one camera at one setting, or None when EXIF does not say so.
+
+    They were when both record the same ``make`` and ``model``, the same focal length (in mm,
+    and its 35 mm equivalent where both give one) and the same digital zoom (missing: 1), and
+    the images have one size as displayed (``(width, height)``): then one K fits both.
+    Anything missing or different gives None, so photos without EXIF are never tied.
+
+    >>> e = {"make": "Canon", "model": "EOS 5D", "focal_length_mm": 35.0}
+    >>> same_camera_from_exif(e, (4000, 3000), dict(e), (4000, 3000))
+    'EXIF: Canon EOS 5D at 35 mm, one image size'
+    >>> same_camera_from_exif(e, (4000, 3000), {**e, "focal_length_mm": 50.0}, (4000, 3000)) is None
+    True
+    """
+    if tuple(size1) != tuple(size2):
+        return None
+    for key in ("make", "model", "focal_length_mm"):
+        if not exif1.get(key) or exif1.get(key) != exif2.get(key):
+            return None
+    if exif1.get("focal_length_35mm") and exif2.get("focal_length_35mm"):
+        if exif1["focal_length_35mm"] != exif2["focal_length_35mm"]:
+            return None
+    if float(exif1.get("digital_zoom_ratio") or 1.0) != float(exif2.get("digital_zoom_ratio") or 1.0):
+        return None
+    return f"EXIF: {exif1['make']} {exif1['model']} at {exif1['focal_length_mm']:g} mm, one image size"

@@ -27,6 +27,7 @@ _EXIF_IFD = 0x8769
 _EXIF_TAGS = {
     0x920A: "focal_length_mm",
     0xA405: "focal_length_35mm",
+    0xA404: "digital_zoom_ratio",
     0xA20E: "focal_plane_x_resolution",
     0xA20F: "focal_plane_y_resolution",
     0xA210: "focal_plane_resolution_unit",
@@ -49,7 +50,7 @@ class LoadedImage:
         orientation: the EXIF orientation tag (1 = none; 5-8 swap width and height).
         stored_size: ``(width, height)`` of the pixels as stored in the file.
         exif: camera metadata when present: ``make``, ``model``, ``focal_length_mm``,
-            ``focal_length_35mm``, focal-plane resolution tags.
+            ``focal_length_35mm``, ``digital_zoom_ratio``, focal-plane resolution tags.
     """
 
     pixels: np.ndarray

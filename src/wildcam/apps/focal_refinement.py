@@ -17,13 +17,15 @@ one height) it still fixes one combination of them.
   principal point and of lens distortion are shared by all matches, so they are not
   independent evidence; the value was chosen on the Strecha pairs of ``bench_pose.py``);
 * **prior:** each image's calibrated focal with its log-space sigma (``Calibration.focal_sigma``
-  or the FoV prior's 0.35), and a prior on the pair: with probability ``same_camera_probability``
-  the two photos come from one camera (their fields of view agree within ``SAME_CAMERA_SIGMA``),
-  otherwise they are unrelated (``OTHER_CAMERA_SIGMA``). By default that probability is
-  ``SAME_SIZE_PROBABILITY`` for two photos of one size, else ``OTHER_SIZE_PROBABILITY``:
-  these are modelling choices, not fitted. A pair whose calibrations agree within their
-  uncertainty is then pulled together, which is right for one camera and costs little for two
-  cameras of similar field of view; calibrations that disagree stay independent.
+  or the FoV prior's 0.35), independent by default. Optionally a prior on the pair: with
+  probability ``same_camera_probability`` the two photos come from one camera (their fields of
+  view agree within ``SAME_CAMERA_SIGMA``), otherwise they are unrelated
+  (``OTHER_CAMERA_SIGMA``). It is off by default (probability 0). Measured with
+  ``bench_pose.py`` (AUC@20 on the Strecha pairs), the former default (0.5 for photos of one
+  size, 0.1 otherwise) against 0: pairs of one camera 83.4 vs 83.1; pairs whose second photo
+  was zoomed (``--zoom 0.55,0.85``), where it pulls two fields of view together, 76.4 vs 81.0;
+  cropped pairs (``--crop 0.6``) 28.6 vs 30.2. Photos known to share a camera should say so
+  (``same_camera``; ``wildcam pose`` also reads it from EXIF).
 
 The search is a log-spaced grid over +-3 prior sigmas, then a zoom around its few best local
 minima. With ``same_camera`` the two focals are one unknown. The principal points and each K's
@@ -47,10 +49,6 @@ from ..camera import Intrinsics
 
 __all__ = ["FocalRefinement", "refine_focals", "fundamental_matrix"]
 
-#: prior probability that two photos of one size come from one camera (and zoom) ...
-SAME_SIZE_PROBABILITY = 0.5
-#: ... and that two photos of different sizes show one field of view
-OTHER_SIZE_PROBABILITY = 0.1
 #: log-space spread of the field-of-view difference of one camera (zoom and rounding) ...
 SAME_CAMERA_SIGMA = 0.02
 #: ... and of two unrelated cameras
@@ -172,7 +170,7 @@ def refine_focals(
     sigma1: float,
     sigma2: float,
     same_camera: bool = False,
-    same_camera_probability: float | None = None,
+    same_camera_probability: float = 0.0,
     threshold_px: float = 1.0,
     sigma_px: float = 0.5,
     temper: float = 300.0,
@@ -189,7 +187,7 @@ def refine_focals(
         same_camera: the two photos share one focal length (scales are tied and the prior is the
             product of both).
         same_camera_probability: without ``same_camera``, the prior probability that they come
-            from one camera (see the module); None: by their sizes; 0: unrelated.
+            from one camera (see the module); 0 (default): independent calibrations.
         threshold_px: inlier threshold of the fundamental-matrix RANSAC.
         sigma_px: scale of the robust (Cauchy) Sampson loss in pixels.
         temper: the data log-likelihood is divided by this (the matches are not independent
@@ -211,8 +209,6 @@ def refine_focals(
     for name, s in (("sigma1", sigma1), ("sigma2", sigma2)):
         if not (math.isfinite(s) and s > 0):
             raise ValueError(f"{name} must be positive and finite, got {s}")
-    if same_camera_probability is None:
-        same_camera_probability = SAME_SIZE_PROBABILITY if K1.size == K2.size else OTHER_SIZE_PROBABILITY
     if not 0.0 <= same_camera_probability < 1.0:
         raise ValueError(f"same_camera_probability must be in [0, 1), got {same_camera_probability}")
     reported_probability = 1.0 if same_camera else same_camera_probability

@@ -1,6 +1,7 @@
 """``wildcam pose IMG1 IMG2``: relative camera pose of two photos from unknown cameras.
 
-Each image is calibrated on its own (its own camera; 1-DoF by default) unless its K is given,
+Each image is calibrated on its own (its own camera; 1-DoF by default) unless its K is given
+or both come from one camera (``--same-camera``, or EXIF naming one camera and focal length),
 SIFT features are matched, the estimated focal lengths are refined with the matches
 (:func:`wildcam.apps.focal_refinement.refine_focals`: the fundamental matrix constrains them,
 each calibration is the prior; ``--no-refine`` skips it), and the essential matrix on
@@ -50,7 +51,8 @@ def add_parser(subparsers: Any) -> None:
         action="store_true",
         help="both photos come from one camera at one size: use one K for both (the given one, or the "
         "two estimates combined); far more robust when true, since a focal mismatch between the views "
-        "biases t",
+        "biases t. Without it, two photos of one size whose EXIF names one camera, focal length and "
+        "digital zoom are treated so too",
     )
     p.add_argument(
         "--no-refine",
@@ -86,6 +88,7 @@ def _k_line(label: str, k: dict[str, Any]) -> str:
 def run(args: argparse.Namespace) -> int:
     from ..apps.two_view import PoseError, match_features, relative_pose, shared_intrinsics
     from ..camera import Intrinsics
+    from ..exif import same_camera_from_exif
     from ..io import ImageLoadError, load_image
     from ..model.weights import WeightsError
     from ..solvers import CalibrationError
@@ -104,10 +107,6 @@ def run(args: argparse.Namespace) -> int:
 
     if args.same_camera and given[0] is not None and given[1] is not None:
         return fail("--same-camera takes at most one of --K1 and --K2")
-    if args.same_camera and given[0] is None:
-        given[0] = given[1]
-    elif args.same_camera:
-        given[1] = given[0]
 
     paths = [Path(args.image1), Path(args.image2)]
     images = []
@@ -121,6 +120,13 @@ def run(args: argparse.Namespace) -> int:
             f"--same-camera needs two images of one size, got {images[0].size} and {images[1].size} "
             "(width, height as displayed)"
         )
+    same_camera: str | None = "--same-camera" if args.same_camera else None
+    if same_camera is None and (given[0] is None or given[1] is None):
+        same_camera = same_camera_from_exif(images[0].exif, images[0].size, images[1].exif, images[1].size)
+    if same_camera is not None and given[0] is None:
+        given[0] = given[1]
+    elif same_camera is not None:
+        given[1] = given[0]
 
     cameras: list[dict[str, Any]] = []
     calibrator = None
@@ -146,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
         cameras.append({"intrinsics": result.intrinsics, "source": "estimated", "camera": result.camera_model,
                         "sigma": sigma})
 
-    if args.same_camera and cameras[0]["source"] == "estimated":
+    if same_camera is not None and cameras[0]["source"] == "estimated":
         shared = shared_intrinsics(cameras[0]["intrinsics"], cameras[1]["intrinsics"])
         sigma = 1.0 / math.hypot(1.0 / cameras[0]["sigma"], 1.0 / cameras[1]["sigma"])
         for camera in cameras:
@@ -159,7 +165,7 @@ def run(args: argparse.Namespace) -> int:
 
         refinement = refine_focals(
             pts1, pts2, cameras[0]["intrinsics"], cameras[1]["intrinsics"],
-            sigma1=cameras[0]["sigma"], sigma2=cameras[1]["sigma"], same_camera=args.same_camera,
+            sigma1=cameras[0]["sigma"], sigma2=cameras[1]["sigma"], same_camera=same_camera is not None,
             threshold_px=args.threshold, seed=args.seed,
         )
         if refinement is None:
@@ -181,6 +187,7 @@ def run(args: argparse.Namespace) -> int:
     record = {"image1": str(paths[0]), "image2": str(paths[1]), "matcher": args.matcher, **pose.to_dict()}
     for key, camera in (("K1", cameras[0]), ("K2", cameras[1])):
         record[key] = {**camera["intrinsics"].to_dict(), "source": camera["source"], "camera": camera["camera"]}
+    record["same_camera"] = same_camera  # why one K serves both photos, or None
     record["focal_refinement"] = refinement.to_dict() if refinement is not None else None
     record["k_for"] = "displayed images (EXIF orientation applied)"
     if args.json:
@@ -196,4 +203,6 @@ def run(args: argparse.Namespace) -> int:
     print(f"  R = {_matrix(record['R'])}  (x_cam2 = R x_cam1 + t)")
     print(_k_line("K1", record["K1"]))
     print(_k_line("K2", record["K2"]), flush=True)
+    if same_camera is not None:
+        print(f"  one camera for both photos ({same_camera})", flush=True)
     return EXIT_OK
