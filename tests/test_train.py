@@ -52,6 +52,24 @@ def test_unknown_config_keys_are_rejected(tmp_path):
         load_config(path)
 
 
+def test_view_options_reach_the_rendered_views(tmp_path):
+    from wildcam.train import TrainingStream, view_config
+
+    path = tmp_path / "c.json"
+    path.write_text(json.dumps({"view_options": {"p_stretch": 1.0, "stretch_range": [0.5, 0.5]}}))
+    cfg = load_config(path)
+    vc = TrainingStream(cfg, [], []).view_config
+    assert vc.p_stretch == 1.0 and vc.stretch_range == (0.5, 0.5) and vc.p_offcentre == 0.3  # the rest default
+    from wildcam.data.panorama import sample_view_params
+
+    spec = sample_view_params(np.random.default_rng(0), 4096, vc)
+    landscape = spec.intr.width >= spec.intr.height
+    ratio = spec.intr.fy / spec.intr.fx if landscape else spec.intr.fx / spec.intr.fy
+    assert ratio == pytest.approx(0.5)
+    with pytest.raises(ValueError, match="unknown view_options"):
+        view_config({"p_strech": 0.5})
+
+
 @pytest.mark.skipif(not (SHARED / "panoramas").is_dir(), reason="shared panoramas not present")
 def test_tiny_run_checkpoints_and_resumes(tmp_path):
     torch.set_num_threads(2)

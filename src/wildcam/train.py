@@ -101,6 +101,9 @@ class TrainConfig:
     # soften_wide_views * clip((FoV_long - 40) / 50, 0, 1), i.e. wide views only.
     soften_wide_views: float = 0.0
     soften_range: tuple[float, float] = (1.3, 2.0)
+    # ViewConfig fields over its defaults (e.g. ``p_stretch``, ``stretch_range``, ``p_offcentre``,
+    # ``max_offcentre``): the distribution of the rendered views
+    view_options: dict[str, Any] = field(default_factory=dict)
     val_every: int = 400
     val_images_per_source: int = 4
     val_views: int = 48
@@ -133,6 +136,18 @@ def load_config(path: str | Path) -> TrainConfig:
     return TrainConfig(**data)
 
 
+def view_config(options: dict[str, Any]) -> ViewConfig:
+    """A :class:`ViewConfig` with ``options`` over its defaults (lists from JSON become tuples).
+
+    Raises:
+        ValueError: an option that ViewConfig does not have.
+    """
+    unknown = set(options) - set(ViewConfig.__dataclass_fields__)
+    if unknown:
+        raise ValueError(f"unknown view_options: {sorted(unknown)}")
+    return ViewConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in options.items()})
+
+
 # ------------------------------------------------------------------------------------ data stream
 class TrainingStream:
     """Deterministic batches: batch ``step`` depends only on ``(seed, step)``."""
@@ -141,7 +156,7 @@ class TrainingStream:
         self.cfg = cfg
         self.panoramas = panoramas
         self.calibrated = calibrated
-        self.view_config = ViewConfig()
+        self.view_config = view_config(cfg.view_options)
         self._pano_cache: dict[int, Equirect] = {}
         self._image_cache: dict[int, tuple[np.ndarray, Intrinsics]] = {}
         self.photometric = PhotometricConfig()
