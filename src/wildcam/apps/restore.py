@@ -79,14 +79,15 @@ SCALE_TOL = 0.10
 #: resized image) errs by about ``(w / 2) e_f + (w / 2) e_b``, i.e. ``(e_f + e_b) / 2`` of the side.
 SHIFT_TOL = 0.10
 #: Case 2: largest ``|log(fx' / fy')|`` of a genuine photo ...
-ASPECT_TOL = 0.10
+ASPECT_TOL = 0.15
 #: ... and its largest principal-point offset from the centre, in e_b units
 #: (``2 |c - (w - 1) / 2| / w``). Unlike the Case 1 tolerances these two are measured for the
-#: shipped field, whose 4-DoF estimates are far noisier than the paper's (genuine e_b ~0.12):
-#: chosen from (0.02 .. 0.3) x (0.04 .. 0.5) for the accuracy of ``bench_restore.py --fit-tolerances``,
-#: every leave-one-source-out fold picked (0.10, 0.25), and the held-out accuracy is 0.657
-#: against 0.568 for the paper-based (0.05, 0.08). With exact estimates (0.05, 0.08) flag ~98 %
-#: of the paper's edits of a 640 x 480 photo; these, fewer.
+#: shipped field, whose 4-DoF estimates are far noisier than the paper's (genuine e_b ~0.12-0.19):
+#: chosen from (0.02 .. 0.3) x (0.04 .. 0.5) for the accuracy of ``bench_restore.py --fit-tolerances``.
+#: For the session-5 weights every leave-one-source-out fold picked (0.15, 0.25), held-out
+#: accuracy 0.654 (at the session-4 weights' (0.10, 0.25): 0.529); for the session-4 weights
+#: every fold picked (0.10, 0.25), 0.657, against 0.568 for the paper-based (0.05, 0.08). With
+#: exact estimates (0.05, 0.08) flag ~98 % of the paper's edits of a 640 x 480 photo; these, fewer.
 CENTRE_TOL = 0.25
 
 _MAX_SIDE = 32767  # cv2.warpAffine's limit on an output side
