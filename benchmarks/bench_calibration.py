@@ -30,6 +30,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
+import math
 import pickle
 import resource
 import statistics
@@ -41,8 +42,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from wildcam.calibrator import Calibrator, choose_camera_model, field_answers_alone, fuse_intrinsics
+from wildcam.calibrator import Calibrator, choose_camera_model, field_answers_alone, fuse_intrinsics, undone_camera
 from wildcam.camera import Intrinsics
+from wildcam.cues.resampling import detect_resampling, undo_enlargement
 from wildcam.cues.vanishing import estimate_from_vanishing_points
 from wildcam.data.augment import random_resize_crop
 from wildcam.data.datasets import load_shared_sources
@@ -56,8 +58,9 @@ from wildcam.solvers import CalibrationError
 REPO = Path(__file__).resolve().parents[1]
 #: simple / full / auto: the field alone (``--method field``); vp: ``--method vp``; fused: the
 #: default (``--camera auto``); f-simple / f-full: the default method with ``--camera simple|full``
-GENUINE = ("simple", "full", "auto", "vp", "fused", "f-simple", "f-full", "fov60")
-EDITED = ("full", "fused", "f-full", "fov60")
+#: "-nt": the same without the resampling trace (``undo_resampling=False``)
+GENUINE = ("simple", "full", "auto", "vp", "fused", "fused-nt", "f-simple", "f-full", "fov60")
+EDITED = ("full", "fused", "f-full", "f-full-nt", "fov60")
 #: fusion parameters searched (leave-one-source-out) for the fused rows
 GRID = {
     "field_sigma": (0.2, 0.3, 0.5, 1.0),
@@ -110,15 +113,31 @@ def fused(rec: dict, chosen: str, params: dict, use_field: bool = True, use_exif
         _FUSED[key] = fuse_intrinsics(
             rec["size"], chosen, solves["full"], solves["simple"], settings,
             vanishing_points=rec["vp"], exif=rec.get("exif") if use_exif else None, use_field=use_field,
+            frame_size=rec.get("frame_size"),
         )[0]
     return _FUSED[key]
+
+
+#: the variants that go through an enlarged photo's undone copy, as :meth:`Calibrator.calibrate`
+#: does (``fused``: camera auto; ``f-full``: camera full), and each one's requested camera
+TRACED = {"fused": "auto", "f-full": "full"}
+#: the variant of the undone copy per camera model
+UNDONE_VARIANT = {"simple": "f-simple", "auto": "fused", "full": "f-full"}
 
 
 def variant(rec: dict, name: str, params: dict) -> tuple[Intrinsics, bool]:
     """``(K, field_failed)`` of one variant; a failed field solve is scored as the FoV-60 guess.
     ``fused`` and ``vp`` are what :meth:`Calibrator.calibrate_with_field` answers with those
-    parameters (``vp``: ``method="vp"``, the prior and the vanishing points)."""
+    parameters (``vp``: ``method="vp"``, the prior and the vanishing points). ``fused`` and
+    ``f-full`` of a photo with a resampling trace are those of its undone copy, mapped back;
+    ``fused-nt`` / ``f-full-nt`` ignore the trace."""
     w, h = rec["size"]
+    if name.endswith("-nt"):
+        name = name[:-3]
+    elif name in TRACED and rec.get("undone") is not None:
+        camera = undone_camera(rec["trace"], TRACED[name])
+        inner, failed = variant(rec["undone"], UNDONE_VARIANT[camera], {**params, **params.get("undone", {})})
+        return inner.transformed(rec["to_photo"], w, h), failed
     if name == "fov60":
         return fov60(w, h), False
     if name == "vp":
@@ -146,12 +165,31 @@ def variant(rec: dict, name: str, params: dict) -> tuple[Intrinsics, bool]:
     return fused(rec, chosen, params), False
 
 
-def per_source_error(records: list[dict], name: str, params: dict, key: str = "genuine") -> tuple[float, float]:
+def per_source_error(
+    records: list[dict], name: str, params: dict, key: str = "genuine", path: str | None = None
+) -> tuple[float, float]:
+    """Mean ``(e_f, e_b)`` of a variant over one source's ``key`` photos; ``path="traced"`` /
+    ``"plain"`` keeps only those photos whose resampling trace was / was not detected (NaN when
+    none is left)."""
+    if path is not None:
+        records = [r for r in records if (r[key].get("undone") is not None) == (path == "traced")]
+        if not records:
+            return math.nan, math.nan
     rows = [variant(r[key], name, params)[0] for r in records]
     truths = [r[key]["truth"] for r in records]
     return float(np.mean([e_f(k, t) for k, t in zip(rows, truths, strict=True)])), float(
         np.mean([e_b(k, t) for k, t in zip(rows, truths, strict=True)])
     )
+
+
+#: the evidence weights of shrunk-back copies of enlarged photos (card key ``fusion_undone``),
+#: fitted on the photos that take that path
+UNDONE_GRID = {
+    "field_sigma": (0.1, 0.2, 0.3, 0.5),
+    "field_trust": (1.0, 0.8, 0.5),
+    "vp_sigma": (0.04, 0.08, 0.12),
+    "vp_odds_scale": (0.5, 1.0, 2.0, 4.0),
+}
 
 
 #: second stage: how much of the field's aspect and principal point a fused 4-DoF answer keeps
@@ -166,25 +204,43 @@ FULL_GRID = {
 STAGE_ONE_FULL_FOCAL = "fused"
 
 
-def fit_params(data: dict[str, list[dict]]) -> dict:
-    """Fusion and camera-choice parameters minimising, over sources, the mean of the default
-    product's (``fused``) e_f on genuine and on edited photos: the default must serve both,
-    since a user's photo may have been cropped or resized. Then, with those, the settings of
-    ``FULL_GRID`` minimising the mean e_f + e_b of ``fused`` and ``f-full`` (``--camera full``),
-    genuine and edited."""
-    best, best_score = None, float("inf")
-    for values in itertools.product(*GRID.values()):
-        params = {**dict(zip(GRID, values, strict=True)), "full_focal": STAGE_ONE_FULL_FOCAL}
-        score = np.mean(
+def _mean_over_sources(data: dict[str, list[dict]], terms: list[tuple[str, str, str]], params: dict) -> float:
+    """Mean over sources of the sum of ``(variant, kind, path)`` e_f terms (NaN terms skipped)."""
+    return float(
+        np.nanmean(
             [
-                per_source_error(recs, "fused", params)[0] + per_source_error(recs, "fused", params, "edited")[0]
+                np.nansum([per_source_error(recs, name, params, kind, path)[0] for name, kind, path in terms])
                 for recs in data.values()
             ]
         )
+    )
+
+
+def fit_params(data: dict[str, list[dict]]) -> dict:
+    """Fusion and camera-choice parameters minimising, over sources, the mean of the default
+    product's (``fused``) e_f on genuine and on edited photos: the default must serve both,
+    since a user's photo may have been cropped or resized. Each set of evidence weights is
+    fitted on the photos it governs: the card's on the genuine photos without a detected
+    resampling trace and on all edited photos as if none had one (an edit need not leave a
+    trace: a crop, a shrink), ``undone`` (``UNDONE_GRID``) on the photos with one. Then, with those, the settings of
+    ``FULL_GRID`` minimising the mean e_f + e_b of ``fused`` and ``f-full`` (``--camera full``),
+    genuine and edited."""
+    plain = [("fused", "genuine", "plain"), ("fused-nt", "edited", None)]
+    best, best_score = None, float("inf")
+    for values in itertools.product(*GRID.values()):
+        params = {**dict(zip(GRID, values, strict=True)), "full_focal": STAGE_ONE_FULL_FOCAL}
+        score = _mean_over_sources(data, plain, params)
         if score < best_score:
             best, best_score = params, score
     assert best is not None
-    stage_one, best_score = best, float("inf")
+    traced = [("fused", "genuine", "traced"), ("fused", "edited", "traced")]
+    undone, best_score = {}, float("inf")
+    for values in itertools.product(*UNDONE_GRID.values()):
+        candidate = dict(zip(UNDONE_GRID, values, strict=True))
+        score = _mean_over_sources(data, traced, {**best, "undone": candidate})
+        if score < best_score:
+            undone, best_score = candidate, score
+    stage_one, best_score = {**best, "undone": undone}, float("inf")
     for values in itertools.product(*FULL_GRID.values()):
         params = {**stage_one, **dict(zip(FULL_GRID, values, strict=True))}
         score = np.mean(
@@ -253,7 +309,7 @@ def main() -> None:
 
     weights_file = Path(args.weights) if args.weights else DEFAULT_WEIGHTS
     key = {"weights_sha256": sha256_of(weights_file), "max_per_source": args.max_per_source, "seed": args.seed,
-           "records": "with exif, simple from full",
+           "records": "with exif, simple from full, resampling trace v3",
            **({"long_side": args.long_side} if args.long_side else {}),
            "sources": sorted(sources)}
     data = load_cache(args.cache, key) if args.cache else None
@@ -287,11 +343,27 @@ def measure(cal: Calibrator, sources: dict[str, list], args: argparse.Namespace)
             edited = LoadedImage(pixels=pixels, path=item.path)
             data.setdefault(name, []).append(
                 {
-                    "genuine": collect(cal, item, record.intr, args.seed),
-                    "edited": collect(cal, edited, truth_edit, args.seed),
+                    "genuine": traced(cal, item, collect(cal, item, record.intr, args.seed), args.seed),
+                    "edited": traced(cal, edited, collect(cal, edited, truth_edit, args.seed), args.seed),
                 }
             )
     return data
+
+
+def traced(cal: Calibrator, item: LoadedImage, rec: dict, seed: int) -> dict:
+    """``rec`` with the photo's resampling trace and, when it shows an enlargement, the record of
+    the shrunk-back copy (``undone``; its prior and EXIF refer to the photo's frame) and the
+    copy-to-photo pixel map (``to_photo``), as :meth:`Calibrator.calibrate_batch` uses them."""
+    trace = detect_resampling(item.pixels)
+    out = {**rec, "trace": trace, "undone": None}
+    if trace.detected:
+        pixels, to_undone = undo_enlargement(item.pixels, trace.scale)
+        undone = collect(cal, LoadedImage(pixels=pixels, path=item.path), rec["truth"], seed)
+        undone["frame_size"] = item.size
+        undone["exif"] = focal_from_exif(item.exif, *item.size)
+        out["undone"] = undone
+        out["to_photo"] = np.linalg.inv(to_undone)
+    return out
 
 
 def main_tables(cal: Calibrator, data: dict[str, list[dict]], args: argparse.Namespace) -> None:
@@ -331,7 +403,7 @@ def main_tables(cal: Calibrator, data: dict[str, list[dict]], args: argparse.Nam
         for v in variants:
             ef = np.mean([t[kind][v][0] for t in table.values()])
             eb = np.mean([t[kind][v][1] for t in table.values()])
-            print(f"  {kind:8} {v:7} e_f {ef:.3f}  e_b {eb:.3f}")
+            print(f"  {kind:8} {v:9} e_f {ef:.3f}  e_b {eb:.3f}")
     fails = sum(t["field_failed"] for t in table.values())
     total = sum(t["n"] for t in table.values())
     print(f"  the field's 1-DoF solve failed on {fails}/{total} genuine photos (scored as FoV-60 there)")

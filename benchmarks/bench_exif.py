@@ -6,9 +6,11 @@ decisions, not the EXIF's accuracy), per photo:
 * genuine: the default calibration with ``use_exif=True``; ``agrees`` should be True (the EXIF
   focal is kept) and e_f near 0;
 * edited (the paper's protocol: each axis resized by U(1, 2), cropped back; the EXIF is kept, so
-  it now understates the focal by the zoom): ``agrees`` should be False once the zoom is large
-  (the paper's "broader impact" use: a mismatch flags an edit), and e_f should stay near the
-  calibration without EXIF.
+  it now understates the focal by the zoom): ``agrees`` (of ``wildcam calibrate --json``'s
+  ``exif`` entry: the EXIF focal kept and no resampling trace) should be False once the zoom is
+  large (the paper's "broader impact" use: a mismatch flags an edit), and e_f should stay near
+  the calibration without EXIF (or, with a trace, use the EXIF focal for the shrunk-back photo).
+  ``--no-trace`` measures the focal check alone.
 
 Prints the share kept / flagged, e_f with and without EXIF, split by the edit's zoom (geometric
 mean of the two axis scales). Run: ``python benchmarks/bench_exif.py [--weights W]``.
@@ -24,6 +26,7 @@ import numpy as np
 import torch
 
 from wildcam.calibrator import Calibrator
+from wildcam.cli.calibrate import exif_agreement
 from wildcam.data.augment import random_resize_crop
 from wildcam.data.datasets import read_manifest
 from wildcam.exif import focal_from_exif
@@ -39,6 +42,8 @@ def main() -> None:
     parser.add_argument("--folder", default=str(REPO.parent / "shared" / "data" / "calibrated" / "exif_consumer"))
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--no-trace", dest="trace", action="store_false",
+                        help="ignore the resampling trace (`wildcam calibrate --no-resampling`)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     cal = Calibrator(args.weights)
@@ -52,13 +57,11 @@ def main() -> None:
         if focal_from_exif(item.exif, *item.size) is None:
             continue
         for kind, image, truth in (("genuine", item, record.intr), ("edited", edited, truth_edit)):
-            field, cell_to_pixel = cal.predict_fields([image.pixels])[0]  # one network pass for both
             with_exif, without = (
-                cal.calibrate_with_field(image, field, cell_to_pixel, use_exif=use, seed=args.seed)
-                for use in (True, False)
+                cal.calibrate(image, use_exif=use, seed=args.seed, undo_resampling=args.trace) for use in (True, False)
             )
-            exif = with_exif.evidence["exif"]
-            rows.append({"kind": kind, "zoom": zoom if kind == "edited" else 1.0, "kept": bool(exif["used"]),
+            agreement = exif_agreement(with_exif)
+            rows.append({"kind": kind, "zoom": zoom if kind == "edited" else 1.0, "kept": agreement["agrees"],
                          "e_f": e_f(with_exif.intrinsics, truth), "e_f_no_exif": e_f(without.intrinsics, truth)})
     print(f"{len({r['zoom'] for r in rows if r['kind'] == 'edited'})} photos with an EXIF focal in {args.folder}")
     print(f"{'photos':28} {'n':>3} {'EXIF kept':>9} {'e_f --exif':>10} {'e_f without':>11}")

@@ -8,7 +8,9 @@ chosen by the same rng, are edited with the paper's protocol
 the original size at a random offset); the other half stay genuine. Images are first brought
 to a long side of at most ``--long-side`` pixels (aspect kept, K exact): that is the "original".
 
-Each image is calibrated (the learned field, 4-DoF camera), then
+Each image is calibrated (the learned field, 4-DoF camera; as ``wildcam restore`` does, a photo
+whose resampling trace shows an enlargement gets the fused calibration of its shrunk-back copy,
+and the trace enters both cases: ``--no-trace`` leaves it out), then
 
 * **Case 1** (the true original K given): mIoU of the restored box (the edited image's corners
   through ``delta_K^-1``) against the true crop box, over the edited images;
@@ -42,6 +44,7 @@ import torch
 
 from wildcam.apps.restore import box_iou, edit_box, frame_box, restore_known, restore_unknown
 from wildcam.calibrator import Calibrator
+from wildcam.cues.resampling import detect_resampling
 from wildcam.data.augment import random_resize_crop, resize_long_side
 from wildcam.data.datasets import ImageRecord, load_image, load_shared_sources
 from wildcam.solvers import CalibrationError
@@ -77,23 +80,26 @@ def evaluate_source(name: str, records: list[ImageRecord], calibrator: Calibrato
             image, truth, T = random_resize_crop(image, intr, np.random.default_rng([args.seed, key, i]))
         else:
             truth, T = intr, np.eye(3)
+        trace = detect_resampling(image) if args.trace else None
+        method = "fused" if trace is not None and trace.detected else args.method  # as `wildcam restore`
         try:
-            estimate = calibrator.calibrate(image, "full", method=args.method, seed=args.seed).intrinsics
+            estimate = calibrator.calibrate(image, "full", method=method, seed=args.seed).intrinsics
         except CalibrationError:
             estimate = None
             rows["fail"] += 1
         true_box = edit_box(T, truth.size)
         if edited:
-            box = frame_box(*intr.size) if estimate is None else restore_known(estimate, intr).box
+            box = frame_box(*intr.size) if estimate is None else restore_known(estimate, intr, trace=trace).box
             rows["iou"].append(box_iou(box, true_box))
             rows["iou_base"].append(box_iou(frame_box(*intr.size), true_box))
             rows["iou_oracle"].append(box_iou(restore_known(truth, intr).box, true_box))
         said_edited = False
         if estimate is not None:
-            case2 = restore_unknown(estimate)
+            case2 = restore_unknown(estimate, trace=trace)
             said_edited = case2.edited
             m = case2.measures
-            rows["case2"].append((bool(edited), abs(m["log_aspect"]), max(m["centre_x"], m["centre_y"])))
+            traced = trace is not None and trace.detected
+            rows["case2"].append((bool(edited), abs(m["log_aspect"]), max(m["centre_x"], m["centre_y"]), traced))
         rows["correct"].append(said_edited == bool(edited))
         rows["correct_base"].append(not edited)
         rows["correct_oracle"].append(restore_unknown(truth).edited == bool(edited))
@@ -102,16 +108,16 @@ def evaluate_source(name: str, records: list[ImageRecord], calibrator: Calibrato
 
 
 #: Case 2 tolerances searched by ``--fit-tolerances``
-ASPECT_GRID = (0.02, 0.05, 0.1, 0.15, 0.2, 0.3)
-CENTRE_GRID = (0.04, 0.08, 0.15, 0.25, 0.35, 0.5)
+ASPECT_GRID = (0.02, 0.05, 0.1, 0.15, 0.2, 0.3, 0.5, 10.0)
+CENTRE_GRID = (0.04, 0.08, 0.15, 0.25, 0.35, 0.5, 0.7, 10.0)
 
 
-def fit_tolerances(case2: dict[str, list[tuple[bool, float, float]]]) -> None:
+def fit_tolerances(case2: dict[str, list[tuple[bool, float, float, bool]]]) -> None:
     """Print the Case 2 tolerances that maximise the mean per-source accuracy, fitted on all
     sources and leave-one-source-out (each source scored with the pair fitted on the others)."""
 
-    def accuracy(rows: list[tuple[bool, float, float]], tol: tuple[float, float]) -> float:
-        return float(np.mean([(a > tol[0] or c > tol[1]) == edited for edited, a, c in rows]))
+    def accuracy(rows: list[tuple[bool, float, float, bool]], tol: tuple[float, float]) -> float:
+        return float(np.mean([(a > tol[0] or c > tol[1] or traced) == edited for edited, a, c, traced in rows]))
 
     def best(sources: list[str]) -> tuple[float, float]:
         pairs = itertools.product(ASPECT_GRID, CENTRE_GRID)
@@ -137,6 +143,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--long-side", type=int, default=640, help="originals are downsized to this (default 640)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
+    parser.add_argument("--no-trace", dest="trace", action="store_false",
+                        help="ignore the resampling trace (the geometry alone, as before it)")
     parser.add_argument("--fit-tolerances", action="store_true",
                         help="also fit the Case 2 tolerances (aspect, centre) on these sources, leave-one-source-out")
     args = parser.parse_args(argv)
@@ -148,7 +156,8 @@ def main(argv: list[str] | None = None) -> int:
     def mean(values: list) -> float:
         return float(np.mean(values)) if values else math.nan
 
-    print(f"weights: {args.weights or 'shipped'}; {args.max_per_source} images per source, seed {args.seed}")
+    print(f"weights: {args.weights or 'shipped'}; {args.max_per_source} images per source, seed {args.seed}, "
+          f"resampling trace {'used' if args.trace else 'ignored'}")
     header = (f"{'source':<22} {'n':>3} {'edit':>4} {'fail':>4} | {'mIoU':>6} {'base':>6} {'oracle':>6} | "
               f"{'acc':>6} {'base':>6} {'oracle':>6}")
     print(header)

@@ -45,7 +45,10 @@ def main() -> None:
 def _apply_measured(meta: dict, measured: Path) -> None:
     fitted = json.loads(measured.read_text())["fusion"]
     meta["solver_threshold"] = fitted.pop("solver_threshold", meta.get("solver_threshold", 0.02))
+    undone = fitted.pop("undone", None)
     meta["fusion"] = fitted
+    if undone is not None:  # the evidence weights of enlarged photos' shrunk-back copies
+        meta["fusion_undone"] = undone
 
 
 if __name__ == "__main__":

@@ -159,3 +159,17 @@ def test_exif_focal_is_used_as_evidence_and_checked(capsys, tmp_path):
     code, ignored, err = run_cli(capsys, "calibrate", tagged, "--no-exif", "--json", "--camera", "simple")
     assert code == 0, err
     assert "exif" not in ignored[0]["evidence"] and "exif_check" not in ignored[0]
+
+
+def test_calibrate_reports_an_enlargement(capsys, tmp_path):
+    image = np.asarray(Image.open(HOLOLENS).convert("RGB"))
+    h, w = image.shape[:2]
+    big = np.asarray(Image.fromarray(image).resize((round(w * 1.6), round(h * 1.45)), Image.BILINEAR))
+    Image.fromarray(big[10 : 10 + h, 40 : 40 + w]).save(tmp_path / "enlarged.png")
+    code, records, err = run_cli(capsys, "calibrate", tmp_path / "enlarged.png", "--json")
+    assert code == 0, err
+    (record,) = records
+    assert record["evidence"]["resampling"]["detected"] and record["camera"] == "full"
+    assert record["fy"] / record["fx"] == pytest.approx(1.45 / 1.6, rel=0.02)
+    code, records, err = run_cli(capsys, "calibrate", tmp_path / "enlarged.png", "--json", "--no-resampling")
+    assert code == 0 and "resampling" not in records[0]["evidence"]

@@ -137,7 +137,7 @@ def test_case1_restored_image_equals_original_inside_box(rng):
 def test_case2_hand_computed_pad_right():
     original = Intrinsics(500.0, 500.0, 319.5, 239.5, 640, 480)
     edited = original.scaled(1.5, 1.2).cropped(100, 30, 640, 480)  # fx 750, fy 600, c (379.5, 257.5)
-    result = restore(edited)
+    result = restore(edited, aspect_tol=0.05, centre_tol=0.08)  # the paper-like tolerances
     assert result.case == 2 and result.box is None and result.edited
     # r' = 1.25; b = c + 0.5 = (380, 258): w'' = 2 max(640 - 380, 380) = 760, h'' = 2 r' max(222, 258) = 645
     assert result.restored_size == (760, 645)
@@ -150,7 +150,7 @@ def test_case2_hand_computed_pad_right():
 def test_case2_pad_left_matches_appendix_shift():
     # b_x = 100 < w - b_x = 540: pad left by w - 2 b_x = 440, w'' = 2 (w - b_x) = 1080
     est = Intrinsics(600.0, 600.0, 99.5, 400.5, 640, 480)  # b_y = 401 >= h - b_y: no vertical shift
-    result = restore_unknown(est)
+    result = restore_unknown(est, centre_tol=0.08)
     assert result.restored_size == (1080, 802)
     np.testing.assert_allclose(result.delta_K, [[1, 0, 440], [0, 1, 0], [0, 0, 1]], atol=1e-12)
     assert result.restored.is_simple() and result.edited
@@ -364,3 +364,47 @@ def test_case1_box_is_clipped_to_the_original_frame():
     assert outline[0] < -0.5 and outline[2] > 639.5  # 800 px wide in the original
     assert result.box == pytest.approx((-0.5, -0.5, 639.5, 479.5))
     assert clip_box((700.0, 0.0, 900.0, 10.0), frame_box(640, 480)) == frame_box(640, 480)
+
+
+# ---------------------------------------------------------------------------------------- trace
+def _trace(sx: float | None, sy: float | None):
+    from wildcam.cues.resampling import AxisTrace, ResamplingTrace
+
+    def axis(s):
+        return AxisTrace(s, 40.0, True) if s is not None else AxisTrace(1.0, 2.0, False)
+
+    return ResamplingTrace(axis(sx), axis(sy))
+
+
+def test_case2_flags_a_resampling_trace_even_when_the_geometry_looks_genuine():
+    genuine_looking = Intrinsics(500.0, 500.0, 319.5, 239.5, 640, 480)
+    assert not restore_unknown(genuine_looking, trace=_trace(None, None)).edited
+    result = restore_unknown(genuine_looking, trace=_trace(1.3, None))
+    assert result.edited and any("resampling trace" in r for r in result.reasons)
+    assert result.measures["resampled_x"] == 1.3 and result.measures["resampled_y"] == 1.0
+
+
+def test_case1_takes_the_edits_scale_from_the_trace():
+    original = Intrinsics(500.0, 500.0, 319.5, 239.5, 640, 480)
+    edited = original.scaled(1.5, 1.2).cropped(100, 30, 640, 480)
+    wrong = Intrinsics(600.0, 700.0, 330.0, 250.0, 640, 480)  # a poor estimate of K'
+    result = restore_known(wrong, original, trace=_trace(1.5, 1.2))
+    x0, y0, x1, y1 = result.box
+    assert (x1 - x0, y1 - y0) == pytest.approx((640 / 1.5, 480 / 1.2))  # the box has the true size
+    assert ((x0 + x1) / 2, (y0 + y1) / 2) == pytest.approx((319.5, 239.5))  # centred: no offset known
+    assert restore_known(edited, original).box != result.box
+    x_only = restore_known(wrong, original, trace=_trace(1.5, None)).estimate
+    assert (x_only.fx, x_only.fy, x_only.cy) == (750.0, 700.0, 250.0)
+
+
+def test_cli_reports_the_trace_of_an_enlarged_photo(shipped_weights, tmp_path, capsys):
+    image = np.asarray(Image.open(DATA / "hololens.jpg").convert("RGB"))
+    h, w = image.shape[:2]
+    big = np.asarray(Image.fromarray(image).resize((round(w * 1.45), round(h * 1.3)), Image.BILINEAR))
+    Image.fromarray(big[20 : 20 + h, 60 : 60 + w]).save(tmp_path / "enlarged.png")
+    code, out, err = run_cli(["restore", tmp_path / "enlarged.png", "--json"], capsys)
+    assert code == 0, err
+    record = json.loads(out)
+    assert record["edited"] and record["resampling"]["detected"]
+    assert record["resampling"]["scale"] == pytest.approx([1.45, 1.3], rel=0.01)
+    assert record["calibration"]["evidence"]["resampling"]["detected"]

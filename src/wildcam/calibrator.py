@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from .camera import Intrinsics
+from .cues.resampling import ResamplingTrace, detect_resampling, undo_enlargement
 from .cues.vanishing import VanishingPointResult, estimate_from_vanishing_points
 from .exif import focal_from_exif
 from .fusion import FocalEvidence, FusedFocal, FusionSettings, exif_evidence, fuse_focal
@@ -39,12 +40,18 @@ __all__ = [
     "field_answers_alone",
     "field_piece",
     "fuse_intrinsics",
+    "mapped_calibration",
+    "undone_camera",
 ]
 
 CAMERA_MODELS = ("auto", "simple", "full")
 METHODS = ("fused", "field", "vp")
 #: a shared calibration fuses at most this many frames' vanishing points (the most trusted)
 MAX_SHARED_VP_EVIDENCE = 100
+#: the camera model fitted to a photo whose enlargement was undone along both axes (a crop of a
+#: genuine photo: square pixels; its principal point is left at the centre, where a uniformly
+#: placed crop puts it on average)
+UNDONE_CAMERA = "simple"
 
 
 @dataclass(frozen=True)
@@ -160,6 +167,7 @@ def fuse_intrinsics(
     vanishing_points: tuple[float, float] | None = None,
     exif: tuple[float, str] | None = None,
     use_field: bool = True,
+    frame_size: tuple[int, int] | None = None,
 ) -> tuple[Intrinsics, str, FusedFocal]:
     """K from the fused focal: the FoV-60 prior, the field's focal (its 4-DoF solve for a photo
     judged edited, else its 1-DoF one; unless ``use_field`` is False), the vanishing points'
@@ -169,10 +177,14 @@ def fuse_intrinsics(
     solve) gets the field's aspect ``fy / fx`` and principal point, weighted towards the genuine
     camera by ``settings.full_aspect_weight`` / ``full_centre_weight``, around the fused focal
     (their geometric mean); otherwise K is the simple camera (square pixels, centred).
+
+    ``frame_size``: the ``(width, height)``, in this image's pixels, of the genuine photo's frame
+    that the FoV-60 prior refers to (default: ``size``; see :meth:`Calibrator.calibrate_batch`
+    for an enlarged photo).
     """
     width, height = size
     edited = chosen == "full" and full is not None
-    pieces: list[FocalEvidence] = [settings.prior(width, height)]
+    pieces: list[FocalEvidence] = [settings.prior(*(frame_size or size))]
     field_solve = full if edited else simple
     if use_field and field_solve is not None:
         pieces.append(field_piece(settings, field_solve))
@@ -219,6 +231,8 @@ class Calibrator:
         self.meta = meta
         fusion = dict(meta.get("fusion", {}))
         self.fusion = FusionSettings.from_card(fusion)
+        # the evidence of a photo's shrunk-back copy (a crop of a genuine photo) is weighed apart
+        self.fusion_undone = FusionSettings.from_card({**fusion, **meta.get("fusion_undone", {})})
         # "field": a photo judged edited gets the field's 4-DoF K as it is; "fused": its focal
         # (geometric mean of fx, fy) is fused with the other evidence, aspect and c kept
         self.full_focal = str(fusion.get("full_focal", "field"))
@@ -329,11 +343,20 @@ class Calibrator:
 
     # -------------------------------------------------------------- public API
     def calibrate(
-        self, image: Any, camera: str = "auto", *, method: str = "fused", use_exif: bool = True, seed: int = 0
+        self,
+        image: Any,
+        camera: str = "auto",
+        *,
+        method: str = "fused",
+        use_exif: bool = True,
+        seed: int = 0,
+        undo_resampling: bool = True,
     ) -> Calibration:
         """Calibrate one image: a path, a :class:`~wildcam.io.LoadedImage` or an ``(H, W, 3)``
         uint8 RGB array. See :meth:`calibrate_batch`."""
-        return self.calibrate_batch([image], camera, method=method, use_exif=use_exif, seed=seed)[0]
+        return self.calibrate_batch(
+            [image], camera, method=method, use_exif=use_exif, seed=seed, undo_resampling=undo_resampling
+        )[0]
 
     def calibrate_batch(
         self,
@@ -343,8 +366,17 @@ class Calibrator:
         method: str = "fused",
         use_exif: bool = True,
         seed: int = 0,
+        undo_resampling: bool = True,
     ) -> list[Calibration]:
         """Calibrate several images (network batched where sizes allow).
+
+        An enlarged photo (``method="fused"``, ``camera`` ``"auto"`` or ``"full"``): when
+        :func:`wildcam.cues.resampling.detect_resampling` finds the periodic trace an
+        enlargement by ``(sx, sy)`` leaves, the photo is shrunk back by it, calibrated as a crop
+        of a genuine photo (:func:`undone_camera`), and its K mapped back
+        (``fx = sx f``, ``fy = sy f``; ``camera_model`` ``"full"``). The FoV prior and an EXIF
+        focal then refer to a genuine frame of the photo's own size (the paper's edit: resize,
+        crop back to the original size). ``evidence["resampling"]`` reports the trace.
 
         Args:
             images: paths, :class:`~wildcam.io.LoadedImage` or RGB uint8 arrays.
@@ -357,6 +389,7 @@ class Calibrator:
             use_exif: add the EXIF focal of loaded images, when they have one, as evidence (fused;
                 default). Arrays carry no EXIF.
             seed: seed of every random draw.
+            undo_resampling: look for an enlargement's trace (as above; default).
 
         Raises:
             CalibrationError: ``method="field"`` and the field gives no consistent camera.
@@ -367,12 +400,39 @@ class Calibrator:
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         loaded = [_as_loaded(image) for image in images]
-        arrays = [item.pixels for item in loaded]
-        fields = self.predict_fields(arrays) if method != "vp" else [(None, None)] * len(arrays)
-        return [
-            self.calibrate_with_field(item, field, cell_to_pixel, camera, method=method, use_exif=use_exif, seed=seed)
-            for item, (field, cell_to_pixel) in zip(loaded, fields, strict=True)
-        ]
+        look = undo_resampling and method == "fused" and camera != "simple"
+        traces = [detect_resampling(item.pixels) if look else None for item in loaded]
+        work: list[LoadedImage] = []
+        back: list[np.ndarray | None] = []  # undone image's pixels -> the photo's
+        for item, trace in zip(loaded, traces, strict=True):
+            if trace is not None and trace.detected:
+                pixels, to_undone = undo_enlargement(item.pixels, trace.scale)
+                work.append(dataclasses.replace(item, pixels=pixels))
+                back.append(np.linalg.inv(to_undone))
+            else:
+                work.append(item)
+                back.append(None)
+        fields = self.predict_fields([w.pixels for w in work]) if method != "vp" else [(None, None)] * len(work)
+        out = []
+        for item, undone, to_photo, trace, (field, cell_to_pixel) in zip(
+            loaded, work, back, traces, fields, strict=True
+        ):
+            if to_photo is None:
+                result = self.calibrate_with_field(
+                    item, field, cell_to_pixel, camera, method=method, use_exif=use_exif, seed=seed
+                )
+            else:
+                assert trace is not None
+                result = self.calibrate_with_field(
+                    undone, field, cell_to_pixel, undone_camera(trace, camera), method=method, use_exif=use_exif,
+                    seed=seed, frame_size=item.size, fusion=self.fusion_undone,
+                )
+                result = mapped_calibration(result, to_photo, item.size, camera)
+            if trace is not None:
+                evidence = {**(result.evidence or {}), "resampling": trace.as_dict()}
+                result = dataclasses.replace(result, evidence=evidence)
+            out.append(result)
+        return out
 
     def calibrate_shared(
         self, images: Sequence[Any], camera: str = "auto", *, method: str = "fused", seed: int = 0
@@ -449,9 +509,14 @@ class Calibrator:
         method: str = "fused",
         use_exif: bool = True,
         seed: int = 0,
+        frame_size: tuple[int, int] | None = None,
+        fusion: FusionSettings | None = None,
     ) -> Calibration:
         """Calibrate ``item`` from its already predicted field (see :meth:`predict_fields`; None
-        with ``method="vp"``), so several methods can share one network pass."""
+        with ``method="vp"``), so several methods can share one network pass. ``frame_size``:
+        the genuine frame the FoV prior and the EXIF focal refer to (see :func:`fuse_intrinsics`;
+        default: the image's size); ``fusion``: the evidence weights (default: the card's)."""
+        fusion = fusion or self.fusion
         width, height = item.size
         chosen, full, simple, field_error = "simple", None, None, None
         if field is not None:
@@ -466,7 +531,7 @@ class Calibrator:
         if field_answers_alone(method, chosen, full, self.full_focal):
             solve = full if chosen == "full" else simple
             assert solve is not None
-            sigma = self.fusion.field_sigma if chosen == "simple" else math.nan
+            sigma = fusion.field_sigma if chosen == "simple" else math.nan
             evidence = {"field": {"focal": solve.intrinsics.fx, "sigma": sigma, "used": True, "weight": 1.0}}
             return Calibration(
                 solve.intrinsics, chosen, camera, solve.inlier_ratio, field, cell_to_pixel, full, simple, method,
@@ -474,10 +539,11 @@ class Calibrator:
             )
         vp = estimate_from_vanishing_points(item.pixels, seed=seed)
         vp_answer = (vp.focal, vp.confidence) if vp.intrinsics is not None else None
-        exif = focal_from_exif(item.exif, width, height) if use_exif and method != "vp" else None
+        frame = frame_size or (width, height)
+        exif = focal_from_exif(item.exif, *frame) if use_exif and method != "vp" else None
         intr, model, fused = fuse_intrinsics(
-            (width, height), chosen, full, simple, self.fusion,
-            vanishing_points=vp_answer, exif=exif, use_field=method != "vp",
+            (width, height), chosen, full, simple, fusion,
+            vanishing_points=vp_answer, exif=exif, use_field=method != "vp", frame_size=frame_size,
         )
         evidence = dict(fused.evidence)
         if field_error is not None:
@@ -489,6 +555,35 @@ class Calibrator:
         return Calibration(
             intr, model, camera, ratio, field, cell_to_pixel, full, simple, method, evidence, fused.sigma
         )
+
+
+def undone_camera(trace: ResamplingTrace, requested: str) -> str:
+    """The camera model for a photo shrunk back by its resampling trace: :data:`UNDONE_CAMERA`
+    when both axes showed their enlargement, else ``requested`` (``"auto"`` / ``"full"``: the
+    axis without a trace may still be stretched, which the field then has to judge)."""
+    return UNDONE_CAMERA if trace.x.detected and trace.y.detected else requested
+
+
+def mapped_calibration(result: Calibration, to_photo: np.ndarray, size: tuple[int, int], requested: str) -> Calibration:
+    """``result`` (a calibration of a resized copy) for the photo: K, the solves and the field's
+    cell-to-pixel map go through ``to_photo`` (3x3, copy pixels -> photo pixels); the photo is
+    ``size = (width, height)``. The camera model is ``"full"`` (the resize makes fx != fy)."""
+    width, height = size
+
+    def solve(s: SolverResult | None) -> SolverResult | None:
+        if s is None:
+            return None
+        return dataclasses.replace(s, intrinsics=s.intrinsics.transformed(to_photo, width, height))
+
+    return dataclasses.replace(
+        result,
+        intrinsics=result.intrinsics.transformed(to_photo, width, height),
+        camera_model="full",
+        requested=requested,
+        cell_to_pixel=None if result.cell_to_pixel is None else to_photo @ result.cell_to_pixel,
+        full=solve(result.full),
+        simple=solve(result.simple),
+    )
 
 
 def _as_loaded(image: Any) -> LoadedImage:

@@ -19,6 +19,11 @@ pixel centres, see :mod:`wildcam.camera`). Given the estimate ``K'`` of the imag
   exactly simple (it differs from the appendix's integer-free shift by under half a pixel).
   A uniform resize or a centred crop keeps the assumption and cannot be detected (paper).
 
+Both cases also take the photo's resampling trace (:mod:`wildcam.cues.resampling`): an
+enlargement leaves a periodic pattern that gives its factor per axis, which is an edit however
+the geometry looks (Case 2) and, with the original K known, the edit's scale exactly (Case 1,
+:func:`with_known_enlargement`).
+
 ``delta_K`` keeps the paper's meaning in each case (Case 1: original -> edited; Case 2:
 edited -> restored); :attr:`RestoreResult.restored_to_input` is the one map the warp needs.
 
@@ -39,6 +44,7 @@ import cv2
 import numpy as np
 
 from ..camera import Intrinsics, pad_transform, resize_transform
+from ..cues.resampling import ResamplingTrace
 from ..exif import focal_from_exif, intrinsics_from_exif
 from ..io import DEFAULT_MAX_PIXELS, LoadedImage
 
@@ -62,6 +68,7 @@ __all__ = [
     "restore_image",
     "restore_known",
     "restore_unknown",
+    "with_known_enlargement",
 ]
 
 Box = tuple[float, float, float, float]
@@ -79,16 +86,18 @@ SCALE_TOL = 0.10
 #: resized image) errs by about ``(w / 2) e_f + (w / 2) e_b``, i.e. ``(e_f + e_b) / 2`` of the side.
 SHIFT_TOL = 0.10
 #: Case 2: largest ``|log(fx' / fy')|`` of a genuine photo ...
-ASPECT_TOL = 0.15
+ASPECT_TOL = 0.5
 #: ... and its largest principal-point offset from the centre, in e_b units
-#: (``2 |c - (w - 1) / 2| / w``). Unlike the Case 1 tolerances these two are measured for the
-#: shipped field, whose 4-DoF estimates are far noisier than the paper's (genuine e_b ~0.12-0.19):
-#: chosen from (0.02 .. 0.3) x (0.04 .. 0.5) for the accuracy of ``bench_restore.py --fit-tolerances``.
-#: For the session-5 weights every leave-one-source-out fold picked (0.15, 0.25), held-out
-#: accuracy 0.654 (at the session-4 weights' (0.10, 0.25): 0.529); for the session-4 weights
-#: every fold picked (0.10, 0.25), 0.657, against 0.568 for the paper-based (0.05, 0.08). With
-#: exact estimates (0.05, 0.08) flag ~98 % of the paper's edits of a 640 x 480 photo; these, fewer.
-CENTRE_TOL = 0.25
+#: (``2 |c - (w - 1) / 2| / w``; 10: never judged by it). Unlike the Case 1 tolerances these two
+#: are measured for the shipped field, whose 4-DoF estimates are far noisier than the paper's
+#: (genuine e_b ~0.12-0.19): chosen from (0.02 .. 0.5, 10) x (0.04 .. 0.7, 10) for the accuracy
+#: of ``bench_restore.py --fit-tolerances``. Since the resampling trace flags enlarged photos
+#: (session 6), the geometry only has to catch what the trace misses, and every
+#: leave-one-source-out fold but one picked (0.5, 10): held-out accuracy 0.914 (with the
+#: session-5 rule (0.15, 0.25) and the trace: 0.782; without the trace, (0.15, 0.25) was picked
+#: by every fold, 0.654). With exact estimates (0.05, 0.08) flag ~98 % of the paper's edits of a
+#: 640 x 480 photo.
+CENTRE_TOL = 10.0
 
 _MAX_SIDE = 32767  # cv2.warpAffine's limit on an output side
 
@@ -204,8 +213,34 @@ class RestoreResult:
 
 
 # ---------------------------------------------------------------------------------------- Case 1
+def with_known_enlargement(estimate: Intrinsics, original: Intrinsics, trace: ResamplingTrace) -> Intrinsics:
+    """Case 1 with a resampling trace: on each axis that shows its enlargement ``s``, the edited
+    focal is ``s`` times the original's, and the principal point where a crop centred in the
+    enlarged frame puts it (the mean of a uniformly placed crop; the trace says nothing about
+    the offset). Other axes keep ``estimate``'s values.
+
+    >>> original = Intrinsics(500.0, 500.0, 319.5, 239.5, 640, 480)
+    >>> from wildcam.cues.resampling import AxisTrace
+    >>> trace = ResamplingTrace(AxisTrace(1.5, 40.0, True), AxisTrace(1.0, 2.0, False))
+    >>> k = with_known_enlargement(Intrinsics(700.0, 520.0, 300.0, 250.0, 640, 480), original, trace)
+    >>> k.fx, k.cx, k.fy, k.cy
+    (750.0, 319.5, 520.0, 250.0)
+    """
+    w, h = estimate.size
+    values = {"fx": estimate.fx, "fy": estimate.fy, "cx": estimate.cx, "cy": estimate.cy}
+    for axis, f, c, side, side0 in (("x", "fx", "cx", w, original.width), ("y", "fy", "cy", h, original.height)):
+        found = trace.x if axis == "x" else trace.y
+        if not found.detected:
+            continue
+        s = found.factor
+        values[f] = s * getattr(original, f)
+        offset = (s * side0 - side) / 2.0  # a centred crop of the enlarged frame
+        values[c] = (getattr(original, c) + 0.5) * s - 0.5 - offset
+    return Intrinsics(values["fx"], values["fy"], values["cx"], values["cy"], w, h)
+
+
 def restore_known(estimate: Intrinsics, original: Intrinsics, *, scale_tol: float = SCALE_TOL,
-                  shift_tol: float = SHIFT_TOL) -> RestoreResult:
+                  shift_tol: float = SHIFT_TOL, trace: ResamplingTrace | None = None) -> RestoreResult:
     """Case 1: the original K is known; ``delta_K = K' K^-1``.
 
     ``delta_K`` is read as a resize by ``s = (delta_K[0, 0], delta_K[1, 1])`` followed by a
@@ -216,7 +251,11 @@ def restore_known(estimate: Intrinsics, original: Intrinsics, *, scale_tol: floa
     Args:
         estimate: K' of the image as given (its size is the edited size).
         original: K of the original photo, with the original size.
+        trace: the image's resampling trace; its detected axes set the scale
+            (:func:`with_known_enlargement`).
     """
+    if trace is not None and trace.detected:
+        estimate = with_known_enlargement(estimate, original, trace)
     dK = estimate.K @ original.K_inv
     sx, sy = float(dK[0, 0]), float(dK[1, 1])
     ox, oy = 0.5 * sx - 0.5 - float(dK[0, 2]), 0.5 * sy - 0.5 - float(dK[1, 2])
@@ -242,13 +281,13 @@ def restore_known(estimate: Intrinsics, original: Intrinsics, *, scale_tol: floa
 
 # ---------------------------------------------------------------------------------------- Case 2
 def restore_unknown(estimate: Intrinsics, *, aspect_tol: float = ASPECT_TOL,
-                    centre_tol: float = CENTRE_TOL) -> RestoreResult:
+                    centre_tol: float = CENTRE_TOL, trace: ResamplingTrace | None = None) -> RestoreResult:
     """Case 2: the original K is unknown; restore to a simple camera (Appendix A).
 
     Detected when ``|log(fx' / fy')| > aspect_tol`` or the principal point is off centre by more
-    than ``centre_tol`` (e_b units, ``2 |c - (w - 1) / 2| / w``) on either axis. The restoration
-    is computed either way (for a genuine photo it is close to the identity); see the module
-    docstring for the canvas.
+    than ``centre_tol`` (e_b units, ``2 |c - (w - 1) / 2| / w``) on either axis, or when the
+    image's resampling ``trace`` shows an enlargement. The restoration is computed either way
+    (for a genuine photo it is close to the identity); see the module docstring for the canvas.
     """
     w, h = estimate.size
     r = estimate.fx / estimate.fy
@@ -261,6 +300,12 @@ def restore_unknown(estimate: Intrinsics, *, aspect_tol: float = ASPECT_TOL,
     for axis, e in (("x", centre_x), ("y", centre_y)):
         if e > centre_tol:
             reasons.append(f"principal point {axis} off centre by {e:.3f} (e_b units > {centre_tol:g})")
+    measures = {"log_aspect": log_aspect, "centre_x": centre_x, "centre_y": centre_y}
+    if trace is not None:
+        measures["resampled_x"], measures["resampled_y"] = trace.scale
+        if trace.detected:
+            sx, sy = trace.scale
+            reasons.append(f"resampling trace: enlarged by {sx:.3f} x {sy:.3f}")
 
     # delta_K_f: scale y by r (square pixels); then pad to centre the principal point
     dK_f = resize_transform(1.0, r)
@@ -274,16 +319,16 @@ def restore_unknown(estimate: Intrinsics, *, aspect_tol: float = ASPECT_TOL,
     return RestoreResult(
         edited=bool(reasons), delta_K=dK, box=None, restored_size=(width, height), case=2, estimate=estimate,
         reasons=tuple(reasons), restored=estimate.transformed(dK, width, height), original=None,
-        measures={"log_aspect": log_aspect, "centre_x": centre_x, "centre_y": centre_y},
-        tolerances={"aspect_tol": aspect_tol, "centre_tol": centre_tol},
+        measures=measures, tolerances={"aspect_tol": aspect_tol, "centre_tol": centre_tol},
     )
 
 
-def restore(estimate: Intrinsics, original: Intrinsics | None = None, **tolerances: float) -> RestoreResult:
+def restore(estimate: Intrinsics, original: Intrinsics | None = None, *, trace: ResamplingTrace | None = None,
+            **tolerances: float) -> RestoreResult:
     """:func:`restore_known` when ``original`` is given, else :func:`restore_unknown`."""
     if original is not None:
-        return restore_known(estimate, original, **tolerances)
-    return restore_unknown(estimate, **tolerances)
+        return restore_known(estimate, original, trace=trace, **tolerances)
+    return restore_unknown(estimate, trace=trace, **tolerances)
 
 
 # ---------------------------------------------------------------------------------------- pixels

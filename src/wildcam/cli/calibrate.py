@@ -41,6 +41,13 @@ def add_parser(subparsers: Any) -> None:
         "content agrees with it (default; --no-exif ignores EXIF)",
     )
     p.add_argument(
+        "--resampling",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="look for the periodic trace an enlargement (resize up) leaves and, when found, calibrate the "
+        "shrunk-back photo and map K back (fused method, camera auto/full; default; --no-resampling ignores it)",
+    )
+    p.add_argument(
         "--shared",
         action="store_true",
         help="the images are frames of one camera: calibrate them jointly (pooled field)",
@@ -95,7 +102,10 @@ def run(args: argparse.Namespace) -> int:
         path = Path(name)
         try:
             loaded = load_image(path)
-            result = calibrator.calibrate(loaded, args.camera, method=args.method, use_exif=args.exif, seed=args.seed)
+            result = calibrator.calibrate(
+                loaded, args.camera, method=args.method, use_exif=args.exif, seed=args.seed,
+                undo_resampling=args.resampling,
+            )
         except (ImageLoadError, CalibrationError) as exc:
             failed += 1
             fail(str(exc) if str(exc).startswith(str(path)) else f"{path}: {exc}", code=EXIT_SOME_FAILED)
@@ -128,15 +138,24 @@ def exif_agreement(result: Any) -> dict[str, Any]:
     """Does the image content agree with its EXIF focal? The fusion rejects the EXIF focal when
     the other evidence makes it more likely wrong than right (:mod:`wildcam.fusion`); a rejected
     one suggests an edit (crop or resize) or wrong metadata: the paper's "broader impact" use.
-    Measured (``benchmarks/bench_exif.py``), the check is weak: the learned field cannot tell a
-    zoomed-in photo from a genuine narrow one."""
-    exif = (result.evidence or {}).get("exif")
+    Measured (``benchmarks/bench_exif.py``), the focal check alone is weak: the learned field
+    cannot tell a zoomed-in photo from a genuine narrow one. A photo whose resampling trace shows
+    an enlargement (``resampled``) does not agree either: its pixels are not the camera's any
+    more (the EXIF focal was then used for the shrunk-back photo, and the log ratio compares it
+    with that photo's focal)."""
+    evidence = result.evidence or {}
+    exif = evidence.get("exif")
     if not exif:
         return {"available": False}
+    trace = evidence.get("resampling") or {}
+    resampled = bool(trace.get("detected"))
+    k = result.intrinsics
+    focal = math.sqrt(k.fx * k.fy / (trace["scale"][0] * trace["scale"][1])) if resampled else k.fx
     return {
         "available": True,
-        "agrees": bool(exif.get("used")),
-        "log_ratio_to_estimate": math.log(exif["focal"] / result.intrinsics.fx),
+        "agrees": bool(exif.get("used")) and not resampled,
+        "resampled": resampled,
+        "log_ratio_to_estimate": math.log(exif["focal"] / focal),
     }
 
 

@@ -148,6 +148,7 @@ def _describe(image: str, record: dict[str, Any]) -> str:
 def run(args: argparse.Namespace) -> int:
     from ..apps.restore import draw_restoration, original_from_exif, restore, restore_image
     from ..camera import Intrinsics
+    from ..cues.resampling import detect_resampling
     from ..io import ImageLoadError, load_image
     from ..visualize import save_image_atomic
 
@@ -191,12 +192,18 @@ def run(args: argparse.Namespace) -> int:
             )
         original, source = found.intrinsics, f"exif ({found.method})"
 
-    # the learned field alone: the fused focal (vanishing points, prior) assumes a genuine photo
-    calibration = calibrate_or_fail(args, loaded, method="field")
+    # the learned field alone: the fused focal (vanishing points, prior) assumes a genuine photo,
+    # unless the photo shows an enlargement's trace: then the fused calibration of its shrunk-back
+    # copy (a genuine crop) is the estimate
+    trace = detect_resampling(loaded.pixels)
+    calibration = calibrate_or_fail(args, loaded, method="fused" if trace.detected else "field")
     if isinstance(calibration, int):
         return calibration
-    result = restore(calibration.intrinsics, original, **tolerances)
-    record = {"image": str(path), **result.to_dict(), "original_K_source": source, "calibration": calibration.to_dict()}
+    result = restore(calibration.intrinsics, original, trace=trace, **tolerances)
+    record = {
+        "image": str(path), **result.to_dict(), "original_K_source": source, "calibration": calibration.to_dict(),
+        "resampling": trace.as_dict(),
+    }
 
     failed = False
     for target, key, make in (

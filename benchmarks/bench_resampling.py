@@ -1,0 +1,120 @@
+"""How well the resampling trace finds the paper's edits, and how often it is fooled by genuine photos.
+
+Run: ``python benchmarks/bench_resampling.py [--max-per-source 30]``.
+
+For up to ``--max-per-source`` photos of every folder of ``../shared/data/calibrated`` except
+``cubefaces`` (rendered from panoramas, so resampled by construction), at the stored resolution
+and brought to a long side of 640 (``bench_restore.py``'s originals), per photo:
+
+* genuine: whether :func:`wildcam.cues.resampling.detect_resampling` reports an enlargement
+  (a false alarm), as stored and after a JPEG re-save at quality 90;
+* edited with the paper's protocol (each axis resized by ``U(1, 2)``, cropped back; seeded per
+  photo): the share of photos with a detected trace, of axes enlarged by more than 1.03 that are
+  detected, and of detected axes whose factor is within 2 % of the truth; also after a JPEG
+  re-save at quality 90, which blurs the trace.
+
+No network, no timing assertions: the table is the measurement.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from wildcam.cues.resampling import detect_resampling
+from wildcam.data.augment import random_resize_crop, resize_long_side
+from wildcam.data.datasets import load_shared_sources
+from wildcam.io import load_image
+
+REPO = Path(__file__).resolve().parents[1]
+EXCLUDED = ("cubefaces",)
+
+
+def jpeg(image: np.ndarray, quality: int) -> np.ndarray:
+    """``image`` after a JPEG encode/decode round trip (RGB in, RGB out)."""
+    ok, buf = cv2.imencode(".jpg", cv2.cvtColor(image, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, quality])
+    assert ok
+    return cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+
+
+def measure(image: np.ndarray, truth: tuple[float, float]) -> dict[str, list[float]]:
+    trace = detect_resampling(image)
+    out: dict[str, list[float]] = {"photo_detected": [float(trace.detected)], "axis_detected": [], "axis_right": []}
+    for axis, s in ((trace.x, truth[0]), (trace.y, truth[1])):
+        if s > 1.03:
+            out["axis_detected"].append(float(axis.detected))
+        if axis.detected:
+            out["axis_right"].append(float(abs(axis.factor / s - 1) < 0.02))
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--root", default=str(REPO.parent / "shared" / "data" / "calibrated"))
+    parser.add_argument("--max-per-source", type=int, default=30)
+    parser.add_argument("--seed", type=int, default=3)
+    args = parser.parse_args()
+    start = time.perf_counter()
+    table: dict[str, dict[str, dict[str, list[float]]]] = {}
+    for name, records in sorted(load_shared_sources(args.root).items()):
+        folder = name.split("/")[0]
+        if folder in EXCLUDED:
+            continue
+        picks = np.linspace(0, len(records) - 1, min(args.max_per_source, len(records))).round().astype(int)
+        for index in sorted(set(picks.tolist())):
+            record = records[index]
+            pixels = load_image(record.path).pixels
+            for res in ("stored", "640"):
+                image, intr = pixels, record.intr
+                if res == "640":
+                    image, intr, _ = resize_long_side(pixels, record.intr, min(640, max(record.intr.size)))
+                rng = np.random.default_rng([args.seed, index, len(name)])
+                edited, _, T = random_resize_crop(image, intr, rng, (1.0, 2.0))
+                truth = (float(T[0, 0]), float(T[1, 1]))
+                cells = table.setdefault(folder, {})
+                for kind, im, t in (
+                    (f"genuine {res}", image, (1.0, 1.0)),
+                    (f"genuine {res} q90", jpeg(image, 90), (1.0, 1.0)),
+                    (f"edited {res}", edited, truth),
+                    (f"edited {res} q90", jpeg(edited, 90), truth),
+                ):
+                    cell = cells.setdefault(kind, {})
+                    for key, values in measure(im, t).items():
+                        cell.setdefault(key, []).extend(values)
+
+    def share(values: list[float]) -> str:
+        return f"{np.mean(values):5.2f}" if values else "   - "
+
+    kinds = [f"{k} {r}{q}" for r in ("stored", "640") for k in ("genuine", "edited") for q in ("", " q90")]
+    print(f"{'source':22} | " + " | ".join(f"{k:>21}" for k in kinds))
+    print(f"{'':22} | " + " | ".join(f"{'false alarms':>21}" if k.startswith("genuine") else
+                                     f"{'photo  axes  right':>21}" for k in kinds))
+    for folder, cells in table.items():
+        parts = []
+        for k in kinds:
+            c = cells[k]
+            if k.startswith("genuine"):
+                parts.append(f"{share(c['photo_detected']):>21}")
+            else:
+                parts.append(f"{share(c['photo_detected'])} {share(c['axis_detected'])} {share(c['axis_right']):>9}")
+        print(f"{folder[:22]:22} | " + " | ".join(parts))
+    print("\nmean over sources:")
+    for k in kinds:
+        cells = [t[k] for t in table.values()]
+        if k.startswith("genuine"):
+            print(f"  {k:22} false alarms {np.mean([np.mean(c['photo_detected']) for c in cells]):.3f}")
+        else:
+            photo = np.mean([np.mean(c["photo_detected"]) for c in cells])
+            axes = np.mean([np.mean(c["axis_detected"]) for c in cells if c["axis_detected"]])
+            right = np.mean([np.mean(c["axis_right"]) for c in cells if c["axis_right"]])
+            print(f"  {k:22} photos detected {photo:.3f}, enlarged axes detected {axes:.3f}, "
+                  f"factor within 2 % {right:.3f}")
+    print(f"{time.perf_counter() - start:.0f} s")
+
+
+if __name__ == "__main__":
+    main()

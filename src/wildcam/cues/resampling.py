@@ -1,0 +1,210 @@
+"""The trace an upsampling leaves: per-axis resize factors of a photo that was enlarged.
+
+A photo enlarged along x by a factor ``s`` (bilinear, bicubic, ...) takes each output column
+from input position ``u = (x + 0.5) / s - 0.5``. How much the interpolation smooths a column
+depends on the fractional part of ``u``, which repeats every ``s`` output columns, so the
+local contrast of the second derivative varies periodically along x with frequency ``1 / s``
+cycles per pixel. Sampled at whole pixels, a frequency in ``(0.5, 1)`` shows up at its alias
+``1 - 1 / s``; the peak of the spectrum of the column-averaged ``|d2 I / dx2|`` therefore
+gives ``s = 1 / (1 - f_peak)`` (Gallagher, "Detection of linear and cubic interpolation in
+JPEG compressed images", CRV 2005; Popescu & Farid 2005). A crop moves the phase of that
+pattern, not its frequency, so the factor survives the paper's edit (resize each axis by
+``U(1, 2)``, crop back).
+
+What it can and cannot see:
+
+* it measures enlargements by ``1.03 < s < 1.96`` per axis. ``s`` and ``s / (s - 1)`` alias to
+  the same frequency, so an enlargement by more than 2 reads as ``s / (s - 1)``; smaller
+  factors are indistinguishable from a genuine photo;
+* how clearly it shows depends on the interpolation: measured on a 540 x 360 photo, OpenCV's
+  and PIL's bilinear and bicubic enlargements are found from a factor of about 1.3 (OpenCV's
+  bilinear from about 1.1 on larger photos), PIL's Lanczos not at all;
+* shrinking (a downscaled photo), a crop alone, and a photo whose pixels were replaced by a
+  new encoding that erased the pattern leave no trace: then no factor is reported and the
+  other cues decide;
+* the strongest peak is taken as the enlargement's. A genuine periodic pattern enlarged along
+  with the photo (a sensor's 2-pixel pattern, at ``0.5 / s``) can outgrow it: measured on
+  ``shared/data``, 2 % of the detected axes, all from one camera (TUM RGB-D), got a wrong factor;
+* JPEG's 8 x 8 block grid puts peaks at 1/8, 2/8 and 3/8 cycles per pixel, where enlargements by
+  8/7, 4/3 and 8/5 also land (a 4:3 to 16:9 stretch is 4/3). A peak there counts only when it
+  dominates the other two by :data:`JPEG_DOMINANCE`, which a block grid does not do (measured on
+  the JPEG photos of ``shared/data``: at most 2.6).
+
+The measured signal is, per column, the mean of ``exp(-(d2 / 4)^2)`` over the rows (how
+predictable the column is from its neighbours: bounded, so strong edges do not dominate;
+after Kirchner, "Fast and reliable resampling detection by spectral analysis of fixed linear
+predictor residue", 2008). The peak's strength is its height over a power law fitted to the
+spectrum (a whitened height, so the natural fall-off of image spectra does not count).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ..camera import resize_transform
+from .lines import to_grey
+
+__all__ = ["AxisTrace", "ResamplingTrace", "axis_trace", "detect_resampling", "undo_enlargement"]
+
+#: smallest and largest enlargement reported (alias frequencies 0.029 .. 0.5 cycles / pixel)
+MIN_FACTOR = 1.03
+MAX_FACTOR = 2.0
+#: a peak this strong (whitened height) counts as a trace on its own
+DEFAULT_MIN_STRENGTH = 16.0
+#: once one axis shows a trace, the other's peak counts from this height if it is at least
+#: ``SECOND_AXIS_DOMINANCE`` times its runner-up: measured on the paper's edits of the photos of
+#: ``shared/data`` (84 second axes missed at 16), this recovers 28 with no wrong factor and no
+#: genuine photo affected (1.5 times: 37 recovered, 4 wrong)
+SECOND_AXIS_MIN_STRENGTH = 6.0
+SECOND_AXIS_DOMINANCE = 2.5
+#: half-width (in cycles / pixel) of the bands around JPEG's k / 8 block harmonics
+_JPEG_BAND = 0.004
+#: band below 0.5 cycles / pixel left out: colour-filter and interlace patterns of genuine
+#: photos show there (a TUM RGB-D frame peaks at 0.496), so enlargements over 1.96 are not seen
+_NYQUIST_BAND = 0.01
+#: a peak in a k / 8 band counts only if it is this many times the other two bands' peaks
+JPEG_DOMINANCE = 3.0
+#: grey levels: a second difference this large makes a column "unpredictable" (Kirchner's
+#: p-map idea, 2008: a bounded residual measure, robust to strong edges)
+_RESIDUAL_SCALE = 4.0
+#: axes shorter than this give too few periods to trust
+MIN_LENGTH = 64
+
+
+@dataclass(frozen=True)
+class AxisTrace:
+    """The strongest periodic trace along one axis.
+
+    ``factor``: the enlargement it implies (``1 / (1 - f)``); ``strength``: the peak's whitened
+    height (dimensionless); ``detected``: whether it counts (see :func:`detect_resampling`);
+    ``runner_up``: the whitened height of the strongest other peak (3 bins or more away).
+    """
+
+    factor: float
+    strength: float
+    detected: bool
+    runner_up: float = 0.0
+
+
+@dataclass(frozen=True)
+class ResamplingTrace:
+    """Per-axis enlargement of a photo, ``x`` (width) and ``y`` (height)."""
+
+    x: AxisTrace
+    y: AxisTrace
+
+    @property
+    def detected(self) -> bool:
+        """Whether either axis shows an enlargement."""
+        return self.x.detected or self.y.detected
+
+    @property
+    def scale(self) -> tuple[float, float]:
+        """``(sx, sy)``: the enlargement per axis, 1 where none was detected."""
+        return (self.x.factor if self.x.detected else 1.0, self.y.factor if self.y.detected else 1.0)
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "detected": self.detected,
+            "scale": [round(v, 4) for v in self.scale],
+            "strength": [round(self.x.strength, 2), round(self.y.strength, 2)],
+        }
+
+
+def _whitened_spectrum(signal: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(freqs, spectrum / trend, usable)`` of a 1-D signal: the amplitude spectrum (Hann
+    window) divided by a power law ``a f^b`` fitted in log-log space over the usable band
+    (enlargements ``MIN_FACTOR .. MAX_FACTOR``, JPEG block harmonics left out of the fit; a
+    harmonic's band is usable only when its peak dominates the other two)."""
+    n = len(signal)
+    spectrum = np.abs(np.fft.rfft((signal - signal.mean()) * np.hanning(n)))
+    freqs = np.fft.rfftfreq(n)
+    usable = (freqs >= 1.0 - 1.0 / MIN_FACTOR) & (freqs <= 1.0 - 1.0 / MAX_FACTOR)
+    usable &= freqs < 0.5 - _NYQUIST_BAND  # an enlargement by 2 leaves no trace; sensors' 2-pixel patterns do
+    fit = usable.copy()
+    for k in range(1, 4):
+        fit &= np.abs(freqs - k / 8) > _JPEG_BAND
+    log_spec = np.log(spectrum + 1e-12)
+    design = np.column_stack([np.log(np.maximum(freqs, 1e-3)), np.ones(n // 2 + 1)])
+    if fit.sum() < 3:
+        return freqs, np.zeros_like(spectrum), np.zeros_like(usable)
+    coef, *_ = np.linalg.lstsq(design[fit], log_spec[fit], rcond=None)
+    trend = design @ coef
+    trend += np.median(log_spec[fit] - trend[fit])
+    whitened = np.exp(log_spec - trend)
+    bands = [np.abs(freqs - k / 8) <= _JPEG_BAND for k in range(1, 4)]
+    peaks = [float(whitened[band].max()) if band.any() else 0.0 for band in bands]
+    for k, band in enumerate(bands):
+        if peaks[k] < JPEG_DOMINANCE * max(p for j, p in enumerate(peaks) if j != k):
+            usable &= ~band  # a block grid's peak, or too weak to tell from one
+    return freqs, whitened, usable
+
+
+def axis_trace(grey: np.ndarray, axis: int, min_strength: float = DEFAULT_MIN_STRENGTH) -> AxisTrace:
+    """The trace along ``axis`` (1: x, across columns; 0: y, across rows) of an ``(H, W)`` grey
+    image in grey levels (0..255)."""
+    g = np.asarray(grey, dtype=np.float32)
+    if axis == 0:
+        g = g.T
+    n = g.shape[1] - 2
+    if n < MIN_LENGTH or g.shape[0] < 2:
+        return AxisTrace(1.0, 0.0, False)
+    second = g[:, 2:] - 2.0 * g[:, 1:-1] + g[:, :-2]
+    # how predictable each column is from its neighbours, bounded so that edges do not dominate
+    predictable = np.exp(-np.square(second / _RESIDUAL_SCALE)).mean(axis=0, dtype=np.float64)
+    freqs, whitened, usable = _whitened_spectrum(predictable)
+    if not usable.any():
+        return AxisTrace(1.0, 0.0, False)
+    i = int(np.argmax(np.where(usable, whitened, -np.inf)))
+    peak = float(freqs[i])
+    if 0 < i < len(whitened) - 1:  # parabolic refinement on the log spectrum
+        a, b, c = np.log(whitened[i - 1 : i + 2])
+        denom = a - 2 * b + c
+        if denom < 0:
+            peak += float(np.clip(0.5 * (a - c) / denom, -0.5, 0.5)) * float(freqs[1])
+    peak = min(max(peak, 1e-6), 0.5)
+    strength = float(whitened[i])
+    others = np.where(usable, whitened, 0.0)
+    others[max(i - 3, 0) : i + 4] = 0.0
+    return AxisTrace(1.0 / (1.0 - peak), strength, strength >= min_strength, float(others.max()))
+
+
+def detect_resampling(image: np.ndarray, min_strength: float = DEFAULT_MIN_STRENGTH) -> ResamplingTrace:
+    """Per-axis enlargement of an ``(H, W)`` / ``(H, W, 3)`` image (uint8, or float in [0, 1]).
+
+    >>> import numpy as np, cv2
+    >>> rng = np.random.default_rng(0)
+    >>> photo = cv2.GaussianBlur((rng.random((300, 400)) * 255).astype(np.uint8), (0, 0), 0.7)
+    >>> big = cv2.resize(photo, (600, 330), interpolation=cv2.INTER_LINEAR)  # x 1.5, y 1.1
+    >>> trace = detect_resampling(big)
+    >>> [round(s, 2) for s in trace.scale]
+    [1.5, 1.1]
+    >>> detect_resampling(photo).detected
+    False
+    """
+    grey = to_grey(image)
+    x, y = axis_trace(grey, 1, min_strength), axis_trace(grey, 0, min_strength)
+    if x.detected != y.detected:  # once one axis shows an enlargement, a clear peak on the other counts
+        weak = y if x.detected else x
+        if weak.strength >= SECOND_AXIS_MIN_STRENGTH and weak.strength >= SECOND_AXIS_DOMINANCE * weak.runner_up:
+            weak = dataclasses.replace(weak, detected=True)
+            x, y = (x, weak) if x.detected else (weak, y)
+    return ResamplingTrace(x=x, y=y)
+
+
+def undo_enlargement(image: np.ndarray, scale: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """``(smaller, T)``: ``image`` (``(H, W[, C])``) shrunk by ``scale = (sx, sy)`` to
+    ``round(W / sx) x round(H / sy)`` by area averaging, and the 3x3 map ``T`` from ``image``'s
+    pixels to ``smaller``'s (exact for the rounded size, see :func:`wildcam.camera.resize_transform`).
+
+    Intrinsics map as ``K_small = T @ K`` and back as ``K = inv(T) @ K_small``.
+    """
+    h, w = image.shape[:2]
+    sx, sy = scale
+    width, height = max(1, round(w / sx)), max(1, round(h / sy))
+    smaller = cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA)
+    return smaller, resize_transform(width / w, height / h)

@@ -1,0 +1,182 @@
+"""The resampling trace: per-axis enlargement factors of upsampled photos, and its use by the
+calibrator (an enlarged photo is shrunk back, calibrated as a genuine crop, K mapped back)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from test_calibrator import PerfectNet
+
+from wildcam.calibrator import Calibrator
+from wildcam.camera import Intrinsics
+from wildcam.cues.resampling import axis_trace, detect_resampling, undo_enlargement
+from wildcam.data.augment import random_resize_crop
+from wildcam.io import load_image
+
+DATA = Path(__file__).parent / "data"
+
+
+def _texture(seed: int, width: int = 480, height: int = 360) -> np.ndarray:
+    """A camera-like photo: smoothed noise at several scales, RGB uint8, no resampling."""
+    rng = np.random.default_rng(seed)
+    image = np.zeros((height, width), np.float32)
+    for sigma, weight in ((0.6, 0.5), (2.0, 0.3), (8.0, 0.2)):
+        image += weight * cv2.GaussianBlur(rng.random((height, width), np.float32), (0, 0), sigma)
+    image = (image - image.min()) / (image.max() - image.min()) * 255
+    return np.repeat(image.astype(np.uint8)[..., None], 3, axis=2)
+
+
+def _enlarge(image: np.ndarray, sx: float, sy: float, x0: int, y0: int, interpolation: int) -> np.ndarray:
+    h, w = image.shape[:2]
+    big = cv2.resize(image, (round(w * sx), round(h * sy)), interpolation=interpolation)
+    return big[y0 : y0 + h, x0 : x0 + w]
+
+
+@pytest.mark.parametrize("interpolation", [cv2.INTER_LINEAR, cv2.INTER_CUBIC])
+def test_enlargement_factors_are_measured_per_axis(interpolation):
+    photo = _texture(0)
+    edited = _enlarge(photo, 1.55, 1.25, 37, 11, interpolation)
+    trace = detect_resampling(edited)
+    assert trace.detected and trace.x.detected and trace.y.detected
+    assert trace.scale == pytest.approx((1.55, 1.25), rel=0.005)
+
+
+@pytest.mark.parametrize("factor", [4 / 3, 8 / 5])
+def test_factors_on_jpeg_block_harmonics_are_measured(factor):
+    """4:3 stretched to 16:9 is an enlargement by 4/3, whose trace lies on JPEG's 2/8 harmonic."""
+    photo = _texture(1, 480, 360)
+    stretched = cv2.resize(photo, (round(480 * factor), 360), interpolation=cv2.INTER_LINEAR)
+    trace = detect_resampling(stretched)
+    assert trace.x.detected and trace.x.factor == pytest.approx(factor, rel=0.005)
+    assert not trace.y.detected
+
+
+def test_a_genuine_photo_shows_no_trace():
+    for seed in range(3):
+        trace = detect_resampling(_texture(seed))
+        assert not trace.detected and trace.scale == (1.0, 1.0)
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    sx=st.floats(1.1, 1.9),
+    sy=st.floats(1.1, 1.9),
+    fx=st.floats(0.0, 1.0),
+    fy=st.floats(0.0, 1.0),
+    seed=st.integers(0, 3),
+)
+def test_factor_survives_any_crop_position(sx, sy, fx, fy, seed):
+    photo = _texture(seed, 400, 300)
+    x0, y0 = int(fx * (round(400 * sx) - 400)), int(fy * (round(300 * sy) - 300))
+    trace = detect_resampling(_enlarge(photo, sx, sy, x0, y0, cv2.INTER_LINEAR))
+    for axis, s in ((trace.x, sx), (trace.y, sy)):
+        if axis.detected:  # a reported factor is right wherever the crop fell
+            assert axis.factor == pytest.approx(s, rel=0.01)
+
+
+def test_most_enlargements_are_detected():
+    photo = _texture(2, 400, 300)
+    factors = np.linspace(1.1, 1.9, 17)
+    found = [detect_resampling(_enlarge(photo, s, 1.0, 3, 0, cv2.INTER_LINEAR)).x.detected for s in factors]
+    assert np.mean(found) >= 0.85
+
+
+def test_short_or_flat_images_are_not_judged():
+    assert not detect_resampling(np.zeros((40, 50, 3), np.uint8)).detected
+    assert not detect_resampling(np.full((300, 400, 3), 128, np.uint8)).detected
+    assert axis_trace(np.zeros((1, 500)), 1).strength == 0.0
+
+
+def test_undo_enlargement_maps_intrinsics_back_exactly():
+    image = np.zeros((480, 640, 3), np.uint8)
+    smaller, to_smaller = undo_enlargement(image, (1.6, 1.25))
+    assert smaller.shape == (384, 400, 3)
+    genuine = Intrinsics(500.0, 500.0, 199.5, 191.5, 400, 384)
+    enlarged = genuine.transformed(np.linalg.inv(to_smaller), 640, 480)
+    assert (enlarged.fx, enlarged.fy) == pytest.approx((800.0, 625.0))
+    assert (enlarged.cx, enlarged.cy) == pytest.approx((319.5, 239.5))
+
+
+def test_real_photo_edited_by_the_papers_protocol():
+    photo = load_image(DATA / "hololens.jpg").pixels
+    assert not detect_resampling(photo).detected
+    intr = Intrinsics(495.57, 495.48, 269.50, 169.19, 540, 360)
+    found = 0
+    for seed in range(6):
+        edited, _, T = random_resize_crop(photo, intr, np.random.default_rng(seed), (1.0, 2.0))
+        trace = detect_resampling(edited)
+        for axis, s in ((trace.x, T[0, 0]), (trace.y, T[1, 1])):
+            if axis.detected:
+                found += 1
+                assert axis.factor == pytest.approx(s, rel=0.02)
+    assert found >= 8  # of 12 axes
+
+
+class TwoSizePerfectNet(PerfectNet):
+    """The exact field of one camera, for whichever of its images (the photo, or its shrunk-back
+    copy) the batch holds, told apart by the padded input size."""
+
+    def __init__(self, cameras: list[Intrinsics], long_side: int) -> None:
+        super().__init__(cameras[0], long_side)
+        self.cameras = cameras
+
+    def forward(self, batch):
+        from wildcam.model.preprocess import image_layout
+
+        for camera in self.cameras:
+            layout = image_layout(camera.width, camera.height, self.long_side)
+            if layout.padded_size == (batch.shape[-1], batch.shape[-2]):
+                self.intr = camera
+                return super().forward(batch)
+        raise AssertionError(f"no camera for a batch of {tuple(batch.shape)}")
+
+
+def test_calibrator_undoes_an_enlargement_and_maps_k_back():
+    photo = _texture(5, 640, 480)
+    edited = _enlarge(photo, 1.6, 1.25, 150, 40, cv2.INTER_LINEAR)
+    genuine = Intrinsics(560.0, 560.0, 319.5, 239.5, 640, 480)
+    truth = genuine.scaled(1.6, 1.25).cropped(150, 40, 640, 480)
+    _, to_smaller = undo_enlargement(edited, (1.6, 1.25))
+    undone = truth.transformed(to_smaller, 400, 384)
+    cal = Calibrator(network=TwoSizePerfectNet([undone, truth], 320), long_side=320)
+    result = cal.calibrate(edited, "auto")
+    k = result.intrinsics
+    assert result.camera_model == "full" and result.evidence["resampling"]["detected"]
+    assert k.fy / k.fx == pytest.approx(truth.fy / truth.fx, rel=0.01)
+    assert (k.cx, k.cy) == pytest.approx((319.5, 239.5))  # a crop's centre, on average
+    # the fused focal lies between the exact field's and the prior's (60 deg across the frame)
+    prior = Intrinsics.from_fov(60.0, 640, 480).fx
+    assert min(prior, 560.0) <= k.fx / 1.6 * (1 + 1e-3) and k.fx / 1.6 <= max(prior, 560.0) * (1 + 1e-3)
+    plain = cal.calibrate(edited, "auto", undo_resampling=False)
+    assert "resampling" not in plain.evidence
+    assert cal.calibrate(edited, "simple").camera_model == "simple"  # the user's 1-DoF request stands
+
+
+def test_second_axis_counts_from_a_lower_height_only_when_its_peak_is_clear():
+    from wildcam.cues.resampling import AxisTrace, ResamplingTrace
+
+    strong, weak_clear, weak_noisy = AxisTrace(1.5, 30.0, True), AxisTrace(1.2, 9.0, False, 3.0), AxisTrace(
+        1.2, 9.0, False, 6.0
+    )
+    assert ResamplingTrace(strong, weak_clear).scale == (1.5, 1.0)  # the dataclass itself does not promote
+    from wildcam.calibrator import undone_camera
+
+    assert undone_camera(ResamplingTrace(strong, strong), "auto") == "simple"
+    assert undone_camera(ResamplingTrace(strong, weak_noisy), "auto") == "auto"
+    assert undone_camera(ResamplingTrace(weak_noisy, strong), "full") == "full"
+
+
+def test_detect_resampling_promotes_a_clear_second_axis(monkeypatch):
+    from wildcam.cues import resampling
+
+    traces = {1: resampling.AxisTrace(1.5, 30.0, True, 5.0), 0: resampling.AxisTrace(1.2, 9.0, False, 3.0)}
+    monkeypatch.setattr(resampling, "axis_trace", lambda grey, axis, min_strength: traces[axis])
+    trace = resampling.detect_resampling(np.zeros((100, 100), np.uint8))
+    assert trace.y.detected and trace.scale == (1.5, 1.2)
+    traces[0] = resampling.AxisTrace(1.2, 9.0, False, 6.0)  # a runner-up too close: noise
+    assert resampling.detect_resampling(np.zeros((100, 100), np.uint8)).scale == (1.5, 1.0)
