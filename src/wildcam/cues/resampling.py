@@ -40,6 +40,7 @@ spectrum (a whitened height, so the natural fall-off of image spectra does not c
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -73,6 +74,9 @@ JPEG_DOMINANCE = 3.0
 _RESIDUAL_SCALE = 4.0
 #: axes shorter than this give too few periods to trust
 MIN_LENGTH = 64
+#: at most this many evenly spaced rows (columns) are averaged for the x (y) axis: plenty for the
+#: pattern, and a 12-megapixel photo costs what a 2-megapixel one does
+MAX_LINES = 1024
 
 
 @dataclass(frozen=True)
@@ -147,9 +151,10 @@ def _whitened_spectrum(signal: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.n
 def axis_trace(grey: np.ndarray, axis: int, min_strength: float = DEFAULT_MIN_STRENGTH) -> AxisTrace:
     """The trace along ``axis`` (1: x, across columns; 0: y, across rows) of an ``(H, W)`` grey
     image in grey levels (0..255)."""
-    g = np.asarray(grey, dtype=np.float32)
+    g = np.asarray(grey)
     if axis == 0:
         g = g.T
+    g = g[:: max(1, math.ceil(g.shape[0] / MAX_LINES))].astype(np.float32)  # every column's pattern is the same
     n = g.shape[1] - 2
     if n < MIN_LENGTH or g.shape[0] < 2:
         return AxisTrace(1.0, 0.0, False)
