@@ -120,7 +120,7 @@ def fused(rec: dict, chosen: str, params: dict, use_field: bool = True, use_exif
 
 #: the variants that go through an enlarged photo's undone copy, as :meth:`Calibrator.calibrate`
 #: does (``fused``: camera auto; ``f-full``: camera full), and each one's requested camera
-TRACED = {"fused": "auto", "f-full": "full"}
+TRACED = {"fused": "auto", "f-full": "full", "f-simple": "simple"}
 #: the variant of the undone copy per camera model
 UNDONE_VARIANT = {"simple": "f-simple", "auto": "fused", "full": "f-full"}
 
@@ -134,10 +134,14 @@ def variant(rec: dict, name: str, params: dict) -> tuple[Intrinsics, bool]:
     w, h = rec["size"]
     if name.endswith("-nt"):
         name = name[:-3]
-    elif name in TRACED and rec.get("undone") is not None:
+    elif name in TRACED and rec.get("undone") is not None and (TRACED[name] != "simple" or rec["trace"].uniform):
         camera = undone_camera(rec["trace"], TRACED[name])
         inner, failed = variant(rec["undone"], UNDONE_VARIANT[camera], {**params, **params.get("undone", {})})
-        return inner.transformed(rec["to_photo"], w, h), failed
+        k = inner.transformed(rec["to_photo"], w, h)
+        if TRACED[name] == "simple":  # a uniform enlargement keeps the simple camera
+            f = math.sqrt(k.fx * k.fy)
+            k = Intrinsics(f, f, (w - 1) / 2, (h - 1) / 2, w, h)
+        return k, failed
     if name == "fov60":
         return fov60(w, h), False
     if name == "vp":

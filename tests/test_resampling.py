@@ -180,3 +180,22 @@ def test_detect_resampling_promotes_a_clear_second_axis(monkeypatch):
     assert trace.y.detected and trace.scale == (1.5, 1.2)
     traces[0] = resampling.AxisTrace(1.2, 9.0, False, 6.0)  # a runner-up too close: noise
     assert resampling.detect_resampling(np.zeros((100, 100), np.uint8)).scale == (1.5, 1.0)
+
+
+def test_a_uniform_enlargement_is_undone_for_the_simple_camera_too():
+    photo = _texture(6, 640, 480)
+    edited = _enlarge(photo, 1.5, 1.5, 160, 120, cv2.INTER_LINEAR)  # a centred digital zoom
+    genuine = Intrinsics(560.0, 560.0, 319.5, 239.5, 640, 480)
+    truth = genuine.scaled(1.5, 1.5).cropped(160, 120, 640, 480)
+    trace = detect_resampling(edited)
+    assert trace.uniform
+    _, to_smaller = undo_enlargement(edited, trace.scale)
+    small = (round(640 / trace.scale[0]), round(480 / trace.scale[1]))
+    cal = Calibrator(network=TwoSizePerfectNet([truth.transformed(to_smaller, *small), truth], 320), long_side=320)
+    result = cal.calibrate(edited, "simple")
+    k = result.intrinsics
+    assert result.camera_model == "simple" and k.fx == k.fy and (k.cx, k.cy) == (319.5, 239.5)
+    prior = Intrinsics.from_fov(60.0, 640, 480).fx
+    assert min(prior, 560.0) * 0.999 <= k.fx / 1.5 <= max(prior, 560.0) * 1.001  # the undone photo's focal, x 1.5
+    stretched = _enlarge(photo, 1.6, 1.2, 10, 10, cv2.INTER_LINEAR)
+    assert not detect_resampling(stretched).uniform

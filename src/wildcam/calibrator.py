@@ -370,11 +370,13 @@ class Calibrator:
     ) -> list[Calibration]:
         """Calibrate several images (network batched where sizes allow).
 
-        An enlarged photo (``method="fused"``, ``camera`` ``"auto"`` or ``"full"``): when
+        An enlarged photo (``method="fused"``): when
         :func:`wildcam.cues.resampling.detect_resampling` finds the periodic trace an
         enlargement by ``(sx, sy)`` leaves, the photo is shrunk back by it, calibrated as a crop
         of a genuine photo (:func:`undone_camera`), and its K mapped back
-        (``fx = sx f``, ``fy = sy f``; ``camera_model`` ``"full"``). The FoV prior and an EXIF
+        (``fx = sx f``, ``fy = sy f``; ``camera_model`` ``"full"``). With ``camera="simple"``
+        only a uniform enlargement (a digital zoom, which keeps square pixels) is undone, and
+        the answer stays a simple camera. The FoV prior and an EXIF
         focal then refer to a genuine frame of the photo's own size (the paper's edit: resize,
         crop back to the original size). ``evidence["resampling"]`` reports the trace.
 
@@ -400,12 +402,12 @@ class Calibrator:
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         loaded = [_as_loaded(image) for image in images]
-        look = undo_resampling and method == "fused" and camera != "simple"
+        look = undo_resampling and method == "fused"
         traces = [detect_resampling(item.pixels) if look else None for item in loaded]
         work: list[LoadedImage] = []
         back: list[np.ndarray | None] = []  # undone image's pixels -> the photo's
         for item, trace in zip(loaded, traces, strict=True):
-            if trace is not None and trace.detected:
+            if trace is not None and trace.detected and (camera != "simple" or trace.uniform):
                 pixels, to_undone = undo_enlargement(item.pixels, trace.scale)
                 work.append(dataclasses.replace(item, pixels=pixels))
                 back.append(np.linalg.inv(to_undone))
@@ -567,8 +569,16 @@ def undone_camera(trace: ResamplingTrace, requested: str) -> str:
 def mapped_calibration(result: Calibration, to_photo: np.ndarray, size: tuple[int, int], requested: str) -> Calibration:
     """``result`` (a calibration of a resized copy) for the photo: K, the solves and the field's
     cell-to-pixel map go through ``to_photo`` (3x3, copy pixels -> photo pixels); the photo is
-    ``size = (width, height)``. The camera model is ``"full"`` (the resize makes fx != fy)."""
+    ``size = (width, height)``. The camera model is ``"full"`` (the resize makes fx != fy),
+    except for ``requested="simple"``: then K is the simple camera of the mapped one
+    (``f = sqrt(fx fy)``, centred)."""
     width, height = size
+    intrinsics = result.intrinsics.transformed(to_photo, width, height)
+    model = "full"
+    if requested == "simple":
+        f = math.sqrt(intrinsics.fx * intrinsics.fy)
+        intrinsics = Intrinsics(f, f, (width - 1) / 2.0, (height - 1) / 2.0, width, height)
+        model = "simple"
 
     def solve(s: SolverResult | None) -> SolverResult | None:
         if s is None:
@@ -577,8 +587,8 @@ def mapped_calibration(result: Calibration, to_photo: np.ndarray, size: tuple[in
 
     return dataclasses.replace(
         result,
-        intrinsics=result.intrinsics.transformed(to_photo, width, height),
-        camera_model="full",
+        intrinsics=intrinsics,
+        camera_model=model,
         requested=requested,
         cell_to_pixel=None if result.cell_to_pixel is None else to_photo @ result.cell_to_pixel,
         full=solve(result.full),

@@ -74,6 +74,8 @@ JPEG_DOMINANCE = 3.0
 _RESIDUAL_SCALE = 4.0
 #: axes shorter than this give too few periods to trust
 MIN_LENGTH = 64
+#: largest ``|log(sx / sy)|`` of a uniform enlargement (the factors are good to ~1 %)
+UNIFORM_TOLERANCE = 0.02
 #: at most this many evenly spaced rows (columns) are averaged for the x (y) axis: plenty for the
 #: pattern, and a 12-megapixel photo costs what a 2-megapixel one does
 MAX_LINES = 1024
@@ -105,6 +107,13 @@ class ResamplingTrace:
     def detected(self) -> bool:
         """Whether either axis shows an enlargement."""
         return self.x.detected or self.y.detected
+
+    @property
+    def uniform(self) -> bool:
+        """Whether both axes show one enlargement (``|log(sx / sy)| <= UNIFORM_TOLERANCE``): a
+        digital zoom, which keeps square pixels."""
+        sx, sy = self.scale
+        return self.x.detected and self.y.detected and abs(math.log(sx / sy)) <= UNIFORM_TOLERANCE
 
     @property
     def scale(self) -> tuple[float, float]:
