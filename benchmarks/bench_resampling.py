@@ -7,11 +7,11 @@ For up to ``--max-per-source`` photos of every folder of ``../shared/data/calibr
 and brought to a long side of 640 (``bench_restore.py``'s originals), per photo:
 
 * genuine: whether :func:`wildcam.cues.resampling.detect_resampling` reports an enlargement
-  (a false alarm), as stored and after a JPEG re-save at quality 90;
+  (a false alarm), as stored and after a JPEG re-save;
 * edited with the paper's protocol (each axis resized by ``U(1, 2)``, cropped back; seeded per
   photo): the share of photos with a detected trace, of axes enlarged by more than 1.03 that are
   detected, and of detected axes whose factor is within 2 % of the truth; also after a JPEG
-  re-save at quality 90, which blurs the trace.
+  re-save at quality ``--quality`` (90; columns ``q``), which blurs the trace.
 
 No network, no timing assertions: the table is the measurement.
 """
@@ -57,6 +57,7 @@ def main() -> None:
     parser.add_argument("--root", default=str(REPO.parent / "shared" / "data" / "calibrated"))
     parser.add_argument("--max-per-source", type=int, default=30)
     parser.add_argument("--seed", type=int, default=3)
+    parser.add_argument("--quality", type=int, default=90, help="JPEG quality of the re-saved copies (default 90)")
     args = parser.parse_args()
     start = time.perf_counter()
     table: dict[str, dict[str, dict[str, list[float]]]] = {}
@@ -78,9 +79,9 @@ def main() -> None:
                 cells = table.setdefault(folder, {})
                 for kind, im, t in (
                     (f"genuine {res}", image, (1.0, 1.0)),
-                    (f"genuine {res} q90", jpeg(image, 90), (1.0, 1.0)),
+                    (f"genuine {res} q", jpeg(image, args.quality), (1.0, 1.0)),
                     (f"edited {res}", edited, truth),
-                    (f"edited {res} q90", jpeg(edited, 90), truth),
+                    (f"edited {res} q", jpeg(edited, args.quality), truth),
                 ):
                     cell = cells.setdefault(kind, {})
                     for key, values in measure(im, t).items():
@@ -89,7 +90,7 @@ def main() -> None:
     def share(values: list[float]) -> str:
         return f"{np.mean(values):5.2f}" if values else "   - "
 
-    kinds = [f"{k} {r}{q}" for r in ("stored", "640") for k in ("genuine", "edited") for q in ("", " q90")]
+    kinds = [f"{k} {r}{q}" for r in ("stored", "640") for k in ("genuine", "edited") for q in ("", " q")]
     print(f"{'source':22} | " + " | ".join(f"{k:>21}" for k in kinds))
     print(f"{'':22} | " + " | ".join(f"{'false alarms':>21}" if k.startswith("genuine") else
                                      f"{'photo  axes  right':>21}" for k in kinds))
