@@ -28,7 +28,9 @@ What it can and cannot see:
 * JPEG's 8 x 8 block grid puts peaks at 1/8, 2/8 and 3/8 cycles per pixel, where enlargements by
   8/7, 4/3 and 8/5 also land (a 4:3 to 16:9 stretch is 4/3). A peak there counts only when it
   dominates the other two by :data:`JPEG_DOMINANCE`, which a block grid does not do (measured on
-  the JPEG photos of ``shared/data``: at most 2.6).
+  the JPEG photos of ``shared/data``: at most 2.6). Within about 0.02 of those factors the
+  pattern's own harmonics also fall on the bands, and one of them can be read instead of the
+  fundamental (found by a property test at 1.598, read as 1.139).
 
 The measured signal is, per column, the mean of ``exp(-(d2 / 4)^2)`` over the rows (how
 predictable the column is from its neighbours: bounded, so strong edges do not dominate;
