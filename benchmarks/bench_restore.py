@@ -18,8 +18,9 @@ and the trace enters both cases: ``--no-trace`` leaves it out), then
 
 Next to it: the baseline that always answers "genuine, full frame" (mIoU of the whole frame
 against the true box; accuracy = the genuine share) and an oracle that is given the exact K'
-(mIoU 1; its accuracy is the ceiling of the Case 2 rule itself: it cannot see aspect-keeping
-resizes or centred crops, and flags genuine photos whose principal point is off centre). An
+and the same trace (mIoU 1; its accuracy is the ceiling of the Case 2 rule at its tolerances:
+it cannot see aspect-keeping resizes without a trace or centred crops, and flags genuine photos
+whose principal point is off centre). An
 image whose field gives no 4-DoF camera counts as "genuine, full frame" (column ``fail``).
 Averages are over sources, as in the paper.
 
@@ -102,7 +103,7 @@ def evaluate_source(name: str, records: list[ImageRecord], calibrator: Calibrato
             rows["case2"].append((bool(edited), abs(m["log_aspect"]), max(m["centre_x"], m["centre_y"]), traced))
         rows["correct"].append(said_edited == bool(edited))
         rows["correct_base"].append(not edited)
-        rows["correct_oracle"].append(restore_unknown(truth).edited == bool(edited))
+        rows["correct_oracle"].append(restore_unknown(truth, trace=trace).edited == bool(edited))
     rows["n"], rows["n_edited"] = n, int(edited_flags.sum())
     return rows
 
