@@ -42,7 +42,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from wildcam.calibrator import Calibrator, choose_camera_model, field_answers_alone, fuse_intrinsics, undone_camera
+from wildcam.calibrator import (
+    Calibrator,
+    choose_camera_model,
+    field_answers_alone,
+    fuse_intrinsics,
+    simple_camera_of,
+    undoes_enlargement,
+    undone_camera,
+)
 from wildcam.camera import Intrinsics
 from wildcam.cues.resampling import detect_resampling, undo_enlargement
 from wildcam.cues.vanishing import estimate_from_vanishing_points
@@ -134,14 +142,11 @@ def variant(rec: dict, name: str, params: dict) -> tuple[Intrinsics, bool]:
     w, h = rec["size"]
     if name.endswith("-nt"):
         name = name[:-3]
-    elif name in TRACED and rec.get("undone") is not None and (TRACED[name] != "simple" or rec["trace"].uniform):
+    elif name in TRACED and rec.get("undone") is not None and undoes_enlargement(rec["trace"], TRACED[name]):
         camera = undone_camera(rec["trace"], TRACED[name])
         inner, failed = variant(rec["undone"], UNDONE_VARIANT[camera], {**params, **params.get("undone", {})})
         k = inner.transformed(rec["to_photo"], w, h)
-        if TRACED[name] == "simple":  # a uniform enlargement keeps the simple camera
-            f = math.sqrt(k.fx * k.fy)
-            k = Intrinsics(f, f, (w - 1) / 2, (h - 1) / 2, w, h)
-        return k, failed
+        return (simple_camera_of(k) if TRACED[name] == "simple" else k), failed
     if name == "fov60":
         return fov60(w, h), False
     if name == "vp":

@@ -41,6 +41,8 @@ __all__ = [
     "field_piece",
     "fuse_intrinsics",
     "mapped_calibration",
+    "simple_camera_of",
+    "undoes_enlargement",
     "undone_camera",
 ]
 
@@ -131,15 +133,19 @@ def choose_camera_model(
     return "full" if aspect > max_aspect_deviation or centre > max_centre_deviation else "simple"
 
 
-def simple_from_full(full: SolverResult, reason: str) -> SolverResult:
-    """The simple camera (``f = sqrt(fx fy)``, centred principal point) of a 4-DoF solve, for a
-    field that no 1-DoF camera fits; its inlier ratios and residuals are the 4-DoF fit's, and
-    ``extra`` records ``from_full`` and why the 1-DoF solve failed."""
-    k = full.intrinsics
+def simple_camera_of(k: Intrinsics) -> Intrinsics:
+    """The simple camera of ``k``: ``f = sqrt(fx fy)``, centred principal point, same size."""
     f = math.sqrt(k.fx * k.fy)
-    intr = Intrinsics(f, f, (k.width - 1) / 2.0, (k.height - 1) / 2.0, k.width, k.height)
+    return Intrinsics(f, f, (k.width - 1) / 2.0, (k.height - 1) / 2.0, k.width, k.height)
+
+
+def simple_from_full(full: SolverResult, reason: str) -> SolverResult:
+    """The simple camera (:func:`simple_camera_of`) of a 4-DoF solve, for a field that no 1-DoF
+    camera fits; its inlier ratios and residuals are the 4-DoF fit's, and ``extra`` records
+    ``from_full`` and why the 1-DoF solve failed."""
     return dataclasses.replace(
-        full, intrinsics=intr, camera_model="simple", extra={**full.extra, "from_full": True, "simple_error": reason}
+        full, intrinsics=simple_camera_of(full.intrinsics), camera_model="simple",
+        extra={**full.extra, "from_full": True, "simple_error": reason},
     )
 
 
@@ -407,7 +413,7 @@ class Calibrator:
         work: list[LoadedImage] = []
         back: list[np.ndarray | None] = []  # undone image's pixels -> the photo's
         for item, trace in zip(loaded, traces, strict=True):
-            if trace is not None and trace.detected and (camera != "simple" or trace.uniform):
+            if trace is not None and undoes_enlargement(trace, camera):
                 pixels, to_undone = undo_enlargement(item.pixels, trace.scale)
                 work.append(dataclasses.replace(item, pixels=pixels))
                 back.append(np.linalg.inv(to_undone))
@@ -559,6 +565,13 @@ class Calibrator:
         )
 
 
+def undoes_enlargement(trace: ResamplingTrace, camera: str) -> bool:
+    """Whether a photo with this resampling trace is shrunk back before calibration: any
+    detected enlargement, except that ``camera="simple"`` undoes only a uniform one (a digital
+    zoom keeps square pixels; a stretch would contradict the requested camera)."""
+    return trace.detected and (camera != "simple" or trace.uniform)
+
+
 def undone_camera(trace: ResamplingTrace, requested: str) -> str:
     """The camera model for a photo shrunk back by its resampling trace: :data:`UNDONE_CAMERA`
     when both axes showed their enlargement, else ``requested`` (``"auto"`` / ``"full"``: the
@@ -576,9 +589,7 @@ def mapped_calibration(result: Calibration, to_photo: np.ndarray, size: tuple[in
     intrinsics = result.intrinsics.transformed(to_photo, width, height)
     model = "full"
     if requested == "simple":
-        f = math.sqrt(intrinsics.fx * intrinsics.fy)
-        intrinsics = Intrinsics(f, f, (width - 1) / 2.0, (height - 1) / 2.0, width, height)
-        model = "simple"
+        intrinsics, model = simple_camera_of(intrinsics), "simple"
 
     def solve(s: SolverResult | None) -> SolverResult | None:
         if s is None:
