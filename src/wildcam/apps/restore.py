@@ -44,7 +44,7 @@ import cv2
 import numpy as np
 
 from ..camera import Intrinsics, pad_transform, resize_transform
-from ..cues.resampling import ResamplingTrace
+from ..cues.resampling import AxisTrace, ResamplingTrace
 from ..exif import focal_from_exif, intrinsics_from_exif
 from ..io import DEFAULT_MAX_PIXELS, LoadedImage
 
@@ -227,16 +227,17 @@ def with_known_enlargement(estimate: Intrinsics, original: Intrinsics, trace: Re
     (750.0, 319.5, 520.0, 250.0)
     """
     w, h = estimate.size
-    values = {"fx": estimate.fx, "fy": estimate.fy, "cx": estimate.cx, "cy": estimate.cy}
-    for axis, f, c, side, side0 in (("x", "fx", "cx", w, original.width), ("y", "fy", "cy", h, original.height)):
-        found = trace.x if axis == "x" else trace.y
+
+    def axis(found: AxisTrace, f: float, c: float, f0: float, c0: float, side: int, side0: int) -> tuple[float, float]:
         if not found.detected:
-            continue
+            return f, c
         s = found.factor
-        values[f] = s * getattr(original, f)
         offset = (s * side0 - side) / 2.0  # a centred crop of the enlarged frame
-        values[c] = (getattr(original, c) + 0.5) * s - 0.5 - offset
-    return Intrinsics(values["fx"], values["fy"], values["cx"], values["cy"], w, h)
+        return s * f0, (c0 + 0.5) * s - 0.5 - offset
+
+    fx, cx = axis(trace.x, estimate.fx, estimate.cx, original.fx, original.cx, w, original.width)
+    fy, cy = axis(trace.y, estimate.fy, estimate.cy, original.fy, original.cy, h, original.height)
+    return Intrinsics(fx, fy, cx, cy, w, h)
 
 
 def restore_known(estimate: Intrinsics, original: Intrinsics, *, scale_tol: float = SCALE_TOL,
