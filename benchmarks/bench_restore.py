@@ -44,7 +44,7 @@ import numpy as np
 import torch
 
 from wildcam.apps.restore import box_iou, edit_box, frame_box, restore_known, restore_unknown
-from wildcam.calibrator import Calibrator
+from wildcam.calibrator import Calibrator, undoes_enlargement
 from wildcam.cues.resampling import detect_resampling
 from wildcam.data.augment import random_resize_crop, resize_long_side
 from wildcam.data.datasets import ImageRecord, load_image, load_shared_sources
@@ -82,9 +82,10 @@ def evaluate_source(name: str, records: list[ImageRecord], calibrator: Calibrato
         else:
             truth, T = intr, np.eye(3)
         trace = detect_resampling(image) if args.trace else None
-        method = "fused" if trace is not None and trace.detected else args.method  # as `wildcam restore`
+        undo = trace is not None and undoes_enlargement(trace, "full")
+        method = "fused" if undo else args.method  # as `wildcam restore`
         try:
-            estimate = calibrator.calibrate(image, "full", method=method, seed=args.seed).intrinsics
+            estimate = calibrator.calibrate(image, "full", method=method, seed=args.seed, trace=trace).intrinsics
         except CalibrationError:
             estimate = None
             rows["fail"] += 1

@@ -202,3 +202,25 @@ def test_a_uniform_enlargement_is_undone_for_the_simple_camera_too():
     assert min(prior, 560.0) * 0.999 <= k.fx / 1.5 <= max(prior, 560.0) * 1.001  # the undone photo's focal, x 1.5
     stretched = _enlarge(photo, 1.6, 1.2, 10, 10, cv2.INTER_LINEAR)
     assert not detect_resampling(stretched).uniform
+
+
+def test_a_given_trace_is_used_instead_of_detecting_again(monkeypatch):
+    photo = _texture(7, 640, 480)
+    edited = _enlarge(photo, 1.6, 1.25, 150, 40, cv2.INTER_LINEAR)
+    genuine = Intrinsics(560.0, 560.0, 319.5, 239.5, 640, 480)
+    truth = genuine.scaled(1.6, 1.25).cropped(150, 40, 640, 480)
+    trace = detect_resampling(edited)
+    _, to_smaller = undo_enlargement(edited, trace.scale)
+    small = (round(640 / trace.scale[0]), round(480 / trace.scale[1]))
+    cal = Calibrator(network=TwoSizePerfectNet([truth.transformed(to_smaller, *small), truth], 320), long_side=320)
+    detected = cal.calibrate(edited, "auto")
+    import wildcam.calibrator as calibrator_module
+
+    def no_second_detection(image):
+        raise AssertionError("the trace was detected again")
+
+    monkeypatch.setattr(calibrator_module, "detect_resampling", no_second_detection)
+    given = cal.calibrate(edited, "auto", trace=trace)
+    assert given.intrinsics == detected.intrinsics and given.evidence["resampling"] == trace.as_dict()
+    with pytest.raises(ValueError, match="traces"):
+        cal.calibrate_batch([edited, edited], "auto", traces=[trace])

@@ -408,3 +408,21 @@ def test_cli_reports_the_trace_of_an_enlarged_photo(shipped_weights, tmp_path, c
     assert record["edited"] and record["resampling"]["detected"]
     assert record["resampling"]["scale"] == pytest.approx([1.45, 1.3], rel=0.01)
     assert record["calibration"]["evidence"]["resampling"]["detected"]
+
+
+def test_cli_simple_camera_with_a_stretch_keeps_the_field_method(shipped_weights, tmp_path, capsys):
+    # a simple camera does not undo a non-uniform enlargement, so restore keeps the learned field
+    # (the fused focal assumes a genuine photo) instead of fusing without the undo
+    image = np.asarray(Image.open(DATA / "hololens.jpg").convert("RGB"))
+    h, w = image.shape[:2]
+    big = np.asarray(Image.fromarray(image).resize((round(w * 1.6), round(h * 1.15)), Image.BILINEAR))
+    Image.fromarray(big[10 : 10 + h, 30 : 30 + w]).save(tmp_path / "stretched.png")
+    code, out, err = run_cli(["restore", tmp_path / "stretched.png", "--camera", "simple", "--json"], capsys)
+    assert code == 0, err
+    record = json.loads(out)
+    sx, sy = record["resampling"]["scale"]
+    assert record["resampling"]["detected"] and sx > 1.1 * sy
+    assert record["calibration"]["method"] == "field"
+    code, out, err = run_cli(["restore", tmp_path / "stretched.png", "--json"], capsys)
+    assert code == 0, err
+    assert json.loads(out)["calibration"]["method"] == "fused"  # camera full: undone, then fused

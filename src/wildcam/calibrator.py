@@ -357,11 +357,14 @@ class Calibrator:
         use_exif: bool = True,
         seed: int = 0,
         undo_resampling: bool = True,
+        trace: ResamplingTrace | None = None,
     ) -> Calibration:
         """Calibrate one image: a path, a :class:`~wildcam.io.LoadedImage` or an ``(H, W, 3)``
-        uint8 RGB array. See :meth:`calibrate_batch`."""
+        uint8 RGB array. ``trace``: its resampling trace when already detected (not detected
+        again). See :meth:`calibrate_batch`."""
         return self.calibrate_batch(
-            [image], camera, method=method, use_exif=use_exif, seed=seed, undo_resampling=undo_resampling
+            [image], camera, method=method, use_exif=use_exif, seed=seed, undo_resampling=undo_resampling,
+            traces=None if trace is None else [trace],
         )[0]
 
     def calibrate_batch(
@@ -373,6 +376,7 @@ class Calibrator:
         use_exif: bool = True,
         seed: int = 0,
         undo_resampling: bool = True,
+        traces: Sequence[ResamplingTrace] | None = None,
     ) -> list[Calibration]:
         """Calibrate several images (network batched where sizes allow).
 
@@ -398,6 +402,9 @@ class Calibrator:
                 default). Arrays carry no EXIF.
             seed: seed of every random draw.
             undo_resampling: look for an enlargement's trace (as above; default).
+            traces: the images' traces when the caller already detected them
+                (:func:`~wildcam.cues.resampling.detect_resampling`; one per image), so they are
+                not detected twice; used only where ``undo_resampling`` applies.
 
         Raises:
             CalibrationError: ``method="field"`` and the field gives no consistent camera.
@@ -409,10 +416,16 @@ class Calibrator:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         loaded = [_as_loaded(image) for image in images]
         look = undo_resampling and method == "fused"
-        traces = [detect_resampling(item.pixels) if look else None for item in loaded]
+        if traces is not None and len(traces) != len(loaded):
+            raise ValueError(f"got {len(traces)} traces for {len(loaded)} images")
+        given = list(traces) if traces is not None else [None] * len(loaded)
+        found = [
+            (trace if trace is not None else detect_resampling(item.pixels)) if look else None
+            for item, trace in zip(loaded, given, strict=True)
+        ]
         work: list[LoadedImage] = []
         back: list[np.ndarray | None] = []  # undone image's pixels -> the photo's
-        for item, trace in zip(loaded, traces, strict=True):
+        for item, trace in zip(loaded, found, strict=True):
             if trace is not None and undoes_enlargement(trace, camera):
                 pixels, to_undone = undo_enlargement(item.pixels, trace.scale)
                 work.append(dataclasses.replace(item, pixels=pixels))
@@ -423,7 +436,7 @@ class Calibrator:
         fields = self.predict_fields([w.pixels for w in work]) if method != "vp" else [(None, None)] * len(work)
         out = []
         for item, undone, to_photo, trace, (field, cell_to_pixel) in zip(
-            loaded, work, back, traces, fields, strict=True
+            loaded, work, back, found, fields, strict=True
         ):
             if to_photo is None:
                 result = self.calibrate_with_field(

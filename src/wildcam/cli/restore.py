@@ -147,6 +147,7 @@ def _describe(image: str, record: dict[str, Any]) -> str:
 # ---------------------------------------------------------------------------------------- run
 def run(args: argparse.Namespace) -> int:
     from ..apps.restore import draw_restoration, original_from_exif, restore, restore_image
+    from ..calibrator import undoes_enlargement
     from ..camera import Intrinsics
     from ..cues.resampling import detect_resampling
     from ..io import ImageLoadError, load_image
@@ -193,10 +194,11 @@ def run(args: argparse.Namespace) -> int:
         original, source = found.intrinsics, f"exif ({found.method})"
 
     # the learned field alone: the fused focal (vanishing points, prior) assumes a genuine photo,
-    # unless the photo shows an enlargement's trace: then the fused calibration of its shrunk-back
-    # copy (a genuine crop) is the estimate
+    # unless the photo shows an enlargement's trace that the calibrator undoes for this camera
+    # model: then the fused calibration of its shrunk-back copy (a genuine crop) is the estimate
     trace = detect_resampling(loaded.pixels)
-    calibration = calibrate_or_fail(args, loaded, method="fused" if trace.detected else "field")
+    fused = undoes_enlargement(trace, args.camera)
+    calibration = calibrate_or_fail(args, loaded, method="fused" if fused else "field", trace=trace)
     if isinstance(calibration, int):
         return calibration
     result = restore(calibration.intrinsics, original, trace=trace, **tolerances)
@@ -225,11 +227,11 @@ def run(args: argparse.Namespace) -> int:
     return EXIT_SOME_FAILED if failed else EXIT_OK
 
 
-def calibrate_or_fail(args: argparse.Namespace, loaded: Any, *, method: str | None = None) -> Any:
+def calibrate_or_fail(args: argparse.Namespace, loaded: Any, *, method: str | None = None, trace: Any = None) -> Any:
     """The :class:`~wildcam.calibrator.Calibration` of a loaded photo with ``args.weights``,
     ``.device``, ``.camera``, ``.seed`` (and ``.long_side`` if present), or an exit code after
-    :func:`~wildcam.cli.common.fail`. ``method`` is passed on to
-    :meth:`~wildcam.calibrator.Calibrator.calibrate` when given."""
+    :func:`~wildcam.cli.common.fail`. ``method`` and ``trace`` (an already detected resampling
+    trace) are passed on to :meth:`~wildcam.calibrator.Calibrator.calibrate` when given."""
     from ..calibrator import Calibrator
     from ..model.weights import WeightsError
     from ..solvers import CalibrationError
@@ -239,7 +241,9 @@ def calibrate_or_fail(args: argparse.Namespace, loaded: Any, *, method: str | No
     except (WeightsError, RuntimeError, ValueError) as exc:
         return fail(str(exc), code=EXIT_USAGE)
     try:
-        extra = {} if method is None else {"method": method}
+        extra: dict[str, Any] = {} if method is None else {"method": method}
+        if trace is not None:
+            extra["trace"] = trace
         return calibrator.calibrate(loaded, args.camera, seed=args.seed, **extra)
     except CalibrationError as exc:
         return fail(f"{loaded.path}: {exc}", code=EXIT_SOME_FAILED)
