@@ -13,6 +13,12 @@ and brought to a long side of 640 (``bench_restore.py``'s originals), per photo:
   detected, and of detected axes whose factor is within 2 % of the truth; also after a JPEG
   re-save at quality ``--quality`` (90; columns ``q``), which blurs the trace.
 
+With ``--interpolations`` it measures instead how the trace depends on the interpolation of the
+enlargement (OpenCV's and PIL's kernels; the same photos at a long side of 640, factors and crops
+drawn per photo): the shares of photos found, of enlarged axes found, and of found axes whose
+factor is within 2 % (a wrong factor misleads the calibration; a missed one only leaves the
+photo to the other cues).
+
 No network, no timing assertions: the table is the measurement.
 """
 
@@ -24,6 +30,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from PIL import Image
 
 from wildcam.cues.resampling import detect_resampling
 from wildcam.data.augment import random_resize_crop, resize_long_side
@@ -52,13 +59,65 @@ def measure(image: np.ndarray, truth: tuple[float, float]) -> dict[str, list[flo
     return out
 
 
+#: enlargements by interpolation kernel: ``(image, width, height) -> enlarged image``
+INTERPOLATIONS = {
+    "OpenCV bilinear": lambda im, w, h: cv2.resize(im, (w, h), interpolation=cv2.INTER_LINEAR),
+    "OpenCV bicubic": lambda im, w, h: cv2.resize(im, (w, h), interpolation=cv2.INTER_CUBIC),
+    "OpenCV Lanczos-4": lambda im, w, h: cv2.resize(im, (w, h), interpolation=cv2.INTER_LANCZOS4),
+    "OpenCV area": lambda im, w, h: cv2.resize(im, (w, h), interpolation=cv2.INTER_AREA),
+    "OpenCV nearest": lambda im, w, h: cv2.resize(im, (w, h), interpolation=cv2.INTER_NEAREST),
+    "PIL bilinear": lambda im, w, h: np.asarray(Image.fromarray(im).resize((w, h), Image.Resampling.BILINEAR)),
+    "PIL bicubic": lambda im, w, h: np.asarray(Image.fromarray(im).resize((w, h), Image.Resampling.BICUBIC)),
+    "PIL Lanczos": lambda im, w, h: np.asarray(Image.fromarray(im).resize((w, h), Image.Resampling.LANCZOS)),
+}
+
+
+def by_interpolation(args: argparse.Namespace) -> None:
+    """The ``--interpolations`` table (see the module docstring)."""
+    start = time.perf_counter()
+    cells: dict[str, dict[str, dict[str, list[float]]]] = {}
+    for name, records in sorted(load_shared_sources(args.root).items()):
+        folder = name.split("/")[0]
+        if folder in EXCLUDED:
+            continue
+        picks = np.linspace(0, len(records) - 1, min(args.max_per_source, len(records))).round().astype(int)
+        for index in sorted(set(picks.tolist())):
+            record = records[index]
+            image, _, _ = resize_long_side(load_image(record.path).pixels, record.intr,
+                                           min(640, max(record.intr.size)))
+            h, w = image.shape[:2]
+            rng = np.random.default_rng([args.seed, index, len(name)])
+            sx, sy = rng.uniform(1.0, 2.0, 2)
+            big_w, big_h = round(w * sx), round(h * sy)
+            x0, y0 = int(rng.integers(0, big_w - w + 1)), int(rng.integers(0, big_h - h + 1))
+            for kernel, enlarge in INTERPOLATIONS.items():
+                edited = np.ascontiguousarray(enlarge(image, big_w, big_h)[y0 : y0 + h, x0 : x0 + w])
+                cell = cells.setdefault(kernel, {}).setdefault(folder, {})
+                for key, values in measure(edited, (big_w / w, big_h / h)).items():
+                    cell.setdefault(key, []).extend(values)
+    print("edited at a long side of 640 (U(1, 2) per axis, cropped back), mean over sources")
+    print(f"{'interpolation':18} | photos found | enlarged axes found | found axes within 2 %")
+    for kernel, per_source in cells.items():
+        photo = np.mean([np.mean(c["photo_detected"]) for c in per_source.values()])
+        axes = np.mean([np.mean(c["axis_detected"]) for c in per_source.values() if c["axis_detected"]])
+        rights = [np.mean(c["axis_right"]) for c in per_source.values() if c["axis_right"]]
+        right = f"{np.mean(rights):21.2f}" if rights else f"{'-':>21}"
+        print(f"{kernel:18} | {photo:12.2f} | {axes:19.2f} | {right}")
+    print(f"{time.perf_counter() - start:.0f} s")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--root", default=str(REPO.parent / "shared" / "data" / "calibrated"))
     parser.add_argument("--max-per-source", type=int, default=30)
     parser.add_argument("--seed", type=int, default=3)
     parser.add_argument("--quality", type=int, default=90, help="JPEG quality of the re-saved copies (default 90)")
+    parser.add_argument("--interpolations", action="store_true",
+                        help="measure the paper's edits made with each interpolation kernel instead")
     args = parser.parse_args()
+    if args.interpolations:
+        by_interpolation(args)
+        return
     start = time.perf_counter()
     table: dict[str, dict[str, dict[str, list[float]]]] = {}
     for name, records in sorted(load_shared_sources(args.root).items()):

@@ -16,9 +16,13 @@ What it can and cannot see:
 * it measures enlargements by ``1.03 < s < 1.96`` per axis. ``s`` and ``s / (s - 1)`` alias to
   the same frequency, so an enlargement by more than 2 reads as ``s / (s - 1)``; smaller
   factors are indistinguishable from a genuine photo;
-* how clearly it shows depends on the interpolation: measured on a 540 x 360 photo, OpenCV's
-  and PIL's bilinear and bicubic enlargements are found from a factor of about 1.3 (OpenCV's
-  bilinear from about 1.1 on larger photos), PIL's Lanczos not at all;
+* how clearly it shows depends on the interpolation. Measured on the paper's edits of the photos
+  of ``shared/data`` at a long side of 640 (``bench_resampling.py --interpolations``; photos
+  found / found axes with a factor within 2 %): bilinear (OpenCV, PIL) 0.95 / 0.98, OpenCV's
+  area 0.98 / 0.99, PIL's bicubic 0.89 / 0.95, OpenCV's bicubic 0.53 / 0.83, PIL's Lanczos
+  0.24 / 0.78, OpenCV's Lanczos-4 0.18 / 0.45, nearest 0.13 / 0.73. The sharper kernels leave
+  a weak pattern of their own, and the original's enlarged JPEG block grid (peaks at
+  ``k / (8 s)``) can then be read in its place: a wrong factor;
 * shrinking (a downscaled photo), a crop alone, and a photo whose pixels were replaced by a
   new encoding that erased the pattern leave no trace: then no factor is reported and the
   other cues decide;
