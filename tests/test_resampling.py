@@ -14,7 +14,7 @@ from test_calibrator import PerfectNet
 
 from wildcam.calibrator import Calibrator
 from wildcam.camera import Intrinsics
-from wildcam.cues.resampling import axis_trace, detect_resampling, undo_enlargement
+from wildcam.cues.resampling import axis_trace, detect_resampling, predictor_signal, undo_enlargement
 from wildcam.data.augment import random_resize_crop
 from wildcam.io import load_image
 
@@ -69,14 +69,15 @@ def test_a_genuine_photo_shows_no_trace():
     fx=st.floats(0.0, 1.0),
     fy=st.floats(0.0, 1.0),
     seed=st.integers(0, 3),
+    interpolation=st.sampled_from([cv2.INTER_LINEAR, cv2.INTER_CUBIC, cv2.INTER_LANCZOS4]),
 )
-def test_factor_survives_any_crop_position(sx, sy, fx, fy, seed):
+def test_factor_survives_any_crop_position(sx, sy, fx, fy, seed, interpolation):
     # next to 8/7, 4/3 and 8/5 the pattern's fundamental and harmonics all fall on JPEG's k/8
     # bands, and a harmonic can be read instead (the module's docstring): left out here
     assume(all(abs(s - b) > 0.02 for s in (sx, sy) for b in (8 / 7, 4 / 3, 8 / 5)))
     photo = _texture(seed, 400, 300)
     x0, y0 = int(fx * (round(400 * sx) - 400)), int(fy * (round(300 * sy) - 300))
-    trace = detect_resampling(_enlarge(photo, sx, sy, x0, y0, cv2.INTER_LINEAR))
+    trace = detect_resampling(_enlarge(photo, sx, sy, x0, y0, interpolation))
     for axis, s in ((trace.x, sx), (trace.y, sy)):
         if axis.detected:  # a reported factor is right wherever the crop fell
             assert axis.factor == pytest.approx(s, rel=0.01)
@@ -178,7 +179,7 @@ def test_detect_resampling_promotes_a_clear_second_axis(monkeypatch):
     from wildcam.cues import resampling
 
     traces = {1: resampling.AxisTrace(1.5, 30.0, True, 5.0), 0: resampling.AxisTrace(1.2, 9.0, False, 3.0)}
-    monkeypatch.setattr(resampling, "axis_trace", lambda grey, axis, min_strength: traces[axis])
+    monkeypatch.setattr(resampling, "axis_trace", lambda grey, axis, min_strength, signal: traces[axis])
     trace = resampling.detect_resampling(np.zeros((100, 100), np.uint8))
     assert trace.y.detected and trace.scale == (1.5, 1.2)
     traces[0] = resampling.AxisTrace(1.2, 9.0, False, 6.0)  # a runner-up too close: noise
@@ -224,3 +225,27 @@ def test_a_given_trace_is_used_instead_of_detecting_again(monkeypatch):
     assert given.intrinsics == detected.intrinsics and given.evidence["resampling"] == trace.as_dict()
     with pytest.raises(ValueError, match="traces"):
         cal.calibrate_batch([edited, edited], "auto", traces=[trace])
+
+
+@pytest.mark.parametrize("interpolation", [cv2.INTER_CUBIC, cv2.INTER_LANCZOS4])
+def test_sharp_kernels_show_in_the_fitted_predictor(interpolation):
+    # the fixed second-difference predictor barely sees a bicubic / Lanczos enlargement; the
+    # predictor fitted to the image does
+    photo = _texture(3)
+    edited = np.ascontiguousarray(_enlarge(photo, 1.45, 1.2, 21, 5, interpolation))
+    grey = cv2.cvtColor(edited, cv2.COLOR_RGB2GRAY)
+    predictor = axis_trace(grey, 1, signal="predictor")
+    assert predictor.detected and predictor.factor == pytest.approx(1.45, rel=0.005)
+    assert predictor.margin > axis_trace(grey, 1, signal="smoothness").margin
+    trace = detect_resampling(edited)
+    assert trace.scale == pytest.approx((1.45, 1.2), rel=0.005)
+    assert trace.as_dict()["signal"][0] == "predictor"
+
+
+def test_the_predictor_signal_is_the_residual_of_the_fitted_predictor():
+    # columns that are exact linear combinations of their neighbours leave no residual
+    row = np.random.default_rng(0).random(200).astype(np.float32) * 100
+    smooth = np.repeat(np.convolve(row, np.ones(3) / 3, mode="same")[None], 10, axis=0).astype(np.float32)
+    ramp = np.tile(np.arange(200, dtype=np.float32), (10, 1))
+    assert predictor_signal(ramp) == pytest.approx(np.zeros(196), abs=1e-3)
+    assert predictor_signal(smooth).shape == (196,) and predictor_signal(smooth).mean() > 0.1

@@ -36,17 +36,29 @@ What it can and cannot see:
   pattern's own harmonics also fall on the bands, and one of them can be read instead of the
   fundamental (found by a property test at 1.598, read as 1.139).
 
-The measured signal is, per column, the mean of ``exp(-(d2 / 4)^2)`` over the rows (how
-predictable the column is from its neighbours: bounded, so strong edges do not dominate;
-after Kirchner, "Fast and reliable resampling detection by spectral analysis of fixed linear
-predictor residue", 2008). The peak's strength is its height over a power law fitted to the
-spectrum (a whitened height, so the natural fall-off of image spectra does not count).
+Two per-column signals are measured, each averaged over the rows, and an axis counts when either
+shows a peak (:data:`SIGNALS`):
+
+* ``smoothness``: the mean of ``exp(-(d2 / 4)^2)``, how well a column is predicted by the mean
+  of its two neighbours (bounded, so strong edges do not dominate; after Kirchner, "Fast and
+  reliable resampling detection by spectral analysis of fixed linear predictor residue", 2008).
+  Bilinear and area enlargements show best here;
+* ``predictor``: the mean of ``log(1 + |e|)``, ``e`` the residual of the linear predictor from
+  the neighbours at +-1 and +-2 that is least-squares fitted to the image itself (after Popescu
+  & Farid, "Exposing digital forgeries by detecting traces of resampling", 2005, without their
+  EM). The fitted predictor matches a sharper kernel, so bicubic and Lanczos enlargements,
+  which the fixed one hardly sees, show here.
+
+A peak's strength is its height over a power law fitted to the spectrum (a whitened height, so
+the natural fall-off of image spectra does not count); each signal has its own threshold,
+chosen so that genuine photos raise as few alarms as with the first signal alone.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -55,7 +67,17 @@ import numpy as np
 from ..camera import resize_transform
 from .lines import to_grey
 
-__all__ = ["AxisTrace", "ResamplingTrace", "axis_trace", "detect_resampling", "undo_enlargement"]
+__all__ = [
+    "SIGNALS",
+    "AxisTrace",
+    "ColumnSignal",
+    "ResamplingTrace",
+    "axis_trace",
+    "detect_resampling",
+    "predictor_signal",
+    "smoothness_signal",
+    "undo_enlargement",
+]
 
 #: smallest and largest enlargement reported (alias frequencies 0.029 .. 0.5 cycles / pixel)
 MIN_FACTOR = 1.03
@@ -80,6 +102,11 @@ JPEG_DOMINANCE = 3.0
 _RESIDUAL_SCALE = 4.0
 #: axes shorter than this give too few periods to trust
 MIN_LENGTH = 64
+#: the predictor signal's neighbours (offsets in pixels); it is fitted on every
+#: ``_PREDICTOR_FIT_STRIDE``-th row, or on about ``_PREDICTOR_FIT_ROWS`` rows of a larger image
+_PREDICTOR_OFFSETS = (-2, -1, 1, 2)
+_PREDICTOR_FIT_STRIDE = 7
+_PREDICTOR_FIT_ROWS = 64
 #: largest ``|log(sx / sy)|`` of a uniform enlargement (the factors are good to ~1 %)
 UNIFORM_TOLERANCE = 0.02
 #: at most this many evenly spaced rows (columns) are averaged for the x (y) axis: plenty for the
@@ -93,13 +120,20 @@ class AxisTrace:
 
     ``factor``: the enlargement it implies (``1 / (1 - f)``); ``strength``: the peak's whitened
     height (dimensionless); ``detected``: whether it counts (see :func:`detect_resampling`);
-    ``runner_up``: the whitened height of the strongest other peak (3 bins or more away).
+    ``runner_up``: the whitened height of the strongest other peak (3 bins or more away);
+    ``signal``: the column signal it was found in (a key of :data:`SIGNALS`).
     """
 
     factor: float
     strength: float
     detected: bool
     runner_up: float = 0.0
+    signal: str = "smoothness"
+
+    @property
+    def margin(self) -> float:
+        """``strength`` over its signal's detection threshold at the default strength (1: on it)."""
+        return self.strength / (DEFAULT_MIN_STRENGTH * SIGNALS[self.signal].threshold_scale)
 
 
 @dataclass(frozen=True)
@@ -131,13 +165,15 @@ class ResamplingTrace:
             "detected": self.detected,
             "scale": [round(v, 4) for v in self.scale],
             "strength": [round(self.x.strength, 2), round(self.y.strength, 2)],
+            "signal": [self.x.signal, self.y.signal],
         }
 
 
-def _whitened_spectrum(signal: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _whitened_spectrum(signal: np.ndarray, jpeg_bands: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(freqs, spectrum / trend, usable)`` of a 1-D signal: the amplitude spectrum (Hann
     window) divided by a power law ``a f^b`` fitted in log-log space over the usable band
-    (enlargements ``MIN_FACTOR .. MAX_FACTOR``, JPEG block harmonics left out of the fit; a
+    (enlargements ``MIN_FACTOR .. MAX_FACTOR``, JPEG block harmonics left out of the fit; with
+    ``jpeg_bands`` False they are never usable, else a
     harmonic's band is usable only when its peak dominates the other two)."""
     n = len(signal)
     spectrum = np.abs(np.fft.rfft((signal - signal.mean()) * np.hanning(n)))
@@ -158,27 +194,81 @@ def _whitened_spectrum(signal: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.n
     bands = [np.abs(freqs - k / 8) <= _JPEG_BAND for k in range(1, 4)]
     peaks = [float(whitened[band].max()) if band.any() else 0.0 for band in bands]
     for k, band in enumerate(bands):
-        if peaks[k] < JPEG_DOMINANCE * max(p for j, p in enumerate(peaks) if j != k):
+        if not jpeg_bands or peaks[k] < JPEG_DOMINANCE * max(p for j, p in enumerate(peaks) if j != k):
             usable &= ~band  # a block grid's peak, or too weak to tell from one
     return freqs, whitened, usable
 
 
-def axis_trace(grey: np.ndarray, axis: int, min_strength: float = DEFAULT_MIN_STRENGTH) -> AxisTrace:
+def smoothness_signal(g: np.ndarray) -> np.ndarray:
+    """Per column of ``g`` (``(rows, n)`` float32 grey levels): how well the mean of its two
+    neighbours predicts it, averaged over the rows (``(n - 2,)``)."""
+    second = g[:, 2:] - 2.0 * g[:, 1:-1] + g[:, :-2]
+    # bounded so that edges do not dominate
+    return np.exp(-np.square(second / _RESIDUAL_SCALE)).mean(axis=0, dtype=np.float64)
+
+
+def predictor_signal(g: np.ndarray) -> np.ndarray:
+    """Per column of ``g`` (``(rows, n)`` float32 grey levels): the mean over the rows of
+    ``log(1 + |e|)``, ``e`` the residual of the linear predictor from the columns at +-1 and +-2
+    least-squares fitted to ``g`` (``(n - 4,)``)."""
+    n = g.shape[1]
+    # the fit needs far fewer rows than there are
+    fit = g[:: max(_PREDICTOR_FIT_STRIDE, g.shape[0] // _PREDICTOR_FIT_ROWS)].astype(np.float64)
+    design = np.stack([fit[:, 2 + o : n - 2 + o].ravel() for o in _PREDICTOR_OFFSETS], axis=1)
+    gram = design.T @ design
+    weights = np.linalg.solve(gram + 1e-9 * np.trace(gram) * np.eye(len(_PREDICTOR_OFFSETS)),
+                              design.T @ fit[:, 2 : n - 2].ravel())
+    kernel = np.zeros((1, 5), np.float32)  # correlation: residual(x) = g(x) - sum_o w_o g(x + o)
+    kernel[0, 2] = 1.0
+    for w, o in zip(weights, _PREDICTOR_OFFSETS, strict=True):
+        kernel[0, 2 + o] = -w
+    residual = np.abs(cv2.filter2D(g, cv2.CV_32F, kernel)[:, 2 : n - 2])
+    return np.log1p(residual, out=residual).mean(axis=0, dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class ColumnSignal:
+    """A per-column signal the trace is looked for in, and its detection thresholds: a peak
+    counts from ``threshold_scale`` times the requested ``min_strength`` (on its own) or from
+    ``second_axis_min_strength`` (on the second axis, see :func:`detect_resampling`).
+    ``reads_jpeg_bands``: whether a peak dominating JPEG's ``k / 8`` bands may count."""
+
+    compute: Callable[[np.ndarray], np.ndarray]
+    threshold_scale: float
+    second_axis_min_strength: float
+    reads_jpeg_bands: bool = True
+
+
+#: the column signals, by name (see the module docstring). The predictor's threshold (10 at the
+#: default 16) was set on the photos of ``shared/data`` (``bench_resampling.py``): with it, the
+#: genuine photos raise no alarm that the smoothness signal alone does not (0.7 % at their
+#: stored size, the same one digitally zoomed consumer photo at 640 px). Its block-grid peaks
+#: can dominate the other two bands (phone video frames shrunk to 640 px peaked at 2 / 8), so
+#: it never reads the JPEG bands: factors near 8/7, 4/3 and 8/5 are left to the smoothness
+SIGNALS: dict[str, ColumnSignal] = {
+    "smoothness": ColumnSignal(smoothness_signal, 1.0, SECOND_AXIS_MIN_STRENGTH),
+    "predictor": ColumnSignal(predictor_signal, 0.625, SECOND_AXIS_MIN_STRENGTH, reads_jpeg_bands=False),
+}
+
+
+def axis_trace(
+    grey: np.ndarray, axis: int, min_strength: float = DEFAULT_MIN_STRENGTH, signal: str = "smoothness"
+) -> AxisTrace:
     """The trace along ``axis`` (1: x, across columns; 0: y, across rows) of an ``(H, W)`` grey
-    image in grey levels (0..255)."""
+    image in grey levels (0..255), in the column signal ``signal`` (a key of :data:`SIGNALS`);
+    ``detected`` when its strength reaches ``min_strength`` times the signal's
+    ``threshold_scale``."""
+    column = SIGNALS[signal]
     g = np.asarray(grey)
     if axis == 0:
         g = g.T
     g = g[:: max(1, math.ceil(g.shape[0] / MAX_LINES))].astype(np.float32)  # every column's pattern is the same
-    n = g.shape[1] - 2
+    n = g.shape[1] - 4
     if n < MIN_LENGTH or g.shape[0] < 2:
-        return AxisTrace(1.0, 0.0, False)
-    second = g[:, 2:] - 2.0 * g[:, 1:-1] + g[:, :-2]
-    # how predictable each column is from its neighbours, bounded so that edges do not dominate
-    predictable = np.exp(-np.square(second / _RESIDUAL_SCALE)).mean(axis=0, dtype=np.float64)
-    freqs, whitened, usable = _whitened_spectrum(predictable)
+        return AxisTrace(1.0, 0.0, False, signal=signal)
+    freqs, whitened, usable = _whitened_spectrum(column.compute(g), column.reads_jpeg_bands)
     if not usable.any():
-        return AxisTrace(1.0, 0.0, False)
+        return AxisTrace(1.0, 0.0, False, signal=signal)
     i = int(np.argmax(np.where(usable, whitened, -np.inf)))
     peak = float(freqs[i])
     if 0 < i < len(whitened) - 1:  # parabolic refinement on the log spectrum
@@ -190,7 +280,8 @@ def axis_trace(grey: np.ndarray, axis: int, min_strength: float = DEFAULT_MIN_ST
     strength = float(whitened[i])
     others = np.where(usable, whitened, 0.0)
     others[max(i - 3, 0) : i + 4] = 0.0
-    return AxisTrace(1.0 / (1.0 - peak), strength, strength >= min_strength, float(others.max()))
+    detected = strength >= min_strength * column.threshold_scale
+    return AxisTrace(1.0 / (1.0 - peak), strength, detected, float(others.max()), signal)
 
 
 def detect_resampling(image: np.ndarray, min_strength: float = DEFAULT_MIN_STRENGTH) -> ResamplingTrace:
@@ -207,13 +298,27 @@ def detect_resampling(image: np.ndarray, min_strength: float = DEFAULT_MIN_STREN
     False
     """
     grey = to_grey(image)
-    x, y = axis_trace(grey, 1, min_strength), axis_trace(grey, 0, min_strength)
-    if x.detected != y.detected:  # once one axis shows an enlargement, a clear peak on the other counts
+    found = [_trace_in(grey, signal, min_strength) for signal in SIGNALS]
+    return ResamplingTrace(x=_strongest([t.x for t in found]), y=_strongest([t.y for t in found]))
+
+
+def _trace_in(grey: np.ndarray, signal: str, min_strength: float) -> ResamplingTrace:
+    """Both axes' traces in one column signal: once one axis shows an enlargement, a clear peak
+    on the other counts from the signal's ``second_axis_min_strength``."""
+    x, y = axis_trace(grey, 1, min_strength, signal), axis_trace(grey, 0, min_strength, signal)
+    if x.detected != y.detected:
         weak = y if x.detected else x
-        if weak.strength >= SECOND_AXIS_MIN_STRENGTH and weak.strength >= SECOND_AXIS_DOMINANCE * weak.runner_up:
+        floor = SIGNALS[signal].second_axis_min_strength
+        if weak.strength >= floor and weak.strength >= SECOND_AXIS_DOMINANCE * weak.runner_up:
             weak = dataclasses.replace(weak, detected=True)
             x, y = (x, weak) if x.detected else (weak, y)
     return ResamplingTrace(x=x, y=y)
+
+
+def _strongest(traces: list[AxisTrace]) -> AxisTrace:
+    """Of one axis's traces in the several signals: the detected one furthest over its
+    threshold, else the one closest to it."""
+    return max(traces, key=lambda t: (t.detected, t.margin))
 
 
 def undo_enlargement(image: np.ndarray, scale: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
