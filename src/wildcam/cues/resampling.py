@@ -18,11 +18,15 @@ What it can and cannot see:
   factors are indistinguishable from a genuine photo;
 * how clearly it shows depends on the interpolation. Measured on the paper's edits of the photos
   of ``shared/data`` at a long side of 640 (``bench_resampling.py --interpolations``; photos
-  found / found axes with a factor within 2 %): bilinear (OpenCV, PIL) 0.95 / 0.98, OpenCV's
-  area 0.98 / 0.99, PIL's bicubic 0.89 / 0.95, OpenCV's bicubic 0.53 / 0.83, PIL's Lanczos
-  0.24 / 0.78, OpenCV's Lanczos-4 0.18 / 0.45, nearest 0.13 / 0.73. The sharper kernels leave
-  a weak pattern of their own, and the original's enlarged JPEG block grid (peaks at
-  ``k / (8 s)``) can then be read in its place: a wrong factor;
+  found / found axes with a factor within 2 %): bilinear (OpenCV, PIL) and OpenCV's area
+  1.00 / 0.99-1.00, bicubic (OpenCV, PIL) 0.98 / 0.99, PIL's Lanczos 0.99 / 0.98, OpenCV's
+  Lanczos-4 0.96 / 0.94, nearest 0.54 / 0.77. With the fixed predictor alone (before the
+  fitted one was added) bicubic was found in 0.53 (OpenCV) and Lanczos in 0.18-0.24 of them;
+* the original's JPEG block grid is enlarged with the photo (peaks at ``k / (8 s)``) and can be
+  read instead of the interpolation's peak, mostly by the fitted predictor on large photos with
+  small enlargements: at their stored size (1600 px), 7 % of Strecha's detected axes got such a
+  wrong factor (a rule preferring the other signal's reading when a peak lies on such a
+  harmonic fixed some and broke more; not kept);
 * shrinking (a downscaled photo), a crop alone, and a photo whose pixels were replaced by a
   new encoding that erased the pattern leave no trace: then no factor is reported and the
   other cues decide;
