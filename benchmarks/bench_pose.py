@@ -11,6 +11,11 @@ through :func:`wildcam.apps.two_view.relative_pose` with three choices of K per 
 (d) without ``--crop`` also "wildcam shared": the two estimates of (b) combined into one K for
     both views (:func:`~wildcam.apps.two_view.shared_intrinsics`), right when one camera took both.
 
+"+matches" rows refine the focals with the matches. ``wildcam+matches`` is what ``wildcam pose``
+does by default: two estimates that agree (:func:`~wildcam.apps.two_view.estimates_agree`) are
+combined into one K and refined with their focals tied, the others refined each on its own;
+``indep.+matches`` always refines them on their own (``wildcam pose --different-cameras``).
+
 and the SuperGlue AUC of ``max(err_R, err_t)`` at 5/10/20 degrees is printed for each, with the
 ratio (b)/(a) at 20 degrees (the issue's target: >= 0.8, and clearly above (c)).
 
@@ -48,6 +53,7 @@ from wildcam.apps.two_view import (
     Features,
     PoseError,
     detect_features,
+    estimates_agree,
     match_descriptors,
     pose_auc,
     pose_error,
@@ -61,7 +67,7 @@ from wildcam.io import load_image
 DEFAULT_DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "calibrated" / "strecha_mvs"
 SUBSET_SCENES = ("castle-P19", "Herz-Jesus-P8")
 THRESHOLDS = (5.0, 10.0, 20.0)
-VARIANTS = ("true K", "wildcam K", "wildcam+matches", "FoV-60 K", "FoV-60+matches")
+VARIANTS = ("true K", "wildcam K", "wildcam+matches", "indep.+matches", "FoV-60 K", "FoV-60+matches")
 SHARED = "wildcam shared"  # (d), uncropped only: one K for both views, the two estimates combined
 SHARED_REFINED = "shared+matches"  # (e), uncropped only: (d) refined with the matches, focals tied
 
@@ -208,6 +214,15 @@ def refined_pair(pts1: np.ndarray, pts2: np.ndarray, K1: Intrinsics | None, K2: 
     return (K1, K2) if refined is None else (refined.K1, refined.K2)
 
 
+def tied_pair(pts1: np.ndarray, pts2: np.ndarray, shared: Intrinsics, sigma1: float, sigma2: float,
+              args: argparse.Namespace) -> tuple[Intrinsics, Intrinsics]:
+    """One K for both views, refined with the matches with the focals tied (as ``wildcam pose``
+    does for one camera); the prior's sigma combines both estimates'."""
+    sigma = 1.0 / math.hypot(1.0 / sigma1, 1.0 / sigma2)
+    refined = refine_focals(pts1, pts2, shared, shared, sigma1=sigma, sigma2=sigma, same_camera=True, seed=args.seed)
+    return (shared, shared) if refined is None else (refined.K1, refined.K2)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=DEFAULT_DATA, help="strecha_mvs folder with manifest.json")
@@ -279,20 +294,19 @@ def main(argv: list[str] | None = None) -> int:
             "FoV-60 K": (fov60(*first.K.size), fov60(*second.K.size)),
         }
         sigmas = (first.cache.get("sigma", PRIOR_SIGMA), second.cache.get("sigma", PRIOR_SIGMA))
-        Ks["wildcam+matches"] = refined_pair(pts1, pts2, *Ks["wildcam K"], *sigmas, args)
+        Ks["indep.+matches"] = refined_pair(pts1, pts2, *Ks["wildcam K"], *sigmas, args)
+        est = Ks["wildcam K"]
+        if None not in est and estimates_agree(*est):  # as `wildcam pose`: one camera, focals tied
+            Ks["wildcam+matches"] = tied_pair(pts1, pts2, shared_intrinsics(*est), *sigmas, args)
+        else:
+            Ks["wildcam+matches"] = Ks["indep.+matches"]
         Ks["FoV-60+matches"] = refined_pair(pts1, pts2, *Ks["FoV-60 K"], PRIOR_SIGMA, PRIOR_SIGMA, args)
         if SHARED in variants:
             est = Ks["wildcam K"]
             shared = shared_intrinsics(*est) if None not in est else None
             Ks[SHARED] = (shared, shared)
-            Ks[SHARED_REFINED] = (None, None)
-            if shared is not None:
-                s1, s2 = first.cache.get("sigma", PRIOR_SIGMA), second.cache.get("sigma", PRIOR_SIGMA)
-                sigma = 1.0 / math.hypot(1.0 / s1, 1.0 / s2)
-                refined = refine_focals(pts1, pts2, shared, shared, sigma1=sigma, sigma2=sigma, same_camera=True,
-                                        seed=args.seed)
-                Ks[SHARED_REFINED] = (shared, shared) if refined is None else (refined.K1, refined.K2)
-        for variant in ("wildcam+matches", "FoV-60+matches", SHARED_REFINED):
+            Ks[SHARED_REFINED] = (None, None) if shared is None else tied_pair(pts1, pts2, shared, *sigmas, args)
+        for variant in ("wildcam+matches", "indep.+matches", "FoV-60+matches", SHARED_REFINED):
             if variant not in Ks:
                 continue
             for K, view in zip(Ks[variant], (first, second), strict=True):

@@ -93,6 +93,7 @@ def test_most_enlargements_are_detected():
 def test_short_or_flat_images_are_not_judged():
     assert not detect_resampling(np.zeros((40, 50, 3), np.uint8)).detected
     assert not detect_resampling(np.full((300, 400, 3), 128, np.uint8)).detected
+    assert not detect_resampling(np.zeros((300, 400, 3), np.uint8)).detected  # no predictor to fit
     assert axis_trace(np.zeros((1, 500)), 1).strength == 0.0
 
 

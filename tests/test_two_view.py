@@ -372,12 +372,20 @@ def test_cli_pose_calibrates_each_image_on_its_own(two_images, capsys, monkeypat
 
     monkeypatch.setattr(wildcam.calibrator, "Calibrator", StubCalibrator)
     a, b = two_images
-    assert main(["pose", a, b, "--json", "--no-refine"]) == 0
+    assert main(["pose", a, b, "--json", "--no-refine", "--different-cameras"]) == 0
     record = json.loads(capsys.readouterr().out)
     assert (record["K1"]["fx"], record["K2"]["fx"]) == (290.0, 310.0) and record["focal_refinement"] is None
     assert record["K1"]["source"] == record["K2"]["source"] == "estimated" and record["K1"]["camera"] == "simple"
+    assert record["same_camera"] is None
+    # by default, estimates of one size within 8 % of each other (log 310/290 = 0.067) are one camera
+    assert main(["pose", a, b, "--json", "--no-refine"]) == 0
+    record = json.loads(capsys.readouterr().out)
+    assert record["same_camera"].startswith("estimates agree") and record["K1"]["source"] == "estimated, shared"
+    assert record["K1"]["fx"] == record["K2"]["fx"] == pytest.approx(math.sqrt(290.0 * 310.0))
+    assert main(["pose", a, b, "--same-camera", "--different-cameras"]) == 2
+    assert "contradict" in capsys.readouterr().err
     # the two crops of one flat texture are related by a homography: the refinement says so and keeps K
-    assert main(["pose", a, b, "--json"]) == 0
+    assert main(["pose", a, b, "--json", "--different-cameras"]) == 0
     captured = capsys.readouterr()
     record = json.loads(captured.out)
     assert "homography" in record["focal_refinement"]["skipped"] and "not refined" in captured.err
@@ -406,7 +414,20 @@ def test_cli_pose_with_shipped_network(two_images, capsys):
     captured = capsys.readouterr()
     if code == 0:
         record = json.loads(captured.out)
-        assert record["K1"]["source"] == "estimated" and record["K1"]["camera"] == "simple"
+        assert record["K1"]["source"].startswith("estimated") and record["K1"]["camera"] == "simple"
         assert record["K1"]["width"] == 360 and record["K2"]["height"] == 300
     else:  # a texture may not calibrate: the failure must still be one clear line
         assert code == 1 and captured.err.startswith("wildcam: error:") and captured.err.count("\n") == 1
+
+
+def test_estimates_agree_only_for_close_simple_cameras_of_one_size():
+    from wildcam.apps.two_view import AGREEING_FOCALS, estimates_agree
+
+    k = Intrinsics(500.0, 500.0, 319.5, 239.5, 640, 480)
+    close = Intrinsics(500.0 * math.exp(0.9 * AGREEING_FOCALS), 500.0 * math.exp(0.9 * AGREEING_FOCALS),
+                       319.5, 239.5, 640, 480)
+    far = Intrinsics(500.0 * math.exp(1.1 * AGREEING_FOCALS), 500.0 * math.exp(1.1 * AGREEING_FOCALS),
+                     319.5, 239.5, 640, 480)
+    assert estimates_agree(k, close) and estimates_agree(close, k) and not estimates_agree(k, far)
+    assert not estimates_agree(k, Intrinsics(500.0, 500.0, 239.5, 319.5, 480, 640))  # another size
+    assert not estimates_agree(k, Intrinsics(500.0, 540.0, 319.5, 239.5, 640, 480))  # a stretched photo

@@ -1,10 +1,12 @@
 """``wildcam pose IMG1 IMG2``: relative camera pose of two photos from unknown cameras.
 
 Each image is calibrated on its own (its own camera; 1-DoF by default) unless its K is given
-or both come from one camera (``--same-camera``, or EXIF naming one camera and focal length),
-SIFT features are matched, the estimated focal lengths are refined with the matches
-(:func:`wildcam.apps.focal_refinement.refine_focals`: the fundamental matrix constrains them,
-each calibration is the prior; ``--no-refine`` skips it), and the essential matrix on
+or both come from one camera (``--same-camera``, EXIF naming one camera and focal length, or
+two estimates of one size that agree within :data:`wildcam.apps.two_view.AGREEING_FOCALS`;
+``--different-cameras`` turns the last off), SIFT features are matched, the estimated focal
+lengths are refined with the matches (:func:`wildcam.apps.focal_refinement.refine_focals`: the
+fundamental matrix constrains them, each calibration is the prior; ``--no-refine`` skips it),
+and the essential matrix on
 K-normalised points gives ``R`` and a unit ``t`` with ``x_cam2 = R @ x_cam1 + t``.
 """
 
@@ -55,6 +57,13 @@ def add_parser(subparsers: Any) -> None:
         "digital zoom are treated so too",
     )
     p.add_argument(
+        "--different-cameras",
+        action="store_true",
+        help="never treat the two photos as one camera because their estimated focal lengths agree (by "
+        "default two estimates of one size within 8 %% of each other, whose EXIF does not tell the cameras "
+        "apart, are combined into one K)",
+    )
+    p.add_argument(
         "--no-refine",
         action="store_true",
         help="keep the per-image focal lengths instead of refining them with the matches (the fundamental "
@@ -86,9 +95,16 @@ def _k_line(label: str, k: dict[str, Any]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..apps.two_view import PoseError, match_features, relative_pose, shared_intrinsics
+    from ..apps.two_view import (
+        AGREEING_FOCALS,
+        PoseError,
+        estimates_agree,
+        match_features,
+        relative_pose,
+        shared_intrinsics,
+    )
     from ..camera import Intrinsics
-    from ..exif import same_camera_from_exif
+    from ..exif import exif_tells_cameras_apart, same_camera_from_exif
     from ..io import ImageLoadError, load_image
     from ..model.weights import WeightsError
     from ..solvers import CalibrationError
@@ -105,6 +121,8 @@ def run(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.threshold) and args.threshold > 0):
         return fail(f"--threshold must be a positive number of pixels, got {args.threshold}")
 
+    if args.same_camera and args.different_cameras:
+        return fail("--same-camera and --different-cameras contradict each other", code=EXIT_USAGE)
     if args.same_camera and given[0] is not None and given[1] is not None:
         return fail("--same-camera takes at most one of --K1 and --K2")
 
@@ -152,6 +170,12 @@ def run(args: argparse.Namespace) -> int:
         cameras.append({"intrinsics": result.intrinsics, "source": "estimated", "camera": result.camera_model,
                         "sigma": sigma})
 
+    estimated = all(camera["source"] == "estimated" for camera in cameras)
+    apart = exif_tells_cameras_apart(images[0].exif, images[1].exif)
+    if same_camera is None and estimated and not (args.different_cameras or apart):
+        k1, k2 = cameras[0]["intrinsics"], cameras[1]["intrinsics"]
+        if estimates_agree(k1, k2):
+            same_camera = f"estimates agree (|log f1/f2| = {abs(math.log(k1.fx / k2.fx)):.3f} < {AGREEING_FOCALS})"
     if same_camera is not None and cameras[0]["source"] == "estimated":
         shared = shared_intrinsics(cameras[0]["intrinsics"], cameras[1]["intrinsics"])
         sigma = 1.0 / math.hypot(1.0 / cameras[0]["sigma"], 1.0 / cameras[1]["sigma"])

@@ -220,8 +220,8 @@ def predictor_signal(g: np.ndarray) -> np.ndarray:
     fit = g[:: max(_PREDICTOR_FIT_STRIDE, g.shape[0] // _PREDICTOR_FIT_ROWS)].astype(np.float64)
     design = np.stack([fit[:, 2 + o : n - 2 + o].ravel() for o in _PREDICTOR_OFFSETS], axis=1)
     gram = design.T @ design
-    weights = np.linalg.solve(gram + 1e-9 * np.trace(gram) * np.eye(len(_PREDICTOR_OFFSETS)),
-                              design.T @ fit[:, 2 : n - 2].ravel())
+    ridge = (1e-9 * np.trace(gram) + 1e-6) * np.eye(len(_PREDICTOR_OFFSETS))  # flat images: no information
+    weights = np.linalg.solve(gram + ridge, design.T @ fit[:, 2 : n - 2].ravel())
     kernel = np.zeros((1, 5), np.float32)  # correlation: residual(x) = g(x) - sum_o w_o g(x + o)
     kernel[0, 2] = 1.0
     for w, o in zip(weights, _PREDICTOR_OFFSETS, strict=True):
