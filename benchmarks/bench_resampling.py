@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import cv2
@@ -34,7 +35,7 @@ from PIL import Image
 
 from wildcam.cues.resampling import detect_resampling
 from wildcam.data.augment import random_resize_crop, resize_long_side
-from wildcam.data.datasets import load_shared_sources
+from wildcam.data.datasets import ImageRecord, load_shared_sources
 from wildcam.io import load_image
 
 REPO = Path(__file__).resolve().parents[1]
@@ -72,29 +73,33 @@ INTERPOLATIONS = {
 }
 
 
-def by_interpolation(args: argparse.Namespace) -> None:
-    """The ``--interpolations`` table (see the module docstring)."""
-    start = time.perf_counter()
-    cells: dict[str, dict[str, dict[str, list[float]]]] = {}
+def sampled_records(args: argparse.Namespace) -> Iterator[tuple[str, np.random.Generator, ImageRecord]]:
+    """``(folder, generator, record)`` of up to ``--max-per-source`` evenly spaced photos of every
+    folder but :data:`EXCLUDED`; each photo's generator is seeded by ``--seed`` and the photo."""
     for name, records in sorted(load_shared_sources(args.root).items()):
         folder = name.split("/")[0]
         if folder in EXCLUDED:
             continue
         picks = np.linspace(0, len(records) - 1, min(args.max_per_source, len(records))).round().astype(int)
         for index in sorted(set(picks.tolist())):
-            record = records[index]
-            image, _, _ = resize_long_side(load_image(record.path).pixels, record.intr,
-                                           min(640, max(record.intr.size)))
-            h, w = image.shape[:2]
-            rng = np.random.default_rng([args.seed, index, len(name)])
-            sx, sy = rng.uniform(1.0, 2.0, 2)
-            big_w, big_h = round(w * sx), round(h * sy)
-            x0, y0 = int(rng.integers(0, big_w - w + 1)), int(rng.integers(0, big_h - h + 1))
-            for kernel, enlarge in INTERPOLATIONS.items():
-                edited = np.ascontiguousarray(enlarge(image, big_w, big_h)[y0 : y0 + h, x0 : x0 + w])
-                cell = cells.setdefault(kernel, {}).setdefault(folder, {})
-                for key, values in measure(edited, (big_w / w, big_h / h)).items():
-                    cell.setdefault(key, []).extend(values)
+            yield folder, np.random.default_rng([args.seed, index, len(name)]), records[index]
+
+
+def by_interpolation(args: argparse.Namespace) -> None:
+    """The ``--interpolations`` table (see the module docstring)."""
+    start = time.perf_counter()
+    cells: dict[str, dict[str, dict[str, list[float]]]] = {}
+    for folder, rng, record in sampled_records(args):
+        image, _, _ = resize_long_side(load_image(record.path).pixels, record.intr, min(640, max(record.intr.size)))
+        h, w = image.shape[:2]
+        sx, sy = rng.uniform(1.0, 2.0, 2)
+        big_w, big_h = round(w * sx), round(h * sy)
+        x0, y0 = int(rng.integers(0, big_w - w + 1)), int(rng.integers(0, big_h - h + 1))
+        for kernel, enlarge in INTERPOLATIONS.items():
+            edited = np.ascontiguousarray(enlarge(image, big_w, big_h)[y0 : y0 + h, x0 : x0 + w])
+            cell = cells.setdefault(kernel, {}).setdefault(folder, {})
+            for key, values in measure(edited, (big_w / w, big_h / h)).items():
+                cell.setdefault(key, []).extend(values)
     print("edited at a long side of 640 (U(1, 2) per axis, cropped back), mean over sources")
     print(f"{'interpolation':18} | photos found | enlarged axes found | found axes within 2 %")
     for kernel, per_source in cells.items():
@@ -120,31 +125,26 @@ def main() -> None:
         return
     start = time.perf_counter()
     table: dict[str, dict[str, dict[str, list[float]]]] = {}
-    for name, records in sorted(load_shared_sources(args.root).items()):
-        folder = name.split("/")[0]
-        if folder in EXCLUDED:
-            continue
-        picks = np.linspace(0, len(records) - 1, min(args.max_per_source, len(records))).round().astype(int)
-        for index in sorted(set(picks.tolist())):
-            record = records[index]
-            pixels = load_image(record.path).pixels
-            for res in ("stored", "640"):
-                image, intr = pixels, record.intr
-                if res == "640":
-                    image, intr, _ = resize_long_side(pixels, record.intr, min(640, max(record.intr.size)))
-                rng = np.random.default_rng([args.seed, index, len(name)])
-                edited, _, T = random_resize_crop(image, intr, rng, (1.0, 2.0))
-                truth = (float(T[0, 0]), float(T[1, 1]))
-                cells = table.setdefault(folder, {})
-                for kind, im, t in (
-                    (f"genuine {res}", image, (1.0, 1.0)),
-                    (f"genuine {res} q", jpeg(image, args.quality), (1.0, 1.0)),
-                    (f"edited {res}", edited, truth),
-                    (f"edited {res} q", jpeg(edited, args.quality), truth),
-                ):
-                    cell = cells.setdefault(kind, {})
-                    for key, values in measure(im, t).items():
-                        cell.setdefault(key, []).extend(values)
+    for folder, rng, record in sampled_records(args):
+        pixels = load_image(record.path).pixels
+        state = rng.bit_generator.state  # both resolutions get the same edit draws
+        for res in ("stored", "640"):
+            image, intr = pixels, record.intr
+            if res == "640":
+                image, intr, _ = resize_long_side(pixels, record.intr, min(640, max(record.intr.size)))
+            rng.bit_generator.state = state
+            edited, _, T = random_resize_crop(image, intr, rng, (1.0, 2.0))
+            truth = (float(T[0, 0]), float(T[1, 1]))
+            cells = table.setdefault(folder, {})
+            for kind, im, t in (
+                (f"genuine {res}", image, (1.0, 1.0)),
+                (f"genuine {res} q", jpeg(image, args.quality), (1.0, 1.0)),
+                (f"edited {res}", edited, truth),
+                (f"edited {res} q", jpeg(edited, args.quality), truth),
+            ):
+                cell = cells.setdefault(kind, {})
+                for key, values in measure(im, t).items():
+                    cell.setdefault(key, []).extend(values)
 
     def share(values: list[float]) -> str:
         return f"{np.mean(values):5.2f}" if values else "   - "
