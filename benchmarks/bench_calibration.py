@@ -318,7 +318,7 @@ def main() -> None:
 
     weights_file = Path(args.weights) if args.weights else DEFAULT_WEIGHTS
     key = {"weights_sha256": sha256_of(weights_file), "max_per_source": args.max_per_source, "seed": args.seed,
-           "records": "with exif, simple from full, resampling trace v5 (two signals)",
+           "records": "with exif, simple from full, resampling trace v6 (three signals)",
            **({"long_side": args.long_side} if args.long_side else {}),
            "sources": sorted(sources)}
     data = load_cache(args.cache, key) if args.cache else None

@@ -37,7 +37,7 @@ def _enlarge(image: np.ndarray, sx: float, sy: float, x0: int, y0: int, interpol
     return big[y0 : y0 + h, x0 : x0 + w]
 
 
-@pytest.mark.parametrize("interpolation", [cv2.INTER_LINEAR, cv2.INTER_CUBIC])
+@pytest.mark.parametrize("interpolation", [cv2.INTER_LINEAR, cv2.INTER_CUBIC, cv2.INTER_LANCZOS4, cv2.INTER_NEAREST])
 def test_enlargement_factors_are_measured_per_axis(interpolation):
     photo = _texture(0)
     edited = _enlarge(photo, 1.55, 1.25, 37, 11, interpolation)
@@ -250,3 +250,12 @@ def test_the_predictor_signal_is_the_residual_of_the_fitted_predictor():
     ramp = np.tile(np.arange(200, dtype=np.float32), (10, 1))
     assert predictor_signal(ramp) == pytest.approx(np.zeros(196), abs=1e-3)
     assert predictor_signal(smooth).shape == (196,) and predictor_signal(smooth).mean() > 0.1
+
+
+def test_a_nearest_neighbour_enlargement_shows_in_the_repeat_signal():
+    photo = _texture(4)
+    edited = np.ascontiguousarray(_enlarge(photo, 1.3, 1.0, 17, 0, cv2.INTER_NEAREST))
+    grey = cv2.cvtColor(edited, cv2.COLOR_RGB2GRAY)
+    repeat = axis_trace(grey, 1, signal="repeat")
+    assert repeat.detected and repeat.factor == pytest.approx(1.3, rel=0.005)
+    assert not axis_trace(cv2.cvtColor(photo, cv2.COLOR_RGB2GRAY), 1, signal="repeat").detected

@@ -19,9 +19,10 @@ What it can and cannot see:
 * how clearly it shows depends on the interpolation. Measured on the paper's edits of the photos
   of ``shared/data`` at a long side of 640 (``bench_resampling.py --interpolations``; photos
   found / found axes with a factor within 2 %): bilinear (OpenCV, PIL) and OpenCV's area
-  1.00 / 0.99-1.00, bicubic (OpenCV, PIL) 0.98 / 0.99, PIL's Lanczos 0.99 / 0.98, OpenCV's
-  Lanczos-4 0.96 / 0.94, nearest 0.54 / 0.77. With the fixed predictor alone (before the
-  fitted one was added) bicubic was found in 0.53 (OpenCV) and Lanczos in 0.18-0.24 of them;
+  1.00 / 0.99-1.00, bicubic (OpenCV, PIL) 0.98-1.00 / 0.99, PIL's Lanczos 0.99 / 0.98,
+  OpenCV's Lanczos-4 0.97 / 0.93, nearest 0.99 / 0.93. With the fixed predictor alone (before
+  the other two signals) bicubic was found in 0.53 (OpenCV), Lanczos in 0.18-0.24 and nearest
+  in 0.13 of them;
 * the original's JPEG block grid is enlarged with the photo (peaks at ``k / (8 s)``) and can be
   read instead of the interpolation's peak, mostly by the fitted predictor on large photos with
   small enlargements: at their stored size (1600 px), 7 % of Strecha's detected axes got such a
@@ -40,8 +41,8 @@ What it can and cannot see:
   pattern's own harmonics also fall on the bands, and one of them can be read instead of the
   fundamental (found by a property test at 1.598, read as 1.139).
 
-Two per-column signals are measured, each averaged over the rows, and an axis counts when either
-shows a peak (:data:`SIGNALS`):
+Three per-column signals are measured, each averaged over the rows, and an axis counts when any
+shows a peak (:data:`SIGNALS`; the one furthest over its threshold gives the factor):
 
 * ``smoothness``: the mean of ``exp(-(d2 / 4)^2)``, how well a column is predicted by the mean
   of its two neighbours (bounded, so strong edges do not dominate; after Kirchner, "Fast and
@@ -51,7 +52,9 @@ shows a peak (:data:`SIGNALS`):
   the neighbours at +-1 and +-2 that is least-squares fitted to the image itself (after Popescu
   & Farid, "Exposing digital forgeries by detecting traces of resampling", 2005, without their
   EM). The fitted predictor matches a sharper kernel, so bicubic and Lanczos enlargements,
-  which the fixed one hardly sees, show here.
+  which the fixed one hardly sees, show here;
+* ``repeat``: the mean of ``exp(-d1^2)``, how often a column repeats its neighbour, which a
+  nearest-neighbour enlargement does every ``s`` columns.
 
 A peak's strength is its height over a power law fitted to the spectrum (a whitened height, so
 the natural fall-off of image spectra does not count); each signal has its own threshold,
@@ -79,6 +82,7 @@ __all__ = [
     "axis_trace",
     "detect_resampling",
     "predictor_signal",
+    "repeat_signal",
     "smoothness_signal",
     "undo_enlargement",
 ]
@@ -230,6 +234,15 @@ def predictor_signal(g: np.ndarray) -> np.ndarray:
     return np.log1p(residual, out=residual).mean(axis=0, dtype=np.float64)
 
 
+def repeat_signal(g: np.ndarray) -> np.ndarray:
+    """Per column of ``g`` (``(rows, n)`` float32 grey levels): how often it repeats its left
+    neighbour, the mean over the rows of ``exp(-d1^2)`` (``d1`` the first difference in grey
+    levels), on the columns of :func:`predictor_signal` (``(n - 4,)``). A nearest-neighbour
+    enlargement repeats a column every ``s`` columns."""
+    first = g[:, 1:] - g[:, :-1]
+    return np.exp(-np.square(first)).mean(axis=0, dtype=np.float64)[1:-2]
+
+
 @dataclass(frozen=True)
 class ColumnSignal:
     """A per-column signal the trace is looked for in, and its detection thresholds: a peak
@@ -248,10 +261,13 @@ class ColumnSignal:
 #: genuine photos raise no alarm that the smoothness signal alone does not (0.7 % at their
 #: stored size, the same one digitally zoomed consumer photo at 640 px). Its block-grid peaks
 #: can dominate the other two bands (phone video frames shrunk to 640 px peaked at 2 / 8), so
-#: it never reads the JPEG bands: factors near 8/7, 4/3 and 8/5 are left to the smoothness
+#: it never reads the JPEG bands: factors near 8/7, 4/3 and 8/5 are left to the smoothness.
+#: The repeat signal (nearest-neighbour enlargements) at the default threshold raised no alarm on
+#: any photo of ``shared/data`` that the other two do not
 SIGNALS: dict[str, ColumnSignal] = {
     "smoothness": ColumnSignal(smoothness_signal, 1.0, SECOND_AXIS_MIN_STRENGTH),
     "predictor": ColumnSignal(predictor_signal, 0.625, SECOND_AXIS_MIN_STRENGTH, reads_jpeg_bands=False),
+    "repeat": ColumnSignal(repeat_signal, 1.0, SECOND_AXIS_MIN_STRENGTH, reads_jpeg_bands=False),
 }
 
 
