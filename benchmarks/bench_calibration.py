@@ -22,7 +22,8 @@ the other sources only; the parameters fitted on all sources are printed (and wr
 EXIF focal when it has one (``--method vp``, the ``vp`` row, does not): of the folders here only
 ``exif_consumer`` keeps EXIF, and its ground truth *is* its EXIF focal, so its fused rows show
 what EXIF gives when the fusion keeps it (photos whose EXIF was stripped get the other cues).
-Edited photos carry no EXIF.
+Edited photos carry no EXIF; ``--edit-interpolation`` picks the kernel of their enlargement
+(OpenCV; bilinear by default).
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ import sys
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 import torch
 
@@ -69,6 +71,9 @@ REPO = Path(__file__).resolve().parents[1]
 #: "-nt": the same without the resampling trace (``undo_resampling=False``)
 GENUINE = ("simple", "full", "auto", "vp", "fused", "fused-nt", "f-simple", "f-full", "fov60")
 EDITED = ("full", "fused", "f-full", "f-full-nt", "fov60")
+#: ``--edit-interpolation``: how the edited photos are enlarged
+EDIT_INTERPOLATIONS = {"bilinear": cv2.INTER_LINEAR, "bicubic": cv2.INTER_CUBIC, "lanczos": cv2.INTER_LANCZOS4,
+                       "nearest": cv2.INTER_NEAREST}
 #: fusion parameters searched (leave-one-source-out) for the fused rows
 GRID = {
     "field_sigma": (0.2, 0.3, 0.5, 1.0),
@@ -302,6 +307,8 @@ def main() -> None:
     parser.add_argument("--json", help="write the fitted fusion parameters and the table here")
     parser.add_argument("--no-timing", action="store_true", help="skip the speed and memory figures")
     parser.add_argument("--long-side", type=int, help="network input long side (default: the weights' own)")
+    parser.add_argument("--edit-interpolation", choices=sorted(EDIT_INTERPOLATIONS), default="bilinear",
+                        help="OpenCV interpolation of the edits' enlargement (default: bilinear)")
     parser.add_argument(
         "--cache",
         help="pickle of the per-image measurements (network solves and vanishing points): read when it was made "
@@ -320,6 +327,7 @@ def main() -> None:
     key = {"weights_sha256": sha256_of(weights_file), "max_per_source": args.max_per_source, "seed": args.seed,
            "records": "with exif, simple from full, resampling trace v6 (three signals)",
            **({"long_side": args.long_side} if args.long_side else {}),
+           **({"edit_interpolation": args.edit_interpolation} if args.edit_interpolation != "bilinear" else {}),
            "sources": sorted(sources)}
     data = load_cache(args.cache, key) if args.cache else None
     if data is None:
@@ -348,7 +356,9 @@ def measure(cal: Calibrator, sources: dict[str, list], args: argparse.Namespace)
             record = records[index]
             item = load_image(record.path)
             rng = np.random.default_rng([args.seed, index])
-            pixels, truth_edit, _ = random_resize_crop(item.pixels, record.intr, rng, (1.0, 2.0))
+            pixels, truth_edit, _ = random_resize_crop(
+                item.pixels, record.intr, rng, (1.0, 2.0), EDIT_INTERPOLATIONS[args.edit_interpolation]
+            )
             edited = LoadedImage(pixels=pixels, path=item.path)
             data.setdefault(name, []).append(
                 {

@@ -51,22 +51,23 @@ def _check(image: np.ndarray, intr: Intrinsics) -> None:
 
 
 # ---------------------------------------------------------------------------------------- geometry
-def resize_image(image: np.ndarray, width: int, height: int) -> np.ndarray:
+def resize_image(image: np.ndarray, width: int, height: int, enlarge: int = cv2.INTER_LINEAR) -> np.ndarray:
     """Resize to exactly ``width x height`` with OpenCV (pixel-centre aligned, matching
     :func:`~wildcam.camera.resize_transform`): area averaging when shrinking both axes, else
-    bilinear."""
+    the OpenCV interpolation ``enlarge`` (bilinear by default)."""
     h, w = image.shape[:2]
     if (w, h) == (width, height):
         return image.copy()
-    interp = cv2.INTER_AREA if width <= w and height <= h else cv2.INTER_LINEAR
+    interp = cv2.INTER_AREA if width <= w and height <= h else enlarge
     return cv2.resize(image, (int(width), int(height)), interpolation=interp)
 
 
-def resize_to(image: np.ndarray, intr: Intrinsics, width: int, height: int) -> Edit:
-    """Resize to exactly ``width x height`` (the aspect ratio may change: ``fy / fx`` then does)."""
+def resize_to(image: np.ndarray, intr: Intrinsics, width: int, height: int, enlarge: int = cv2.INTER_LINEAR) -> Edit:
+    """Resize to exactly ``width x height`` (the aspect ratio may change: ``fy / fx`` then does);
+    ``enlarge``: see :func:`resize_image`."""
     _check(image, intr)
     T = resize_transform(width / intr.width, height / intr.height)
-    return resize_image(image, width, height), intr.resized(width, height), T
+    return resize_image(image, width, height, enlarge), intr.resized(width, height), T
 
 
 def resize_long_side(image: np.ndarray, intr: Intrinsics, long_side: int) -> Edit:
@@ -122,13 +123,13 @@ def undistort(
 
 
 def random_resize_crop(image: np.ndarray, intr: Intrinsics, rng: np.random.Generator,
-                       scale_range: tuple[float, float] = (1.0, 2.0)) -> Edit:
+                       scale_range: tuple[float, float] = (1.0, 2.0), enlarge: int = cv2.INTER_LINEAR) -> Edit:
     """The paper's augmentation: resize each axis independently by ``U(*scale_range)``, then crop
     back to the original size at a uniformly random integer offset.
 
     The factors applied are those of the integer sizes, ``round(w * sx) / w``. ``scale_range``
     must start at ``>= 1`` (the crop must stay inside the image; see the module docstring on why
-    there is no shrinking).
+    there is no shrinking). ``enlarge``: the OpenCV interpolation (bilinear by default).
     """
     _check(image, intr)
     lo, hi = scale_range
@@ -140,7 +141,7 @@ def random_resize_crop(image: np.ndarray, intr: Intrinsics, rng: np.random.Gener
     big_h = max(h, round(h * rng.uniform(lo, hi)))
     x0 = int(rng.integers(0, big_w - w + 1))
     y0 = int(rng.integers(0, big_h - h + 1))
-    big, big_intr, t_resize = resize_to(image, intr, big_w, big_h)
+    big, big_intr, t_resize = resize_to(image, intr, big_w, big_h, enlarge)
     out, out_intr, t_crop = crop(big, big_intr, x0, y0, w, h)
     return out, out_intr, t_crop @ t_resize
 
