@@ -258,8 +258,10 @@ class ColumnSignal:
 
 #: the column signals, by name (see the module docstring). The predictor's threshold (10 at the
 #: default 16) was set on the photos of ``shared/data`` (``bench_resampling.py``): with it, the
-#: genuine photos raise no alarm that the smoothness signal alone does not (0.7 % at their
-#: stored size, the same one digitally zoomed consumer photo at 640 px). Its block-grid peaks
+#: genuine photos of the benchmark folders raise the alarms of the smoothness signal alone (0.7 %
+#: at their stored size: one digitally zoomed consumer photo) and that photo at 640 px too; the
+#: frames of ``phone_fox`` (left out there: distorted) show one factor, 1.176 along y, in 39 of
+#: 50 (13 with the smoothness signal alone), which looks like the video's own scaling. Its block-grid peaks
 #: can dominate the other two bands (phone video frames shrunk to 640 px peaked at 2 / 8), so
 #: it never reads the JPEG bands: factors near 8/7, 4/3 and 8/5 are left to the smoothness.
 #: The repeat signal (nearest-neighbour enlargements) at the default threshold raised no alarm on
