@@ -11,9 +11,9 @@ through :func:`wildcam.apps.two_view.relative_pose` with three choices of K per 
 (d) without ``--crop`` also "wildcam shared": the two estimates of (b) combined into one K for
     both views (:func:`~wildcam.apps.two_view.shared_intrinsics`), right when one camera took both.
 
-"+matches" rows refine the focals with the matches. ``wildcam+matches`` is what ``wildcam pose``
-does by default: two estimates that agree (:func:`~wildcam.apps.two_view.estimates_agree`) are
-combined into one K and refined with their focals tied, the others refined each on its own;
+"+matches" rows refine the focals with the matches. ``wildcam pose`` is what the command does by
+default: two estimates that agree (:func:`~wildcam.apps.two_view.estimates_agree`) are combined
+into one K (as "wildcam shared"), the others refined each on its own with the matches;
 ``indep.+matches`` always refines them on their own (``wildcam pose --different-cameras``).
 
 and the SuperGlue AUC of ``max(err_R, err_t)`` at 5/10/20 degrees is printed for each, with the
@@ -67,7 +67,8 @@ from wildcam.io import load_image
 DEFAULT_DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "calibrated" / "strecha_mvs"
 SUBSET_SCENES = ("castle-P19", "Herz-Jesus-P8")
 THRESHOLDS = (5.0, 10.0, 20.0)
-VARIANTS = ("true K", "wildcam K", "wildcam+matches", "indep.+matches", "FoV-60 K", "FoV-60+matches")
+DEFAULT = "wildcam pose"  # what `wildcam pose` does by default
+VARIANTS = ("true K", "wildcam K", DEFAULT, "indep.+matches", "FoV-60 K", "FoV-60+matches")
 SHARED = "wildcam shared"  # (d), uncropped only: one K for both views, the two estimates combined
 SHARED_REFINED = "shared+matches"  # (e), uncropped only: (d) refined with the matches, focals tied
 
@@ -216,8 +217,9 @@ def refined_pair(pts1: np.ndarray, pts2: np.ndarray, K1: Intrinsics | None, K2: 
 
 def tied_pair(pts1: np.ndarray, pts2: np.ndarray, shared: Intrinsics, sigma1: float, sigma2: float,
               args: argparse.Namespace) -> tuple[Intrinsics, Intrinsics]:
-    """One K for both views, refined with the matches with the focals tied (as ``wildcam pose``
-    does for one camera); the prior's sigma combines both estimates'."""
+    """One K for both views, refined with the matches with the focals tied (the "shared+matches"
+    row: what ``wildcam pose`` leaves out for one camera); the prior's sigma combines both
+    estimates'."""
     sigma = 1.0 / math.hypot(1.0 / sigma1, 1.0 / sigma2)
     refined = refine_focals(pts1, pts2, shared, shared, sigma1=sigma, sigma2=sigma, same_camera=True, seed=args.seed)
     return (shared, shared) if refined is None else (refined.K1, refined.K2)
@@ -296,17 +298,17 @@ def main(argv: list[str] | None = None) -> int:
         sigmas = (first.cache.get("sigma", PRIOR_SIGMA), second.cache.get("sigma", PRIOR_SIGMA))
         Ks["indep.+matches"] = refined_pair(pts1, pts2, *Ks["wildcam K"], *sigmas, args)
         est = Ks["wildcam K"]
-        if None not in est and estimates_agree(*est):  # as `wildcam pose`: one camera, focals tied
-            Ks["wildcam+matches"] = tied_pair(pts1, pts2, shared_intrinsics(*est), *sigmas, args)
+        if None not in est and estimates_agree(*est):  # as `wildcam pose`: one camera, its K combined
+            Ks[DEFAULT] = (shared_intrinsics(*est),) * 2
         else:
-            Ks["wildcam+matches"] = Ks["indep.+matches"]
+            Ks[DEFAULT] = Ks["indep.+matches"]
         Ks["FoV-60+matches"] = refined_pair(pts1, pts2, *Ks["FoV-60 K"], PRIOR_SIGMA, PRIOR_SIGMA, args)
         if SHARED in variants:
             est = Ks["wildcam K"]
             shared = shared_intrinsics(*est) if None not in est else None
             Ks[SHARED] = (shared, shared)
             Ks[SHARED_REFINED] = (None, None) if shared is None else tied_pair(pts1, pts2, shared, *sigmas, args)
-        for variant in ("wildcam+matches", "indep.+matches", "FoV-60+matches", SHARED_REFINED):
+        for variant in (DEFAULT, "indep.+matches", "FoV-60+matches", SHARED_REFINED):
             if variant not in Ks:
                 continue
             for K, view in zip(Ks[variant], (first, second), strict=True):
@@ -383,8 +385,8 @@ def main(argv: list[str] | None = None) -> int:
         )
     top = aucs["true K"][20.0]
     ratio = aucs["wildcam K"][20.0] / top if top > 0 else float("nan")
-    refined = aucs["wildcam+matches"][20.0] / top if top > 0 else float("nan")
-    print(f"\nAUC@20 wildcam+matches / true K = {refined:.2f} (the default of `wildcam pose`; target >= 0.80)")
+    refined = aucs[DEFAULT][20.0] / top if top > 0 else float("nan")
+    print(f"\nAUC@20 {DEFAULT} / true K = {refined:.2f} (the command's default; target >= 0.80)")
     print(
         f"AUC@20 wildcam K / true K = {ratio:.2f}; FoV-60 K / true K = "
         f"{aucs['FoV-60 K'][20.0] / top if top > 0 else float('nan'):.2f}"

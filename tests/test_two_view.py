@@ -300,7 +300,7 @@ def test_cli_pose_reads_one_camera_from_exif(tmp_path, capsys):
     assert record["same_camera"] == "EXIF: Canon EOS D60 at 20 mm, one image size"
     assert record["K1"]["source"].startswith("estimated, shared")
     assert record["K1"]["fx"] == pytest.approx(record["K2"]["fx"])
-    assert record["focal_refinement"]["same_camera_probability"] == 1.0
+    assert record["focal_refinement"]["skipped"].startswith("one camera")  # its combined K is kept
     assert main(["pose", str(a), str(c), "--json"]) == 0
     record = json.loads(capsys.readouterr().out)
     assert record["same_camera"] is None and record["K1"]["source"].startswith("estimated")
@@ -382,6 +382,10 @@ def test_cli_pose_calibrates_each_image_on_its_own(two_images, capsys, monkeypat
     record = json.loads(capsys.readouterr().out)
     assert record["same_camera"].startswith("estimates agree") and record["K1"]["source"] == "estimated, shared"
     assert record["K1"]["fx"] == record["K2"]["fx"] == pytest.approx(math.sqrt(290.0 * 310.0))
+    assert main(["pose", a, b, "--json"]) == 0  # one camera's combined K is not refined with the matches
+    record = json.loads(capsys.readouterr().out)
+    assert record["focal_refinement"]["skipped"].startswith("one camera")
+    assert record["K1"]["fx"] == pytest.approx(math.sqrt(290.0 * 310.0))
     assert main(["pose", a, b, "--same-camera", "--different-cameras"]) == 2
     assert "contradict" in capsys.readouterr().err
     # the two crops of one flat texture are related by a homography: the refinement says so and keeps K

@@ -3,10 +3,10 @@
 Each image is calibrated on its own (its own camera; 1-DoF by default) unless its K is given
 or both come from one camera (``--same-camera``, EXIF naming one camera and focal length, or
 two estimates of one size that agree within :data:`wildcam.apps.two_view.AGREEING_FOCALS`;
-``--different-cameras`` turns the last off), SIFT features are matched, the estimated focal
-lengths are refined with the matches (:func:`wildcam.apps.focal_refinement.refine_focals`: the
-fundamental matrix constrains them, each calibration is the prior; ``--no-refine`` skips it),
-and the essential matrix on
+``--different-cameras`` turns the last off), SIFT features are matched, two cameras' estimated
+focal lengths are refined with the matches (:func:`wildcam.apps.focal_refinement.refine_focals`:
+the fundamental matrix constrains them, each calibration is the prior; ``--no-refine`` skips it;
+one camera's combined K is kept, :data:`ONE_CAMERA_NOT_REFINED`), and the essential matrix on
 K-normalised points gives ``R`` and a unit ``t`` with ``x_cam2 = R @ x_cam1 + t``.
 """
 
@@ -27,6 +27,12 @@ FEW_INLIERS = 20
 GIVEN_SIGMA = 1e-3
 #: log-focal sigma of an estimate whose calibration reported none (the FoV prior's)
 UNKNOWN_SIGMA = 0.35
+#: why one camera's combined K is not refined with the matches: the matches fix the ratio of two
+#: focals well and their common scale poorly. Measured on the Strecha pairs of ``bench_pose.py``
+#: (AUC@20): the combined K 92.1, refined with the focals tied 90.7
+ONE_CAMERA_NOT_REFINED = (
+    "one camera: its K is the two calibrations combined; the matches fix a ratio of focals, not their common scale"
+)
 
 
 def add_parser(subparsers: Any) -> None:
@@ -184,13 +190,15 @@ def run(args: argparse.Namespace) -> int:
 
     pts1, pts2 = match_features(images[0], images[1], max_side=args.max_side)
     refinement = None
-    if not args.no_refine and any(camera["source"] != "given" for camera in cameras):
+    refinement_record: dict[str, Any] | None = None
+    if not args.no_refine and same_camera is not None and cameras[0]["source"] != "given":
+        refinement_record = {"skipped": ONE_CAMERA_NOT_REFINED}
+    elif not args.no_refine and any(camera["source"] != "given" for camera in cameras):
         from ..apps.focal_refinement import refine_focals
 
         refinement = refine_focals(
             pts1, pts2, cameras[0]["intrinsics"], cameras[1]["intrinsics"],
-            sigma1=cameras[0]["sigma"], sigma2=cameras[1]["sigma"], same_camera=same_camera is not None,
-            threshold_px=args.threshold, seed=args.seed,
+            sigma1=cameras[0]["sigma"], sigma2=cameras[1]["sigma"], threshold_px=args.threshold, seed=args.seed,
         )
         if refinement is None:
             warn("no fundamental matrix fits the matches: the focal lengths are not refined")
@@ -212,7 +220,7 @@ def run(args: argparse.Namespace) -> int:
     for key, camera in (("K1", cameras[0]), ("K2", cameras[1])):
         record[key] = {**camera["intrinsics"].to_dict(), "source": camera["source"], "camera": camera["camera"]}
     record["same_camera"] = same_camera  # why one K serves both photos, or None
-    record["focal_refinement"] = refinement.to_dict() if refinement is not None else None
+    record["focal_refinement"] = refinement.to_dict() if refinement is not None else refinement_record
     record["k_for"] = "displayed images (EXIF orientation applied)"
     if args.json:
         emit_json(record)
