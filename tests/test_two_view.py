@@ -435,3 +435,21 @@ def test_estimates_agree_only_for_close_simple_cameras_of_one_size():
     assert estimates_agree(k, close) and estimates_agree(close, k) and not estimates_agree(k, far)
     assert not estimates_agree(k, Intrinsics(500.0, 500.0, 239.5, 319.5, 480, 640))  # another size
     assert not estimates_agree(k, Intrinsics(500.0, 540.0, 319.5, 239.5, 640, 480))  # a stretched photo
+
+
+def test_cli_pose_does_not_pool_agreeing_estimates_when_exif_tells_the_cameras_apart(tmp_path, rng, capsys,
+                                                                                     monkeypatch):
+    import wildcam.calibrator
+
+    monkeypatch.setattr(wildcam.calibrator, "Calibrator", StubCalibrator)  # estimates 290 and 310: they agree
+    image = textured_image(rng, 400, 300)
+    paths = []
+    for name, focal_mm, window in (("a.jpg", 20.0, slice(0, 360)), ("b.jpg", 28.0, slice(40, 400))):
+        exif = Image.Exif()
+        exif[0x010F], exif[0x0110] = "Canon", "EOS D60"
+        exif.get_ifd(0x8769)[0x920A] = focal_mm
+        Image.fromarray(image[:, window]).save(tmp_path / name, exif=exif, quality=95)
+        paths.append(str(tmp_path / name))
+    assert main(["pose", *paths, "--json", "--no-refine"]) == 0
+    record = json.loads(capsys.readouterr().out)
+    assert record["same_camera"] is None and (record["K1"]["fx"], record["K2"]["fx"]) == (290.0, 310.0)
