@@ -453,3 +453,41 @@ def test_cli_pose_does_not_pool_agreeing_estimates_when_exif_tells_the_cameras_a
     assert main(["pose", *paths, "--json", "--no-refine"]) == 0
     record = json.loads(capsys.readouterr().out)
     assert record["same_camera"] is None and (record["K1"]["fx"], record["K2"]["fx"]) == (290.0, 310.0)
+
+
+def test_uncalibrated_pose_api(two_images):
+    from types import SimpleNamespace
+
+    from wildcam.apps.uncalibrated_pose import ONE_CAMERA_NOT_REFINED, uncalibrated_pose
+    from wildcam.io import load_image
+    from wildcam.solvers import CalibrationError
+
+    a, b = (load_image(p) for p in two_images)
+    focals = iter([290.0, 310.0, 290.0, 400.0])
+
+    def calibrate(image):
+        w, h = image.size
+        f = next(focals)
+        return SimpleNamespace(intrinsics=Intrinsics(f, f, (w - 1) / 2, (h - 1) / 2, w, h), camera_model="simple",
+                               focal_sigma=0.2)
+
+    pooled = uncalibrated_pose(a, b, calibrate=calibrate)  # 290 and 310 agree: one camera, not refined
+    assert pooled.same_camera.startswith("estimates agree") and pooled.refinement == {"skipped": ONE_CAMERA_NOT_REFINED}
+    assert pooled.cameras[0].intrinsics == pooled.cameras[1].intrinsics
+    assert pooled.cameras[0].sigma == pytest.approx(0.2 / math.sqrt(2))
+    apart = uncalibrated_pose(a, b, calibrate=calibrate, refine=False)  # 290 and 400 do not
+    assert apart.same_camera is None and (apart.cameras[0].intrinsics.fx, apart.cameras[1].intrinsics.fx) == (290, 400)
+    known = Intrinsics(300.0, 300.0, 179.5, 149.5, 360, 300)
+    given = uncalibrated_pose(a, b, K1=known, same_camera=True)  # the known K serves both; nothing calibrated
+    assert [c.source for c in given.cameras] == ["given", "given"] and given.cameras[1].intrinsics == known
+    assert given.refinement is None and np.isfinite(given.pose.rotation_deg)
+    with pytest.raises(ValueError, match="contradict"):
+        uncalibrated_pose(a, b, K1=known, K2=known, same_camera=True, different_cameras=True)
+    with pytest.raises(ValueError, match="no known K"):
+        uncalibrated_pose(a, b, K1=known)
+
+    def broken(image):
+        raise CalibrationError("no consistent camera")
+
+    with pytest.raises(CalibrationError, match=r"a\.png: cannot calibrate \(no consistent camera\)"):
+        uncalibrated_pose(a, b, calibrate=broken, K2=known)

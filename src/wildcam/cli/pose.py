@@ -6,8 +6,9 @@ two estimates of one size that agree within :data:`wildcam.apps.two_view.AGREEIN
 ``--different-cameras`` turns the last off), SIFT features are matched, two cameras' estimated
 focal lengths are refined with the matches (:func:`wildcam.apps.focal_refinement.refine_focals`:
 the fundamental matrix constrains them, each calibration is the prior; ``--no-refine`` skips it;
-one camera's combined K is kept, :data:`ONE_CAMERA_NOT_REFINED`), and the essential matrix on
-K-normalised points gives ``R`` and a unit ``t`` with ``x_cam2 = R @ x_cam1 + t``.
+one camera's combined K is kept), and the essential matrix on K-normalised points gives ``R``
+and a unit ``t`` with ``x_cam2 = R @ x_cam1 + t``. The steps are
+:func:`wildcam.apps.uncalibrated_pose.uncalibrated_pose`; this module parses and prints.
 """
 
 from __future__ import annotations
@@ -21,18 +22,9 @@ from .common import EXIT_OK, EXIT_SOME_FAILED, EXIT_USAGE, add_model_options, em
 
 __all__ = ["add_parser"]
 
-#: below this many inliers the pose is reported with a warning
-FEW_INLIERS = 20
-#: log-focal sigma of a given K in the refinement (held fixed)
-GIVEN_SIGMA = 1e-3
-#: log-focal sigma of an estimate whose calibration reported none (the FoV prior's)
-UNKNOWN_SIGMA = 0.35
-#: why one camera's combined K is not refined with the matches: the matches fix the ratio of two
-#: focals well and their common scale poorly. Measured on the Strecha pairs of ``bench_pose.py``
-#: (AUC@20): the combined K 92.1, refined with the focals tied 90.7
-ONE_CAMERA_NOT_REFINED = (
-    "one camera: its K is the two calibrations combined; the matches fix a ratio of focals, not their common scale"
-)
+
+class _NoCalibrator(Exception):
+    """The network could not be loaded (the message says why and what to do)."""
 
 
 def add_parser(subparsers: Any) -> None:
@@ -101,16 +93,9 @@ def _k_line(label: str, k: dict[str, Any]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..apps.two_view import (
-        AGREEING_FOCALS,
-        PoseError,
-        estimates_agree,
-        match_features,
-        relative_pose,
-        shared_intrinsics,
-    )
+    from ..apps.two_view import PoseError
+    from ..apps.uncalibrated_pose import uncalibrated_pose
     from ..camera import Intrinsics
-    from ..exif import exif_tells_cameras_apart, same_camera_from_exif
     from ..io import ImageLoadError, load_image
     from ..model.weights import WeightsError
     from ..solvers import CalibrationError
@@ -144,83 +129,48 @@ def run(args: argparse.Namespace) -> int:
             f"--same-camera needs two images of one size, got {images[0].size} and {images[1].size} "
             "(width, height as displayed)"
         )
-    same_camera: str | None = "--same-camera" if args.same_camera else None
-    if same_camera is None and (given[0] is None or given[1] is None):
-        same_camera = same_camera_from_exif(images[0].exif, images[0].size, images[1].exif, images[1].size)
-    if same_camera is not None and given[0] is None:
-        given[0] = given[1]
-    elif same_camera is not None:
-        given[1] = given[0]
+    try:
+        known = [
+            Intrinsics(*values, *image.size) if values is not None else None
+            for values, image in zip(given, images, strict=True)
+        ]
+    except ValueError as exc:
+        return fail(f"--K1/--K2: {exc}", code=EXIT_USAGE)
 
-    cameras: list[dict[str, Any]] = []
-    calibrator = None
-    for path, image, values in zip(paths, images, given, strict=True):
-        width, height = image.size
-        if values is not None:
-            cameras.append({"intrinsics": Intrinsics(*values, width, height), "source": "given", "camera": None,
-                        "sigma": GIVEN_SIGMA})
-            continue
-        if calibrator is None:
+    calibrators: list[Any] = []
+
+    def calibrate(image: Any) -> Any:
+        if not calibrators:
             from ..calibrator import Calibrator
 
             try:
-                calibrator = Calibrator(args.weights, device=args.device)
+                calibrators.append(Calibrator(args.weights, device=args.device))
             except (WeightsError, RuntimeError, ValueError) as exc:
                 hint = "" if args.weights else " (give --weights PATH, or the intrinsics with --K1/--K2)"
-                return fail(f"{exc}{hint}")
-        try:
-            result = calibrator.calibrate(image, args.camera, seed=args.seed)
-        except CalibrationError as exc:
-            return fail(f"{path}: cannot calibrate ({exc})", code=EXIT_SOME_FAILED)
-        sigma = result.focal_sigma if math.isfinite(result.focal_sigma) and result.focal_sigma > 0 else UNKNOWN_SIGMA
-        cameras.append({"intrinsics": result.intrinsics, "source": "estimated", "camera": result.camera_model,
-                        "sigma": sigma})
+                raise _NoCalibrator(f"{exc}{hint}") from exc
+        return calibrators[0].calibrate(image, args.camera, seed=args.seed)
 
-    estimated = all(camera["source"] == "estimated" for camera in cameras)
-    apart = exif_tells_cameras_apart(images[0].exif, images[1].exif)
-    if same_camera is None and estimated and not (args.different_cameras or apart):
-        k1, k2 = cameras[0]["intrinsics"], cameras[1]["intrinsics"]
-        if estimates_agree(k1, k2):
-            same_camera = f"estimates agree (|log f1/f2| = {abs(math.log(k1.fx / k2.fx)):.3f} < {AGREEING_FOCALS})"
-    if same_camera is not None and cameras[0]["source"] == "estimated":
-        shared = shared_intrinsics(cameras[0]["intrinsics"], cameras[1]["intrinsics"])
-        sigma = 1.0 / math.hypot(1.0 / cameras[0]["sigma"], 1.0 / cameras[1]["sigma"])
-        for camera in cameras:
-            camera.update(intrinsics=shared, source="estimated, shared", sigma=sigma)
-
-    pts1, pts2 = match_features(images[0], images[1], max_side=args.max_side)
-    refinement = None
-    refinement_record: dict[str, Any] | None = None
-    if not args.no_refine and same_camera is not None and cameras[0]["source"] != "given":
-        refinement_record = {"skipped": ONE_CAMERA_NOT_REFINED}
-    elif not args.no_refine and any(camera["source"] != "given" for camera in cameras):
-        from ..apps.focal_refinement import refine_focals
-
-        refinement = refine_focals(
-            pts1, pts2, cameras[0]["intrinsics"], cameras[1]["intrinsics"],
-            sigma1=cameras[0]["sigma"], sigma2=cameras[1]["sigma"], threshold_px=args.threshold, seed=args.seed,
-        )
-        if refinement is None:
-            warn("no fundamental matrix fits the matches: the focal lengths are not refined")
-        elif refinement.skipped:
-            warn(f"focal lengths not refined: {refinement.skipped}")
-        else:
-            for camera, K in zip(cameras, (refinement.K1, refinement.K2), strict=True):
-                if camera["source"] != "given":
-                    camera.update(intrinsics=K, source=camera["source"] + ", refined with matches")
-    K1, K2 = cameras[0]["intrinsics"], cameras[1]["intrinsics"]
     try:
-        pose = relative_pose(pts1, pts2, K1, K2, threshold_px=args.threshold, seed=args.seed)
+        found = uncalibrated_pose(
+            images[0], images[1], calibrate=calibrate, K1=known[0], K2=known[1], same_camera=args.same_camera,
+            different_cameras=args.different_cameras, refine=not args.no_refine, max_side=args.max_side,
+            threshold_px=args.threshold, seed=args.seed,
+        )
+    except _NoCalibrator as exc:
+        return fail(str(exc))
+    except CalibrationError as exc:
+        return fail(str(exc), code=EXIT_SOME_FAILED)
     except PoseError as exc:
         return fail(f"{paths[0]}, {paths[1]}: {exc}", code=EXIT_SOME_FAILED)
-    if pose.n_inliers < FEW_INLIERS:
-        warn(f"only {pose.n_inliers} inliers of {pose.n_matches} matches: the pose may be unreliable")
+    for note in found.notes:
+        warn(note)
+    pose, cameras, same_camera = found.pose, found.cameras, found.same_camera
 
     record = {"image1": str(paths[0]), "image2": str(paths[1]), "matcher": args.matcher, **pose.to_dict()}
     for key, camera in (("K1", cameras[0]), ("K2", cameras[1])):
-        record[key] = {**camera["intrinsics"].to_dict(), "source": camera["source"], "camera": camera["camera"]}
+        record[key] = camera.to_dict()
     record["same_camera"] = same_camera  # why one K serves both photos, or None
-    record["focal_refinement"] = refinement.to_dict() if refinement is not None else refinement_record
+    record["focal_refinement"] = found.refinement
     record["k_for"] = "displayed images (EXIF orientation applied)"
     if args.json:
         emit_json(record)

@@ -1,0 +1,210 @@
+"""Relative pose of two photos from unknown cameras: what ``wildcam pose`` does, as one function.
+
+:func:`uncalibrated_pose` takes two loaded photos and, for each, a known K or a way to calibrate
+it, then:
+
+1. decides whether one camera took both (``same_camera=True``; else EXIF naming one camera and
+   setting, :func:`wildcam.exif.same_camera_from_exif`): a known K then serves both photos;
+2. calibrates the photos without a K (``calibrate``, e.g. a :class:`~wildcam.calibrator.Calibrator`'s
+   ``calibrate``); two estimates of one size that agree
+   (:func:`~wildcam.apps.two_view.estimates_agree`) and whose EXIF does not tell the cameras
+   apart are also one camera, unless ``different_cameras``;
+3. one camera's estimates are combined (:func:`~wildcam.apps.two_view.shared_intrinsics`); two
+   cameras' estimated focals are refined with the matches
+   (:func:`~wildcam.apps.focal_refinement.refine_focals`), one camera's K is kept
+   (:data:`ONE_CAMERA_NOT_REFINED`);
+4. the essential matrix on the SIFT matches gives ``R`` and a unit ``t``
+   (:func:`~wildcam.apps.two_view.relative_pose`).
+
+It loads no network itself.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from ..camera import Intrinsics
+from ..exif import exif_tells_cameras_apart, same_camera_from_exif
+from ..io import LoadedImage
+from ..solvers import CalibrationError
+from .focal_refinement import refine_focals
+from .two_view import AGREEING_FOCALS, PoseResult, estimates_agree, match_features, relative_pose, shared_intrinsics
+
+__all__ = [
+    "FEW_INLIERS",
+    "GIVEN_SIGMA",
+    "ONE_CAMERA_NOT_REFINED",
+    "UNKNOWN_SIGMA",
+    "UncalibratedPose",
+    "ViewCamera",
+    "uncalibrated_pose",
+]
+
+#: below this many inliers the pose comes with a note
+FEW_INLIERS = 20
+#: log-focal sigma of a given K in the refinement (held fixed)
+GIVEN_SIGMA = 1e-3
+#: log-focal sigma of an estimate whose calibration reported none (the FoV prior's)
+UNKNOWN_SIGMA = 0.35
+#: why one camera's combined K is not refined with the matches: the matches fix the ratio of two
+#: focals well and their common scale poorly. Measured on the Strecha pairs of ``bench_pose.py``
+#: (AUC@20): the combined K 92.1, refined with the focals tied 90.7
+ONE_CAMERA_NOT_REFINED = (
+    "one camera: its K is the two calibrations combined; the matches fix a ratio of focals, not their common scale"
+)
+
+
+@dataclass(frozen=True)
+class ViewCamera:
+    """The K one photo's pose uses, and where it came from.
+
+    Attributes:
+        intrinsics: K for the photo as displayed.
+        source: ``"given"`` or ``"estimated"``, with ``", shared"`` when one camera's estimates
+            were combined and ``", refined with matches"`` when the matches refined it.
+        camera: the calibration's camera model (``"simple"``, ``"full"``), None for a given K.
+        sigma: log-space standard deviation of its focal (the refinement's prior).
+    """
+
+    intrinsics: Intrinsics
+    source: str
+    camera: str | None
+    sigma: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return {**self.intrinsics.to_dict(), "source": self.source, "camera": self.camera}
+
+
+@dataclass(frozen=True)
+class UncalibratedPose:
+    """Outcome of :func:`uncalibrated_pose`.
+
+    Attributes:
+        pose: ``R``, unit ``t`` (``x_cam2 = R x_cam1 + t``), inliers.
+        cameras: the two photos' K and their sources.
+        same_camera: why one K serves both photos, or None.
+        refinement: the focal refinement's summary (``FocalRefinement.to_dict()``), or
+            ``{"skipped": reason}``, or None when it was not asked for or not needed.
+        notes: warnings for the user (focals not refined, few inliers).
+    """
+
+    pose: PoseResult
+    cameras: tuple[ViewCamera, ViewCamera]
+    same_camera: str | None
+    refinement: dict[str, Any] | None
+    notes: tuple[str, ...] = ()
+
+
+def uncalibrated_pose(
+    image1: LoadedImage,
+    image2: LoadedImage,
+    *,
+    calibrate: Callable[[LoadedImage], Any] | None = None,
+    K1: Intrinsics | None = None,
+    K2: Intrinsics | None = None,
+    same_camera: bool = False,
+    different_cameras: bool = False,
+    refine: bool = True,
+    max_side: int = 1024,
+    threshold_px: float = 1.0,
+    seed: int = 0,
+) -> UncalibratedPose:
+    """Relative pose of two photos, each with a known K or calibrated (see the module).
+
+    Args:
+        image1, image2: the photos (:func:`wildcam.io.load_image`; EXIF is read from them).
+        calibrate: ``image -> Calibration`` (anything with ``intrinsics``, ``camera_model`` and
+            ``focal_sigma``), e.g. ``lambda im: Calibrator().calibrate(im, "simple")``; called
+            only for photos without a K. Needed unless both K are known.
+        K1, K2: known intrinsics of a photo, for its size as displayed.
+        same_camera: one camera at one size took both (a known K then serves both).
+        different_cameras: never treat two agreeing estimates as one camera.
+        refine: refine two cameras' estimated focals with the matches.
+        max_side, threshold_px, seed: matching resolution, RANSAC threshold (pixels), seed.
+
+    Raises:
+        ValueError: contradictory options, or ``same_camera`` with photos of two sizes, or a
+            photo to calibrate without ``calibrate``.
+        wildcam.solvers.CalibrationError: a photo cannot be calibrated (its path in the message).
+        wildcam.apps.two_view.PoseError: no pose from the matches.
+    """
+    images = (image1, image2)
+    if same_camera and different_cameras:
+        raise ValueError("same_camera and different_cameras contradict each other")
+    if same_camera and K1 is not None and K2 is not None:
+        raise ValueError("same_camera takes at most one known K")
+    if same_camera and image1.size != image2.size:
+        raise ValueError(
+            f"one camera needs two images of one size, got {image1.size} and {image2.size} (width, height as displayed)"
+        )
+    given = [K1, K2]
+    reason: str | None = "--same-camera" if same_camera else None
+    if reason is None and (K1 is None or K2 is None):
+        reason = same_camera_from_exif(image1.exif, image1.size, image2.exif, image2.size)
+    if reason is not None:
+        known = K1 if K1 is not None else K2
+        if known is not None:
+            given = [_for_size(known, im.size) for im in images]
+
+    cameras = [
+        ViewCamera(K, "given", None, GIVEN_SIGMA) if K is not None else _estimated(image, calibrate, i)
+        for i, (image, K) in enumerate(zip(images, given, strict=True))
+    ]
+    estimated = all(c.source == "estimated" for c in cameras)
+    apart = exif_tells_cameras_apart(image1.exif, image2.exif)
+    if reason is None and estimated and not (different_cameras or apart):
+        k1, k2 = cameras[0].intrinsics, cameras[1].intrinsics
+        if estimates_agree(k1, k2):
+            reason = f"estimates agree (|log f1/f2| = {abs(math.log(k1.fx / k2.fx)):.3f} < {AGREEING_FOCALS})"
+    if reason is not None and estimated:
+        shared = shared_intrinsics(cameras[0].intrinsics, cameras[1].intrinsics)
+        sigma = 1.0 / math.hypot(1.0 / cameras[0].sigma, 1.0 / cameras[1].sigma)
+        cameras = [dataclasses.replace(c, intrinsics=shared, source="estimated, shared", sigma=sigma) for c in cameras]
+
+    pts1, pts2 = match_features(image1, image2, max_side=max_side)
+    notes: list[str] = []
+    refinement: dict[str, Any] | None = None
+    if refine and reason is not None and estimated:
+        refinement = {"skipped": ONE_CAMERA_NOT_REFINED}
+    elif refine and any(c.source != "given" for c in cameras):
+        found = refine_focals(
+            pts1, pts2, cameras[0].intrinsics, cameras[1].intrinsics,
+            sigma1=cameras[0].sigma, sigma2=cameras[1].sigma, threshold_px=threshold_px, seed=seed,
+        )
+        if found is None:
+            notes.append("no fundamental matrix fits the matches: the focal lengths are not refined")
+        elif found.skipped:
+            notes.append(f"focal lengths not refined: {found.skipped}")
+        else:
+            refined = ", refined with matches"
+            cameras = [
+                c if c.source == "given" else dataclasses.replace(c, intrinsics=K, source=c.source + refined)
+                for c, K in zip(cameras, (found.K1, found.K2), strict=True)
+            ]
+        refinement = found.to_dict() if found is not None else None
+    pose = relative_pose(pts1, pts2, cameras[0].intrinsics, cameras[1].intrinsics, threshold_px=threshold_px, seed=seed)
+    if pose.n_inliers < FEW_INLIERS:
+        notes.append(f"only {pose.n_inliers} inliers of {pose.n_matches} matches: the pose may be unreliable")
+    return UncalibratedPose(pose, (cameras[0], cameras[1]), reason, refinement, tuple(notes))
+
+
+def _for_size(K: Intrinsics, size: tuple[int, int]) -> Intrinsics:
+    """``K``'s values for an image of ``size`` (one camera at one size: the values carry over)."""
+    return Intrinsics(K.fx, K.fy, K.cx, K.cy, *size)
+
+
+def _estimated(image: LoadedImage, calibrate: Callable[[LoadedImage], Any] | None, index: int) -> ViewCamera:
+    """The calibration of one photo as a :class:`ViewCamera`."""
+    if calibrate is None:
+        raise ValueError(f"photo {index + 1} has no known K and no calibrate function was given")
+    try:
+        result = calibrate(image)
+    except CalibrationError as exc:
+        name = image.path if image.path is not None else f"photo {index + 1}"
+        raise CalibrationError(f"{name}: cannot calibrate ({exc})") from exc
+    sigma = result.focal_sigma if math.isfinite(result.focal_sigma) and result.focal_sigma > 0 else UNKNOWN_SIGMA
+    return ViewCamera(result.intrinsics, "estimated", result.camera_model, sigma)
