@@ -52,9 +52,10 @@ from wildcam.calibrator import (
     simple_camera_of,
     undoes_enlargement,
     undone_camera,
+    undone_copy,
 )
 from wildcam.camera import Intrinsics
-from wildcam.cues.resampling import detect_resampling, undo_enlargement
+from wildcam.cues.resampling import detect_resampling
 from wildcam.cues.vanishing import estimate_from_vanishing_points
 from wildcam.data.augment import random_resize_crop
 from wildcam.data.datasets import load_shared_sources
@@ -376,12 +377,12 @@ def traced(cal: Calibrator, item: LoadedImage, rec: dict, seed: int) -> dict:
     trace = detect_resampling(item.pixels)
     out = {**rec, "trace": trace, "undone": None}
     if trace.detected:
-        pixels, to_undone = undo_enlargement(item.pixels, trace.scale)
-        undone = collect(cal, LoadedImage(pixels=pixels, path=item.path), rec["truth"], seed)
+        copy, to_photo = undone_copy(item, trace)
+        undone = collect(cal, copy, rec["truth"], seed)
         undone["frame_size"] = item.size
         undone["exif"] = focal_from_exif(item.exif, *item.size)
         out["undone"] = undone
-        out["to_photo"] = np.linalg.inv(to_undone)
+        out["to_photo"] = to_photo
     return out
 
 

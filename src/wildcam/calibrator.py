@@ -44,6 +44,7 @@ __all__ = [
     "simple_camera_of",
     "undoes_enlargement",
     "undone_camera",
+    "undone_copy",
 ]
 
 CAMERA_MODELS = ("auto", "simple", "full")
@@ -427,9 +428,9 @@ class Calibrator:
         back: list[np.ndarray | None] = []  # undone image's pixels -> the photo's
         for item, trace in zip(loaded, found, strict=True):
             if trace is not None and undoes_enlargement(trace, camera):
-                pixels, to_undone = undo_enlargement(item.pixels, trace.scale)
-                work.append(dataclasses.replace(item, pixels=pixels))
-                back.append(np.linalg.inv(to_undone))
+                undone, to_photo = undone_copy(item, trace)
+                work.append(undone)
+                back.append(to_photo)
             else:
                 work.append(item)
                 back.append(None)
@@ -583,6 +584,14 @@ def undoes_enlargement(trace: ResamplingTrace, camera: str) -> bool:
     detected enlargement, except that ``camera="simple"`` undoes only a uniform one (a digital
     zoom keeps square pixels; a stretch would contradict the requested camera)."""
     return trace.detected and (camera != "simple" or trace.uniform)
+
+
+def undone_copy(item: LoadedImage, trace: ResamplingTrace) -> tuple[LoadedImage, np.ndarray]:
+    """``(undone, to_photo)``: the photo shrunk back by its trace's factors
+    (:func:`~wildcam.cues.resampling.undo_enlargement`; its EXIF and path kept) and the 3x3 map
+    from the copy's pixels to the photo's (``K_photo = to_photo @ K_copy``)."""
+    pixels, to_undone = undo_enlargement(item.pixels, trace.scale)
+    return dataclasses.replace(item, pixels=pixels), np.linalg.inv(to_undone)
 
 
 def undone_camera(trace: ResamplingTrace, requested: str) -> str:
