@@ -44,8 +44,8 @@ import numpy as np
 import torch
 
 from wildcam.apps.restore import box_iou, edit_box, frame_box, restore_known, restore_unknown
-from wildcam.calibrator import Calibrator, undoes_enlargement
-from wildcam.cues.resampling import detect_resampling
+from wildcam.calibrator import Calibrator
+from wildcam.cues.resampling import detect_resampling, undoes_enlargement
 from wildcam.data.augment import random_resize_crop, resize_long_side
 from wildcam.data.datasets import ImageRecord, load_image, load_shared_sources
 from wildcam.solvers import CalibrationError

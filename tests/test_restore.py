@@ -426,3 +426,27 @@ def test_cli_simple_camera_with_a_stretch_keeps_the_field_method(shipped_weights
     code, out, err = run_cli(["restore", tmp_path / "stretched.png", "--json"], capsys)
     assert code == 0, err
     assert json.loads(out)["calibration"]["method"] == "fused"  # camera full: undone, then fused
+
+
+def test_restore_photo_calibrates_as_the_command_does():
+    from types import SimpleNamespace
+
+    from wildcam.apps.restore import restore_photo
+
+    image = np.asarray(Image.open(DATA / "hololens.jpg").convert("RGB"))
+    h, w = image.shape[:2]
+    big = np.asarray(Image.fromarray(image).resize((round(w * 1.45), round(h * 1.3)), Image.BILINEAR))
+    enlarged = LoadedImage(pixels=np.ascontiguousarray(big[20 : 20 + h, 60 : 60 + w]), path=None)
+    calls = []
+
+    def calibrate(photo, camera, *, method, trace, seed):
+        calls.append((camera, method, trace.detected, seed))
+        return SimpleNamespace(intrinsics=Intrinsics(1.45 * 400, 1.3 * 400, 300.0, 200.0, *photo.size))
+
+    restored = restore_photo(enlarged, calibrate, seed=3)
+    assert calls == [("full", "fused", True, 3)]  # traced: the fused calibration of the shrunk-back copy
+    assert restored.result.edited and restored.trace.scale == pytest.approx((1.45, 1.3), rel=0.01)
+    restore_photo(LoadedImage(pixels=image, path=None), calibrate)
+    assert calls[-1][:3] == ("full", "field", False)  # genuine-looking: the field alone
+    restore_photo(enlarged, calibrate, camera="simple")
+    assert calls[-1][:2] == ("simple", "field")  # a stretch is not undone for a simple camera

@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from .camera import Intrinsics
-from .cues.resampling import ResamplingTrace, detect_resampling, undo_enlargement
+from .cues.resampling import ResamplingTrace, detect_resampling, undo_enlargement, undoes_enlargement
 from .cues.vanishing import VanishingPointResult, estimate_from_vanishing_points
 from .exif import focal_from_exif
 from .fusion import FocalEvidence, FusedFocal, FusionSettings, exif_evidence, fuse_focal
@@ -577,13 +577,6 @@ class Calibrator:
         return Calibration(
             intr, model, camera, ratio, field, cell_to_pixel, full, simple, method, evidence, fused.sigma
         )
-
-
-def undoes_enlargement(trace: ResamplingTrace, camera: str) -> bool:
-    """Whether a photo with this resampling trace is shrunk back before calibration: any
-    detected enlargement, except that ``camera="simple"`` undoes only a uniform one (a digital
-    zoom keeps square pixels; a stretch would contradict the requested camera)."""
-    return trace.detected and (camera != "simple" or trace.uniform)
 
 
 def undone_copy(item: LoadedImage, trace: ResamplingTrace) -> tuple[LoadedImage, np.ndarray]:

@@ -37,6 +37,7 @@ edited -> restored); :attr:`RestoreResult.restored_to_input` is the one map the 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -44,7 +45,7 @@ import cv2
 import numpy as np
 
 from ..camera import Intrinsics, pad_transform, resize_transform
-from ..cues.resampling import AxisTrace, ResamplingTrace
+from ..cues.resampling import AxisTrace, ResamplingTrace, detect_resampling, undoes_enlargement
 from ..exif import focal_from_exif, intrinsics_from_exif
 from ..io import DEFAULT_MAX_PIXELS, LoadedImage
 
@@ -55,6 +56,7 @@ __all__ = [
     "SHIFT_TOL",
     "Box",
     "ExifIntrinsics",
+    "PhotoRestoration",
     "RestoreResult",
     "box_iou",
     "clip_box",
@@ -67,6 +69,7 @@ __all__ = [
     "restore",
     "restore_image",
     "restore_known",
+    "restore_photo",
     "restore_unknown",
     "with_known_enlargement",
 ]
@@ -330,6 +333,36 @@ def restore(estimate: Intrinsics, original: Intrinsics | None = None, *, trace: 
     if original is not None:
         return restore_known(estimate, original, trace=trace, **tolerances)
     return restore_unknown(estimate, trace=trace, **tolerances)
+
+
+@dataclass(frozen=True)
+class PhotoRestoration:
+    """Outcome of :func:`restore_photo`: the restoration, the calibration it rests on (a
+    :class:`~wildcam.calibrator.Calibration`) and the photo's resampling trace."""
+
+    result: RestoreResult
+    calibration: Any
+    trace: ResamplingTrace
+
+
+def restore_photo(image: LoadedImage, calibrate: Callable[..., Any], original: Intrinsics | None = None, *,
+                  camera: str = "full", seed: int = 0, **tolerances: float) -> PhotoRestoration:
+    """Detect and undo the edit of a loaded photo, as ``wildcam restore`` does.
+
+    The photo's resampling trace is detected once. The photo is calibrated by ``calibrate``
+    (``Calibrator().calibrate``: called as ``calibrate(image, camera, method=..., trace=..., seed=seed)``)
+    with the learned field alone, whose fused focal would assume a genuine photo, unless the
+    calibrator undoes the trace for ``camera``; then the fused calibration of its shrunk-back
+    copy (a genuine crop) is the estimate. Then :func:`restore` (Case 1 with ``original``, else
+    Case 2; ``tolerances`` as there).
+
+    Raises:
+        wildcam.solvers.CalibrationError: the field gives no consistent camera.
+    """
+    trace = detect_resampling(image.pixels)
+    method = "fused" if undoes_enlargement(trace, camera) else "field"
+    calibration = calibrate(image, camera, method=method, trace=trace, seed=seed)
+    return PhotoRestoration(restore(calibration.intrinsics, original, trace=trace, **tolerances), calibration, trace)
 
 
 # ---------------------------------------------------------------------------------------- pixels

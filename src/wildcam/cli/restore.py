@@ -146,11 +146,10 @@ def _describe(image: str, record: dict[str, Any]) -> str:
 
 # ---------------------------------------------------------------------------------------- run
 def run(args: argparse.Namespace) -> int:
-    from ..apps.restore import draw_restoration, original_from_exif, restore, restore_image
-    from ..calibrator import undoes_enlargement
+    from ..apps.restore import draw_restoration, original_from_exif, restore_image, restore_photo
     from ..camera import Intrinsics
-    from ..cues.resampling import detect_resampling
     from ..io import ImageLoadError, load_image
+    from ..solvers import CalibrationError
     from ..visualize import save_image_atomic
 
     # arguments first, then the inputs, then the network
@@ -193,15 +192,15 @@ def run(args: argparse.Namespace) -> int:
             )
         original, source = found.intrinsics, f"exif ({found.method})"
 
-    # the learned field alone: the fused focal (vanishing points, prior) assumes a genuine photo,
-    # unless the photo shows an enlargement's trace that the calibrator undoes for this camera
-    # model: then the fused calibration of its shrunk-back copy (a genuine crop) is the estimate
-    trace = detect_resampling(loaded.pixels)
-    fused = undoes_enlargement(trace, args.camera)
-    calibration = calibrate_or_fail(args, loaded, method="fused" if fused else "field", trace=trace)
-    if isinstance(calibration, int):
-        return calibration
-    result = restore(calibration.intrinsics, original, trace=trace, **tolerances)
+    calibrator = calibrator_or_fail(args)
+    if isinstance(calibrator, int):
+        return calibrator
+    try:
+        restored = restore_photo(loaded, calibrator.calibrate, original, camera=args.camera, seed=args.seed,
+                                 **tolerances)
+    except CalibrationError as exc:
+        return fail(f"{loaded.path}: {exc}", code=EXIT_SOME_FAILED)
+    result, calibration, trace = restored.result, restored.calibration, restored.trace
     record = {
         "image": str(path), **result.to_dict(), "original_K_source": source, "calibration": calibration.to_dict(),
         "resampling": trace.as_dict(),
@@ -227,23 +226,30 @@ def run(args: argparse.Namespace) -> int:
     return EXIT_SOME_FAILED if failed else EXIT_OK
 
 
-def calibrate_or_fail(args: argparse.Namespace, loaded: Any, *, method: str | None = None, trace: Any = None) -> Any:
-    """The :class:`~wildcam.calibrator.Calibration` of a loaded photo with ``args.weights``,
-    ``.device``, ``.camera``, ``.seed`` (and ``.long_side`` if present), or an exit code after
-    :func:`~wildcam.cli.common.fail`. ``method`` and ``trace`` (an already detected resampling
-    trace) are passed on to :meth:`~wildcam.calibrator.Calibrator.calibrate` when given."""
+def calibrator_or_fail(args: argparse.Namespace) -> Any:
+    """A :class:`~wildcam.calibrator.Calibrator` with ``args.weights``, ``.device`` (and
+    ``.long_side`` if present), or an exit code after :func:`~wildcam.cli.common.fail`."""
     from ..calibrator import Calibrator
     from ..model.weights import WeightsError
-    from ..solvers import CalibrationError
 
     try:
-        calibrator = Calibrator(args.weights, device=args.device, long_side=getattr(args, "long_side", None))
+        return Calibrator(args.weights, device=args.device, long_side=getattr(args, "long_side", None))
     except (WeightsError, RuntimeError, ValueError) as exc:
         return fail(str(exc), code=EXIT_USAGE)
+
+
+def calibrate_or_fail(args: argparse.Namespace, loaded: Any, *, method: str | None = None) -> Any:
+    """The :class:`~wildcam.calibrator.Calibration` of a loaded photo with ``args.weights``,
+    ``.device``, ``.camera``, ``.seed`` (and ``.long_side`` if present), or an exit code after
+    :func:`~wildcam.cli.common.fail`. ``method`` is passed on to
+    :meth:`~wildcam.calibrator.Calibrator.calibrate` when given."""
+    from ..solvers import CalibrationError
+
+    calibrator = calibrator_or_fail(args)
+    if isinstance(calibrator, int):
+        return calibrator
     try:
         extra: dict[str, Any] = {} if method is None else {"method": method}
-        if trace is not None:
-            extra["trace"] = trace
         return calibrator.calibrate(loaded, args.camera, seed=args.seed, **extra)
     except CalibrationError as exc:
         return fail(f"{loaded.path}: {exc}", code=EXIT_SOME_FAILED)

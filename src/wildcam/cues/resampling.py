@@ -85,6 +85,7 @@ __all__ = [
     "repeat_signal",
     "smoothness_signal",
     "undo_enlargement",
+    "undoes_enlargement",
 ]
 
 #: smallest and largest enlargement reported (alias frequencies 0.029 .. 0.5 cycles / pixel)
@@ -341,6 +342,14 @@ def _strongest(traces: list[AxisTrace]) -> AxisTrace:
     """Of one axis's traces in the several signals: the detected one furthest over its
     threshold, else the one closest to it."""
     return max(traces, key=lambda t: (t.detected, t.margin))
+
+
+def undoes_enlargement(trace: ResamplingTrace, camera: str) -> bool:
+    """Whether a photo with this trace is shrunk back before it is calibrated with the camera
+    model ``camera`` (``"auto"``, ``"simple"``, ``"full"``): any detected enlargement, except
+    that ``"simple"`` undoes only a uniform one (a digital zoom keeps square pixels; a stretch
+    would contradict the requested camera)."""
+    return trace.detected and (camera != "simple" or trace.uniform)
 
 
 def undo_enlargement(image: np.ndarray, scale: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
