@@ -9,12 +9,13 @@ through :func:`wildcam.apps.two_view.relative_pose` with three choices of K per 
 (b) K estimated by wildcam from each image alone (1-DoF ``simple`` camera by default);
 (c) the FoV-60 guess: ``f = 0.5 max(w, h) / tan(30 deg)``, centred principal point;
 (d) without ``--crop`` also "wildcam shared": the two estimates of (b) combined into one K for
-    both views (:func:`~wildcam.apps.two_view.shared_intrinsics`), right when one camera took both.
+    both views (:func:`~wildcam.apps.two_view.shared_intrinsics`), right when one camera took both
+    (``wildcam pose --same-camera``).
 
 "+matches" rows refine the focals with the matches. ``wildcam pose`` is what the command does by
-default: two estimates that agree (:func:`~wildcam.apps.two_view.estimates_agree`) are combined
-into one K (as "wildcam shared"), the others refined each on its own with the matches;
-``indep.+matches`` always refines them on their own (``wildcam pose --different-cameras``).
+default: each photo its own camera, the two estimates refined with the matches. "wildcam shared"
+is ``wildcam pose --same-camera`` (the estimates combined, not refined); "shared+matches" refines
+that K with the focals tied, which the command leaves out.
 
 and the SuperGlue AUC of ``max(err_R, err_t)`` at 5/10/20 degrees is printed for each, with the
 ratio (b)/(a) at 20 degrees (the issue's target: >= 0.8, and clearly above (c)).
@@ -53,7 +54,6 @@ from wildcam.apps.two_view import (
     Features,
     PoseError,
     detect_features,
-    estimates_agree,
     match_descriptors,
     pose_auc,
     pose_error,
@@ -68,8 +68,8 @@ DEFAULT_DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "calibr
 SUBSET_SCENES = ("castle-P19", "Herz-Jesus-P8")
 THRESHOLDS = (5.0, 10.0, 20.0)
 DEFAULT = "wildcam pose"  # what `wildcam pose` does by default
-VARIANTS = ("true K", "wildcam K", DEFAULT, "indep.+matches", "FoV-60 K", "FoV-60+matches")
-SHARED = "wildcam shared"  # (d), uncropped only: one K for both views, the two estimates combined
+VARIANTS = ("true K", "wildcam K", DEFAULT, "FoV-60 K", "FoV-60+matches")
+SHARED = "wildcam shared"  # (d), uncropped only: one K for both views, the two estimates combined (--same-camera)
 SHARED_REFINED = "shared+matches"  # (e), uncropped only: (d) refined with the matches, focals tied
 
 
@@ -296,19 +296,14 @@ def main(argv: list[str] | None = None) -> int:
             "FoV-60 K": (fov60(*first.K.size), fov60(*second.K.size)),
         }
         sigmas = (first.cache.get("sigma", PRIOR_SIGMA), second.cache.get("sigma", PRIOR_SIGMA))
-        Ks["indep.+matches"] = refined_pair(pts1, pts2, *Ks["wildcam K"], *sigmas, args)
-        est = Ks["wildcam K"]
-        if None not in est and estimates_agree(*est):  # as `wildcam pose`: one camera, its K combined
-            Ks[DEFAULT] = (shared_intrinsics(*est),) * 2
-        else:
-            Ks[DEFAULT] = Ks["indep.+matches"]
+        Ks[DEFAULT] = refined_pair(pts1, pts2, *Ks["wildcam K"], *sigmas, args)
         Ks["FoV-60+matches"] = refined_pair(pts1, pts2, *Ks["FoV-60 K"], PRIOR_SIGMA, PRIOR_SIGMA, args)
         if SHARED in variants:
             est = Ks["wildcam K"]
             shared = shared_intrinsics(*est) if None not in est else None
             Ks[SHARED] = (shared, shared)
             Ks[SHARED_REFINED] = (None, None) if shared is None else tied_pair(pts1, pts2, shared, *sigmas, args)
-        for variant in (DEFAULT, "indep.+matches", "FoV-60+matches", SHARED_REFINED):
+        for variant in (DEFAULT, "FoV-60+matches", SHARED_REFINED):
             if variant not in Ks:
                 continue
             for K, view in zip(Ks[variant], (first, second), strict=True):

@@ -372,24 +372,17 @@ def test_cli_pose_calibrates_each_image_on_its_own(two_images, capsys, monkeypat
 
     monkeypatch.setattr(wildcam.calibrator, "Calibrator", StubCalibrator)
     a, b = two_images
-    assert main(["pose", a, b, "--json", "--no-refine", "--different-cameras"]) == 0
+    assert main(["pose", a, b, "--json", "--no-refine"]) == 0
     record = json.loads(capsys.readouterr().out)
     assert (record["K1"]["fx"], record["K2"]["fx"]) == (290.0, 310.0) and record["focal_refinement"] is None
     assert record["K1"]["source"] == record["K2"]["source"] == "estimated" and record["K1"]["camera"] == "simple"
-    assert record["same_camera"] is None
-    # by default, estimates of one size within 8 % of each other (log 310/290 = 0.067) are one camera
-    assert main(["pose", a, b, "--json", "--no-refine"]) == 0
-    record = json.loads(capsys.readouterr().out)
-    assert record["same_camera"].startswith("estimates agree") and record["K1"]["source"] == "estimated, shared"
-    assert record["K1"]["fx"] == record["K2"]["fx"] == pytest.approx(math.sqrt(290.0 * 310.0))
-    assert main(["pose", a, b, "--json"]) == 0  # one camera's combined K is not refined with the matches
+    assert record["same_camera"] is None  # each photo its own camera, however close the estimates
+    assert main(["pose", a, b, "--json", "--same-camera"]) == 0  # one camera's combined K: not refined
     record = json.loads(capsys.readouterr().out)
     assert record["focal_refinement"]["skipped"].startswith("one camera")
-    assert record["K1"]["fx"] == pytest.approx(math.sqrt(290.0 * 310.0))
-    assert main(["pose", a, b, "--same-camera", "--different-cameras"]) == 2
-    assert "contradict" in capsys.readouterr().err
+    assert record["K1"]["fx"] == record["K2"]["fx"] == pytest.approx(math.sqrt(290.0 * 310.0))
     # the two crops of one flat texture are related by a homography: the refinement says so and keeps K
-    assert main(["pose", a, b, "--json", "--different-cameras"]) == 0
+    assert main(["pose", a, b, "--json"]) == 0
     captured = capsys.readouterr()
     record = json.loads(captured.out)
     assert "homography" in record["focal_refinement"]["skipped"] and "not refined" in captured.err
@@ -418,41 +411,10 @@ def test_cli_pose_with_shipped_network(two_images, capsys):
     captured = capsys.readouterr()
     if code == 0:
         record = json.loads(captured.out)
-        assert record["K1"]["source"].startswith("estimated") and record["K1"]["camera"] == "simple"
+        assert record["K1"]["source"] == "estimated" and record["K1"]["camera"] == "simple"
         assert record["K1"]["width"] == 360 and record["K2"]["height"] == 300
     else:  # a texture may not calibrate: the failure must still be one clear line
         assert code == 1 and captured.err.startswith("wildcam: error:") and captured.err.count("\n") == 1
-
-
-def test_estimates_agree_only_for_close_simple_cameras_of_one_size():
-    from wildcam.apps.two_view import AGREEING_FOCALS, estimates_agree
-
-    k = Intrinsics(500.0, 500.0, 319.5, 239.5, 640, 480)
-    close = Intrinsics(500.0 * math.exp(0.9 * AGREEING_FOCALS), 500.0 * math.exp(0.9 * AGREEING_FOCALS),
-                       319.5, 239.5, 640, 480)
-    far = Intrinsics(500.0 * math.exp(1.1 * AGREEING_FOCALS), 500.0 * math.exp(1.1 * AGREEING_FOCALS),
-                     319.5, 239.5, 640, 480)
-    assert estimates_agree(k, close) and estimates_agree(close, k) and not estimates_agree(k, far)
-    assert not estimates_agree(k, Intrinsics(500.0, 500.0, 239.5, 319.5, 480, 640))  # another size
-    assert not estimates_agree(k, Intrinsics(500.0, 540.0, 319.5, 239.5, 640, 480))  # a stretched photo
-
-
-def test_cli_pose_does_not_pool_agreeing_estimates_when_exif_tells_the_cameras_apart(tmp_path, rng, capsys,
-                                                                                     monkeypatch):
-    import wildcam.calibrator
-
-    monkeypatch.setattr(wildcam.calibrator, "Calibrator", StubCalibrator)  # estimates 290 and 310: they agree
-    image = textured_image(rng, 400, 300)
-    paths = []
-    for name, focal_mm, window in (("a.jpg", 20.0, slice(0, 360)), ("b.jpg", 28.0, slice(40, 400))):
-        exif = Image.Exif()
-        exif[0x010F], exif[0x0110] = "Canon", "EOS D60"
-        exif.get_ifd(0x8769)[0x920A] = focal_mm
-        Image.fromarray(image[:, window]).save(tmp_path / name, exif=exif, quality=95)
-        paths.append(str(tmp_path / name))
-    assert main(["pose", *paths, "--json", "--no-refine"]) == 0
-    record = json.loads(capsys.readouterr().out)
-    assert record["same_camera"] is None and (record["K1"]["fx"], record["K2"]["fx"]) == (290.0, 310.0)
 
 
 def test_uncalibrated_pose_api(two_images):
@@ -463,7 +425,7 @@ def test_uncalibrated_pose_api(two_images):
     from wildcam.solvers import CalibrationError
 
     a, b = (load_image(p) for p in two_images)
-    focals = iter([290.0, 310.0, 290.0, 400.0])
+    focals = iter([290.0, 310.0, 290.0, 310.0])
 
     def calibrate(image):
         w, h = image.size
@@ -471,18 +433,18 @@ def test_uncalibrated_pose_api(two_images):
         return SimpleNamespace(intrinsics=Intrinsics(f, f, (w - 1) / 2, (h - 1) / 2, w, h), camera_model="simple",
                                focal_sigma=0.2)
 
-    pooled = uncalibrated_pose(a, b, calibrate=calibrate)  # 290 and 310 agree: one camera, not refined
-    assert pooled.same_camera.startswith("estimates agree") and pooled.refinement == {"skipped": ONE_CAMERA_NOT_REFINED}
+    pooled = uncalibrated_pose(a, b, calibrate=calibrate, same_camera=True)  # one camera: combined, not refined
+    assert pooled.same_camera == "--same-camera" and pooled.refinement == {"skipped": ONE_CAMERA_NOT_REFINED}
     assert pooled.cameras[0].intrinsics == pooled.cameras[1].intrinsics
     assert pooled.cameras[0].sigma == pytest.approx(0.2 / math.sqrt(2))
-    apart = uncalibrated_pose(a, b, calibrate=calibrate, refine=False)  # 290 and 400 do not
-    assert apart.same_camera is None and (apart.cameras[0].intrinsics.fx, apart.cameras[1].intrinsics.fx) == (290, 400)
+    apart = uncalibrated_pose(a, b, calibrate=calibrate, refine=False)  # by default each photo its own camera
+    assert apart.same_camera is None and (apart.cameras[0].intrinsics.fx, apart.cameras[1].intrinsics.fx) == (290, 310)
     known = Intrinsics(300.0, 300.0, 179.5, 149.5, 360, 300)
     given = uncalibrated_pose(a, b, K1=known, same_camera=True)  # the known K serves both; nothing calibrated
     assert [c.source for c in given.cameras] == ["given", "given"] and given.cameras[1].intrinsics == known
     assert given.refinement is None and np.isfinite(given.pose.rotation_deg)
-    with pytest.raises(ValueError, match="contradict"):
-        uncalibrated_pose(a, b, K1=known, K2=known, same_camera=True, different_cameras=True)
+    with pytest.raises(ValueError, match="at most one known K"):
+        uncalibrated_pose(a, b, K1=known, K2=known, same_camera=True)
     with pytest.raises(ValueError, match="no known K"):
         uncalibrated_pose(a, b, K1=known)
 

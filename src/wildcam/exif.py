@@ -23,7 +23,6 @@ from .camera import Intrinsics
 
 __all__ = [
     "PLAUSIBLE_35MM_RANGE",
-    "exif_tells_cameras_apart",
     "focal_from_exif",
     "intrinsics_from_exif",
     "same_camera_from_exif",
@@ -107,18 +106,3 @@ def same_camera_from_exif(
         return None
     return f"EXIF: {exif1['make']} {exif1['model']} at {exif1['focal_length_mm']:g} mm, one image size"
 
-
-def exif_tells_cameras_apart(exif1: dict[str, Any], exif2: dict[str, Any]) -> bool:
-    """Whether the two photos' EXIF records show different cameras or settings: a ``make``,
-    ``model``, focal length (mm or 35 mm equivalent) or digital zoom that both record and that
-    differs. Missing entries say nothing.
-
-    >>> e = {"make": "Canon", "model": "EOS 5D", "focal_length_mm": 35.0}
-    >>> exif_tells_cameras_apart(e, {**e, "focal_length_mm": 50.0}), exif_tells_cameras_apart(e, {})
-    (True, False)
-    """
-    for key in ("make", "model", "focal_length_mm", "focal_length_35mm", "digital_zoom_ratio"):
-        a, b = exif1.get(key), exif2.get(key)
-        if a and b and a != b:
-            return True
-    return False

@@ -50,8 +50,6 @@ __all__ = [
     "match_features",
     "relative_pose",
     "shared_intrinsics",
-    "estimates_agree",
-    "AGREEING_FOCALS",
     "rotation_angle_deg",
     "pose_error",
     "pose_auc",
@@ -371,32 +369,6 @@ def shared_intrinsics(K1: Intrinsics, K2: Intrinsics) -> Intrinsics:
     return Intrinsics(
         math.sqrt(K1.fx * K2.fx), math.sqrt(K1.fy * K2.fy), 0.5 * (K1.cx + K2.cx), 0.5 * (K1.cy + K2.cy), *K1.size
     )
-
-
-#: two per-image estimates of one size whose focals differ by less than this (``|log f1 / f2|``)
-#: are taken as one camera by :func:`estimates_agree`: pooling them moves each focal by at most
-#: half of it (4 %), below the single-photo error of the default calibration (mean e_f 0.074 on
-#: held-out cameras), while it removes the mismatch that biases t. Measured on the Strecha pairs
-#: of ``bench_pose.py``: independent estimates of one camera differ by a median 0.045 and 34 of
-#: 40 pairs fall under 0.08; the zoomed pairs (``--zoom 0.55,0.85``) differ by 0.115 and more
-AGREEING_FOCALS = 0.08
-
-
-def estimates_agree(K1: Intrinsics, K2: Intrinsics, tolerance: float = AGREEING_FOCALS) -> bool:
-    """Whether two independently *estimated* simple cameras (``fx = fy``, centred) of images of
-    one size are close enough to be treated as one camera (:func:`shared_intrinsics`):
-    ``|log(f1 / f2)| < tolerance``. Cameras with a stretch (``fx != fy``) never agree: a
-    resampled photo is not the other photo's camera.
-
-    >>> K = Intrinsics(500.0, 500.0, 319.5, 239.5, 640, 480)
-    >>> estimates_agree(K, Intrinsics(530.0, 530.0, 319.5, 239.5, 640, 480))
-    True
-    >>> estimates_agree(K, Intrinsics(560.0, 560.0, 319.5, 239.5, 640, 480))
-    False
-    """
-    if K1.size != K2.size or not (math.isclose(K1.fx, K1.fy) and math.isclose(K2.fx, K2.fy)):
-        return False
-    return abs(math.log(K1.fx / K2.fx)) < tolerance
 
 
 # ---------------------------------------------------------------------------------- evaluation

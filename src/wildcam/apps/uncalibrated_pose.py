@@ -5,10 +5,9 @@ it, then:
 
 1. decides whether one camera took both (``same_camera=True``; else EXIF naming one camera and
    setting, :func:`wildcam.exif.same_camera_from_exif`): a known K then serves both photos;
+   otherwise each photo is its own camera;
 2. calibrates the photos without a K (``calibrate``, e.g. a :class:`~wildcam.calibrator.Calibrator`'s
-   ``calibrate``); two estimates of one size that agree
-   (:func:`~wildcam.apps.two_view.estimates_agree`) and whose EXIF does not tell the cameras
-   apart are also one camera, unless ``different_cameras``;
+   ``calibrate``);
 3. one camera's estimates are combined (:func:`~wildcam.apps.two_view.shared_intrinsics`); two
    cameras' estimated focals are refined with the matches
    (:func:`~wildcam.apps.focal_refinement.refine_focals`), one camera's K is kept
@@ -28,11 +27,11 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..camera import Intrinsics
-from ..exif import exif_tells_cameras_apart, same_camera_from_exif
+from ..exif import same_camera_from_exif
 from ..io import LoadedImage
 from ..solvers import CalibrationError
 from .focal_refinement import refine_focals
-from .two_view import AGREEING_FOCALS, PoseResult, estimates_agree, match_features, relative_pose, shared_intrinsics
+from .two_view import PoseResult, match_features, relative_pose, shared_intrinsics
 
 __all__ = [
     "FEW_INLIERS",
@@ -107,7 +106,6 @@ def uncalibrated_pose(
     K1: Intrinsics | None = None,
     K2: Intrinsics | None = None,
     same_camera: bool = False,
-    different_cameras: bool = False,
     refine: bool = True,
     max_side: int = 1024,
     threshold_px: float = 1.0,
@@ -122,19 +120,16 @@ def uncalibrated_pose(
             only for photos without a K. Needed unless both K are known.
         K1, K2: known intrinsics of a photo, for its size as displayed.
         same_camera: one camera at one size took both (a known K then serves both).
-        different_cameras: never treat two agreeing estimates as one camera.
         refine: refine two cameras' estimated focals with the matches.
         max_side, threshold_px, seed: matching resolution, RANSAC threshold (pixels), seed.
 
     Raises:
-        ValueError: contradictory options, or ``same_camera`` with photos of two sizes, or a
-            photo to calibrate without ``calibrate``.
+        ValueError: ``same_camera`` with two known K or with photos of two sizes, or a photo
+            to calibrate without ``calibrate``.
         wildcam.solvers.CalibrationError: a photo cannot be calibrated (its path in the message).
         wildcam.apps.two_view.PoseError: no pose from the matches.
     """
     images = (image1, image2)
-    if same_camera and different_cameras:
-        raise ValueError("same_camera and different_cameras contradict each other")
     if same_camera and K1 is not None and K2 is not None:
         raise ValueError("same_camera takes at most one known K")
     if same_camera and image1.size != image2.size:
@@ -155,11 +150,6 @@ def uncalibrated_pose(
         for i, (image, K) in enumerate(zip(images, given, strict=True))
     ]
     estimated = all(c.source == "estimated" for c in cameras)
-    apart = exif_tells_cameras_apart(image1.exif, image2.exif)
-    if reason is None and estimated and not (different_cameras or apart):
-        k1, k2 = cameras[0].intrinsics, cameras[1].intrinsics
-        if estimates_agree(k1, k2):
-            reason = f"estimates agree (|log f1/f2| = {abs(math.log(k1.fx / k2.fx)):.3f} < {AGREEING_FOCALS})"
     if reason is not None and estimated:
         shared = shared_intrinsics(cameras[0].intrinsics, cameras[1].intrinsics)
         sigma = 1.0 / math.hypot(1.0 / cameras[0].sigma, 1.0 / cameras[1].sigma)

@@ -1,9 +1,8 @@
 """``wildcam pose IMG1 IMG2``: relative camera pose of two photos from unknown cameras.
 
 Each image is calibrated on its own (its own camera; 1-DoF by default) unless its K is given
-or both come from one camera (``--same-camera``, EXIF naming one camera and focal length, or
-two estimates of one size that agree within :data:`wildcam.apps.two_view.AGREEING_FOCALS`;
-``--different-cameras`` turns the last off), SIFT features are matched, two cameras' estimated
+or both come from one camera (``--same-camera``, or EXIF naming one camera and focal length),
+SIFT features are matched, two cameras' estimated
 focal lengths are refined with the matches (:func:`wildcam.apps.focal_refinement.refine_focals`:
 the fundamental matrix constrains them, each calibration is the prior; ``--no-refine`` skips it;
 one camera's combined K is kept), and the essential matrix on K-normalised points gives ``R``
@@ -53,13 +52,6 @@ def add_parser(subparsers: Any) -> None:
         "two estimates combined); far more robust when true, since a focal mismatch between the views "
         "biases t. Without it, two photos of one size whose EXIF names one camera, focal length and "
         "digital zoom are treated so too",
-    )
-    p.add_argument(
-        "--different-cameras",
-        action="store_true",
-        help="never treat the two photos as one camera because their estimated focal lengths agree (by "
-        "default two estimates of one size within 8 %% of each other, whose EXIF does not tell the cameras "
-        "apart, are combined into one K)",
     )
     p.add_argument(
         "--no-refine",
@@ -112,8 +104,6 @@ def run(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.threshold) and args.threshold > 0):
         return fail(f"--threshold must be a positive number of pixels, got {args.threshold}")
 
-    if args.same_camera and args.different_cameras:
-        return fail("--same-camera and --different-cameras contradict each other", code=EXIT_USAGE)
     if args.same_camera and given[0] is not None and given[1] is not None:
         return fail("--same-camera takes at most one of --K1 and --K2")
 
@@ -153,8 +143,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         found = uncalibrated_pose(
             images[0], images[1], calibrate=calibrate, K1=known[0], K2=known[1], same_camera=args.same_camera,
-            different_cameras=args.different_cameras, refine=not args.no_refine, max_side=args.max_side,
-            threshold_px=args.threshold, seed=args.seed,
+            refine=not args.no_refine, max_side=args.max_side, threshold_px=args.threshold, seed=args.seed,
         )
     except _NoCalibrator as exc:
         return fail(str(exc))
