@@ -253,9 +253,34 @@ def test_the_predictor_signal_is_the_residual_of_the_fitted_predictor():
 
 
 def test_a_nearest_neighbour_enlargement_shows_in_the_repeat_signal():
-    photo = _texture(4)
-    edited = np.ascontiguousarray(_enlarge(photo, 1.3, 1.0, 17, 0, cv2.INTER_NEAREST))
+    photo = np.asarray(load_image(DATA / "hololens.jpg").pixels)
+    h, w = photo.shape[:2]
+    big = cv2.resize(photo, (round(w * 1.15), h), interpolation=cv2.INTER_NEAREST)
+    edited = np.ascontiguousarray(big[:, 17 : 17 + w])
     grey = cv2.cvtColor(edited, cv2.COLOR_RGB2GRAY)
     repeat = axis_trace(grey, 1, signal="repeat")
-    assert repeat.detected and repeat.factor == pytest.approx(1.3, rel=0.005)
+    assert repeat.detected and repeat.factor == pytest.approx(1.15, rel=0.005)
+    assert detect_resampling(edited).scale == pytest.approx((1.15, 1.0), rel=0.005)
     assert not axis_trace(cv2.cvtColor(photo, cv2.COLOR_RGB2GRAY), 1, signal="repeat").detected
+
+def test_a_page_of_text_is_not_read_as_enlarged():
+    # text lines every 22 px make the rows' smoothness periodic; the page's own edges repeat at
+    # that frequency, which an enlargement's pattern does not do
+    from wildcam.cues.resampling import CONTENT_RATIO
+
+    rng = np.random.default_rng(0)
+    page = np.full((600, 800, 3), 245, np.uint8)
+    words = ["lorem", "ipsum", "dolor", "sit", "amet", "consectetur", "adipiscing", "elit", "sed", "do"]
+    for y in range(30, 590, 22):
+        x = 20
+        while x < 760:
+            word = words[int(rng.integers(len(words)))]
+            cv2.putText(page, word, (x, y), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (20, 20, 20), 1, cv2.LINE_AA)
+            x += 12 * len(word) + 10
+    page = np.clip(page + rng.normal(0, 3, page.shape), 0, 255).astype(np.uint8)
+    ok, buf = cv2.imencode(".jpg", page, [cv2.IMWRITE_JPEG_QUALITY, 90])
+    page = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+    assert not detect_resampling(page).detected
+    grey = cv2.cvtColor(page, cv2.COLOR_BGR2GRAY)
+    vetoed = axis_trace(grey, 0, signal="predictor")
+    assert vetoed.strength >= 16 and vetoed.content > CONTENT_RATIO and not vetoed.detected

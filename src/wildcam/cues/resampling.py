@@ -116,6 +116,17 @@ MIN_LENGTH = 64
 _PREDICTOR_OFFSETS = (-2, -1, 1, 2)
 _PREDICTOR_FIT_STRIDE = 7
 _PREDICTOR_FIT_ROWS = 64
+#: a peak whose frequency the photo's own edge density repeats at more than this share of its
+#: height is the content's period (a page of text, tiles seen square on), not an enlargement's.
+#: Measured with ``_CONTENT_BLUR`` 1.5: the tables of ``bench_resampling.py`` (every kernel) are
+#: unchanged by it, and on 11 synthetic text pages and brick walls (line spacing 14-40 px,
+#: period 8-32 px) the photos the trace read as enlarged went from 10 to 2 (brick walls of 24 and
+#: 32 px remain). On 1 205 strong axes of the paper's edits of ``shared/data`` (five kernels) the
+#: share is 0.52 at the 99th percentile and 5 (0.4 %) exceed it
+CONTENT_RATIO = 0.8
+#: the Gaussian blur (pixels, along the axis) of the edge-density signal ``CONTENT_RATIO`` is
+#: measured on
+_CONTENT_BLUR = 1.5
 #: largest ``|log(sx / sy)|`` of a uniform enlargement (the factors are good to ~1 %)
 UNIFORM_TOLERANCE = 0.02
 #: at most this many evenly spaced rows (columns) are averaged for the x (y) axis: plenty for the
@@ -130,7 +141,11 @@ class AxisTrace:
     ``factor``: the enlargement it implies (``1 / (1 - f)``); ``strength``: the peak's whitened
     height (dimensionless); ``detected``: whether it counts (see :func:`detect_resampling`);
     ``runner_up``: the whitened height of the strongest other peak (3 bins or more away);
-    ``signal``: the column signal it was found in (a key of :data:`SIGNALS`).
+    ``signal``: the column signal it was found in (a key of :data:`SIGNALS`);
+    ``content``: the whitened height, at the same frequency, of the photo's own edge density
+    (the column mean of ``|d1|`` after a slight blur) over ``strength``: above
+    :data:`CONTENT_RATIO` the peak is the content's own period (text lines, tiles), not an
+    enlargement's, and does not count (0 when it was not needed).
     """
 
     factor: float
@@ -138,6 +153,7 @@ class AxisTrace:
     detected: bool
     runner_up: float = 0.0
     signal: str = "smoothness"
+    content: float = 0.0
 
     @property
     def margin(self) -> float:
@@ -303,8 +319,25 @@ def axis_trace(
     strength = float(whitened[i])
     others = np.where(usable, whitened, 0.0)
     others[max(i - 3, 0) : i + 4] = 0.0
-    detected = strength >= min_strength * column.threshold_scale
-    return AxisTrace(1.0 / (1.0 - peak), strength, detected, float(others.max()), signal)
+    threshold = min_strength * column.threshold_scale
+    countable = strength >= min(threshold, column.second_axis_min_strength)  # else the content need not be read
+    content = _content_height(g, i, len(whitened)) / strength if countable else 0.0
+    detected = strength >= threshold and content <= CONTENT_RATIO
+    return AxisTrace(1.0 / (1.0 - peak), strength, detected, float(others.max()), signal, content)
+
+
+def _content_height(g: np.ndarray, index: int, bins: int) -> float:
+    """The whitened height near frequency bin ``index`` (of a spectrum of ``bins`` bins) of the
+    column mean of ``|d1|`` of ``g`` blurred along the axis by :data:`_CONTENT_BLUR` (the blur
+    removes most of the pixel-scale pattern an interpolation leaves, and keeps the content's
+    edges), on the columns of :func:`predictor_signal`: how strongly the photo's own edges repeat
+    at that frequency."""
+    size = 2 * math.ceil(3 * _CONTENT_BLUR) + 1
+    blurred = cv2.GaussianBlur(g, (size, 1), _CONTENT_BLUR)  # along the axis only: the rows are averaged
+    edges = np.abs(blurred[:, 2:-1] - blurred[:, 1:-2]).mean(axis=0, dtype=np.float64)
+    freqs, whitened, _ = _whitened_spectrum(edges, jpeg_bands=False)
+    j = int(round(index * (len(freqs) - 1) / max(bins - 1, 1)))
+    return float(whitened[max(j - 1, 0) : j + 2].max())
 
 
 def detect_resampling(image: np.ndarray, min_strength: float = DEFAULT_MIN_STRENGTH) -> ResamplingTrace:
@@ -332,7 +365,8 @@ def _trace_in(grey: np.ndarray, signal: str, min_strength: float) -> ResamplingT
     if x.detected != y.detected:
         weak = y if x.detected else x
         floor = SIGNALS[signal].second_axis_min_strength
-        if weak.strength >= floor and weak.strength >= SECOND_AXIS_DOMINANCE * weak.runner_up:
+        clear = weak.strength >= floor and weak.strength >= SECOND_AXIS_DOMINANCE * weak.runner_up
+        if clear and weak.content <= CONTENT_RATIO:
             weak = dataclasses.replace(weak, detected=True)
             x, y = (x, weak) if x.detected else (weak, y)
     return ResamplingTrace(x=x, y=y)
