@@ -21,12 +21,7 @@ from typing import Any
 
 from .camera import Intrinsics
 
-__all__ = [
-    "PLAUSIBLE_35MM_RANGE",
-    "focal_from_exif",
-    "intrinsics_from_exif",
-    "same_camera_from_exif",
-]
+__all__ = ["PLAUSIBLE_35MM_RANGE", "focal_from_exif", "intrinsics_from_exif", "same_camera_from_exif"]
 
 _FULL_FRAME_DIAGONAL_MM = math.hypot(36.0, 24.0)
 _UNIT_MM = {2: 25.4, 3: 10.0, 4: 1.0, 5: 1e-3}
@@ -105,4 +100,3 @@ def same_camera_from_exif(
     if float(exif1.get("digital_zoom_ratio") or 1.0) != float(exif2.get("digital_zoom_ratio") or 1.0):
         return None
     return f"EXIF: {exif1['make']} {exif1['model']} at {exif1['focal_length_mm']:g} mm, one image size"
-
