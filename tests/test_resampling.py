@@ -180,7 +180,8 @@ def test_detect_resampling_promotes_a_clear_second_axis(monkeypatch):
     from wildcam.cues import resampling
 
     traces = {1: resampling.AxisTrace(1.5, 30.0, True, 5.0), 0: resampling.AxisTrace(1.2, 9.0, False, 3.0)}
-    monkeypatch.setattr(resampling, "axis_trace", lambda grey, axis, min_strength, signal: traces[axis])
+    monkeypatch.setattr(resampling, "_lines", lambda grey, axis: axis)  # the "lines" name their axis
+    monkeypatch.setattr(resampling, "_signal_trace", lambda axis, signal, min_strength, edges: traces[axis])
     trace = resampling.detect_resampling(np.zeros((100, 100), np.uint8))
     assert trace.y.detected and trace.scale == (1.5, 1.2)
     traces[0] = resampling.AxisTrace(1.2, 9.0, False, 6.0)  # a runner-up too close: noise

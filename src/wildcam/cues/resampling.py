@@ -64,6 +64,7 @@ chosen so that genuine photos raise as few alarms as with the first signal alone
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -197,9 +198,9 @@ class ResamplingTrace:
 def _whitened_spectrum(signal: np.ndarray, jpeg_bands: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(freqs, spectrum / trend, usable)`` of a 1-D signal: the amplitude spectrum (Hann
     window) divided by a power law ``a f^b`` fitted in log-log space over the usable band
-    (enlargements ``MIN_FACTOR .. MAX_FACTOR``, JPEG block harmonics left out of the fit; with
-    ``jpeg_bands`` False they are never usable, else a
-    harmonic's band is usable only when its peak dominates the other two)."""
+    (enlargements ``MIN_FACTOR .. MAX_FACTOR``, JPEG block harmonics left out of the fit). A
+    harmonic's band is usable only when its peak dominates the other two, and never with
+    ``jpeg_bands`` False."""
     n = len(signal)
     spectrum = np.abs(np.fft.rfft((signal - signal.mean()) * np.hanning(n)))
     freqs = np.fft.rfftfreq(n)
@@ -278,9 +279,10 @@ class ColumnSignal:
 #: genuine photos of the benchmark folders raise the alarms of the smoothness signal alone (0.7 %
 #: at their stored size: one digitally zoomed consumer photo) and that photo at 640 px too; the
 #: frames of ``phone_fox`` (left out there: distorted) show one factor, 1.176 along y, in 39 of
-#: 50 (13 with the smoothness signal alone), which looks like the video's own scaling. Its block-grid peaks
-#: can dominate the other two bands (phone video frames shrunk to 640 px peaked at 2 / 8), so
-#: it never reads the JPEG bands: factors near 8/7, 4/3 and 8/5 are left to the smoothness.
+#: 50 (13 with the smoothness signal alone), which looks like the video's own scaling. The
+#: predictor's block-grid peaks can dominate the other two bands (phone video frames shrunk to
+#: 640 px peaked at 2 / 8), so it never reads the JPEG bands: factors near 8/7, 4/3 and 8/5 are
+#: left to the smoothness.
 #: The repeat signal (nearest-neighbour enlargements) at the default threshold raised no alarm on
 #: any photo of ``shared/data`` that the other two do not
 SIGNALS: dict[str, ColumnSignal] = {
@@ -297,13 +299,26 @@ def axis_trace(
     image in grey levels (0..255), in the column signal ``signal`` (a key of :data:`SIGNALS`);
     ``detected`` when its strength reaches ``min_strength`` times the signal's
     ``threshold_scale``."""
-    column = SIGNALS[signal]
+    g = _lines(grey, axis)
+    return _signal_trace(g, signal, min_strength, functools.cache(lambda: _edge_spectrum(g)))
+
+
+def _lines(grey: np.ndarray, axis: int) -> np.ndarray:
+    """``(rows, n)`` float32: the lines across ``axis`` of a grey image (its rows for x, its
+    columns for y), at most :data:`MAX_LINES` of them, evenly spaced (every line's pattern is the
+    same)."""
     g = np.asarray(grey)
     if axis == 0:
         g = g.T
-    g = g[:: max(1, math.ceil(g.shape[0] / MAX_LINES))].astype(np.float32)  # every column's pattern is the same
-    n = g.shape[1] - 4
-    if n < MIN_LENGTH or g.shape[0] < 2:
+    return g[:: max(1, math.ceil(g.shape[0] / MAX_LINES))].astype(np.float32)
+
+
+def _signal_trace(g: np.ndarray, signal: str, min_strength: float, edges: Callable[[], np.ndarray]) -> AxisTrace:
+    """:func:`axis_trace` on prepared lines ``g`` (:func:`_lines`); ``edges()`` gives their
+    :func:`_edge_spectrum`, computed only when a peak is strong enough to need it (and, by the
+    caller, once for all signals)."""
+    column = SIGNALS[signal]
+    if g.shape[1] - 4 < MIN_LENGTH or g.shape[0] < 2:
         return AxisTrace(1.0, 0.0, False, signal=signal)
     freqs, whitened, usable = _whitened_spectrum(column.compute(g), column.reads_jpeg_bands)
     if not usable.any():
@@ -321,22 +336,26 @@ def axis_trace(
     others[max(i - 3, 0) : i + 4] = 0.0
     threshold = min_strength * column.threshold_scale
     countable = strength >= min(threshold, column.second_axis_min_strength)  # else the content need not be read
-    content = _content_height(g, i, len(whitened)) / strength if countable else 0.0
+    content = _height_near(edges(), i, len(whitened)) / strength if countable else 0.0
     detected = strength >= threshold and content <= CONTENT_RATIO
     return AxisTrace(1.0 / (1.0 - peak), strength, detected, float(others.max()), signal, content)
 
 
-def _content_height(g: np.ndarray, index: int, bins: int) -> float:
-    """The whitened height near frequency bin ``index`` (of a spectrum of ``bins`` bins) of the
-    column mean of ``|d1|`` of ``g`` blurred along the axis by :data:`_CONTENT_BLUR` (the blur
-    removes most of the pixel-scale pattern an interpolation leaves, and keeps the content's
-    edges), on the columns of :func:`predictor_signal`: how strongly the photo's own edges repeat
-    at that frequency."""
+def _edge_spectrum(g: np.ndarray) -> np.ndarray:
+    """The whitened spectrum of the column mean of ``|d1|`` of the lines ``g`` blurred along the
+    axis by :data:`_CONTENT_BLUR` (the blur removes most of the pixel-scale pattern an
+    interpolation leaves, and keeps the content's edges), on the columns of
+    :func:`predictor_signal`: how strongly the photo's own edges repeat, per frequency."""
     size = 2 * math.ceil(3 * _CONTENT_BLUR) + 1
     blurred = cv2.GaussianBlur(g, (size, 1), _CONTENT_BLUR)  # along the axis only: the rows are averaged
     edges = np.abs(blurred[:, 2:-1] - blurred[:, 1:-2]).mean(axis=0, dtype=np.float64)
-    freqs, whitened, _ = _whitened_spectrum(edges, jpeg_bands=False)
-    j = int(round(index * (len(freqs) - 1) / max(bins - 1, 1)))
+    return _whitened_spectrum(edges, jpeg_bands=False)[1]
+
+
+def _height_near(whitened: np.ndarray, index: int, bins: int) -> float:
+    """The largest of ``whitened`` within a bin of the frequency of bin ``index`` of a spectrum
+    of ``bins`` bins."""
+    j = int(round(index * (len(whitened) - 1) / max(bins - 1, 1)))
     return float(whitened[max(j - 1, 0) : j + 2].max())
 
 
@@ -354,17 +373,21 @@ def detect_resampling(image: np.ndarray, min_strength: float = DEFAULT_MIN_STREN
     False
     """
     grey = to_grey(image)
-    found = [_trace_in(grey, signal, min_strength) for signal in SIGNALS]
+    per_axis = {}
+    for axis in (1, 0):  # each axis's lines and edge spectrum are prepared once for all signals
+        g = _lines(grey, axis)
+        edges = functools.cache(lambda g=g: _edge_spectrum(g))
+        per_axis[axis] = {signal: _signal_trace(g, signal, min_strength, edges) for signal in SIGNALS}
+    found = [_promoted(per_axis[1][signal], per_axis[0][signal]) for signal in SIGNALS]
     return ResamplingTrace(x=_strongest([t.x for t in found]), y=_strongest([t.y for t in found]))
 
 
-def _trace_in(grey: np.ndarray, signal: str, min_strength: float) -> ResamplingTrace:
+def _promoted(x: AxisTrace, y: AxisTrace) -> ResamplingTrace:
     """Both axes' traces in one column signal: once one axis shows an enlargement, a clear peak
     on the other counts from the signal's ``second_axis_min_strength``."""
-    x, y = axis_trace(grey, 1, min_strength, signal), axis_trace(grey, 0, min_strength, signal)
     if x.detected != y.detected:
         weak = y if x.detected else x
-        floor = SIGNALS[signal].second_axis_min_strength
+        floor = SIGNALS[weak.signal].second_axis_min_strength
         clear = weak.strength >= floor and weak.strength >= SECOND_AXIS_DOMINANCE * weak.runner_up
         if clear and weak.content <= CONTENT_RATIO:
             weak = dataclasses.replace(weak, detected=True)
