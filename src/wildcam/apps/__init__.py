@@ -10,6 +10,5 @@
 
 Each takes :class:`~wildcam.camera.Intrinsics` (an estimate from
 :class:`~wildcam.calibrator.Calibrator` or a known K), or a calibration function, and loads no
-network. This package
-imports none of them eagerly: import the module you need.
+network. This package imports none of them eagerly: import the module you need.
 """

@@ -306,9 +306,9 @@ def restore_unknown(estimate: Intrinsics, *, aspect_tol: float = ASPECT_TOL,
             reasons.append(f"principal point {axis} off centre by {e:.3f} (e_b units > {centre_tol:g})")
     measures = {"log_aspect": log_aspect, "centre_x": centre_x, "centre_y": centre_y}
     if trace is not None:
-        measures["resampled_x"], measures["resampled_y"] = trace.scale
+        sx, sy = trace.scale
+        measures["resampled_x"], measures["resampled_y"] = sx, sy
         if trace.detected:
-            sx, sy = trace.scale
             reasons.append(f"resampling trace: enlarged by {sx:.3f} x {sy:.3f}")
 
     # delta_K_f: scale y by r (square pixels); then pad to centre the principal point
