@@ -11,8 +11,9 @@ mode and never changes, and every random draw comes from the ``seed`` argument.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,7 +28,14 @@ from .exif import focal_from_exif
 from .fusion import FocalEvidence, FusedFocal, FusionSettings, exif_evidence, fuse_focal
 from .io import LoadedImage, load_image
 from .model.network import IncidenceNet
-from .model.preprocess import ImageLayout, output_grid_transform, prepare_image, stack_prepared, valid_output_size
+from .model.preprocess import (
+    ImageLayout,
+    PreparedImage,
+    output_grid_transform,
+    prepare_image,
+    stack_prepared,
+    valid_output_size,
+)
 from .model.weights import load_network
 from .solvers import CalibrationError, SolverResult, solve_1dof, solve_4dof
 
@@ -252,7 +260,6 @@ class Calibrator:
         self.stride = int(network.stride)
 
     # -------------------------------------------------------------- the network
-    @torch.inference_mode()
     def predict_fields(self, images: Sequence[np.ndarray]) -> list[tuple[np.ndarray, np.ndarray]]:
         """Predicted fields of RGB uint8 images.
 
@@ -260,7 +267,12 @@ class Calibrator:
         valid part of the output grid, and the 3x3 map from grid cells to image pixels.
         Images sharing a padded input size run as one batch.
         """
-        prepared = [prepare_image(image, self.long_side) for image in images]
+        return self.predict_prepared([prepare_image(image, self.long_side) for image in images])
+
+    @torch.inference_mode()
+    def predict_prepared(self, prepared: Sequence[PreparedImage]) -> list[tuple[np.ndarray, np.ndarray]]:
+        """:meth:`predict_fields` of images already prepared (:func:`~wildcam.model.preprocess.prepare_image`
+        at this calibrator's ``long_side``, e.g. in worker processes)."""
         out: list[tuple[np.ndarray, np.ndarray] | None] = [None] * len(prepared)
         groups: dict[tuple[int, int], list[int]] = {}
         for index, prep in enumerate(prepared):
@@ -285,7 +297,7 @@ class Calibrator:
 
     # -------------------------------------------------------------- the solvers
     def _solver_options(self) -> dict[str, Any]:
-        return {"threshold": self.solver_threshold, "auto_thresholds": self.auto_thresholds}
+        return self.settings().solver_options()
 
     # -------------------------------------------------------------- fusion pieces
     def _vp_evidence(
@@ -416,45 +428,23 @@ class Calibrator:
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         loaded = [_as_loaded(image) for image in images]
-        look = undo_resampling and method == "fused"
         if traces is not None and len(traces) != len(loaded):
             raise ValueError(f"got {len(traces)} traces for {len(loaded)} images")
         given = list(traces) if traces is not None else [None] * len(loaded)
-        found = [
-            (trace if trace is not None else detect_resampling(item.pixels)) if look else None
+        staged = [
+            stage_photo(item, camera, method=method, undo_resampling=undo_resampling, trace=trace)
             for item, trace in zip(loaded, given, strict=True)
         ]
-        work: list[LoadedImage] = []
-        back: list[np.ndarray | None] = []  # undone image's pixels -> the photo's
-        for item, trace in zip(loaded, found, strict=True):
-            if trace is not None and undoes_enlargement(trace, camera):
-                undone, to_photo = undone_copy(item, trace)
-                work.append(undone)
-                back.append(to_photo)
-            else:
-                work.append(item)
-                back.append(None)
-        fields = self.predict_fields([w.pixels for w in work]) if method != "vp" else [(None, None)] * len(work)
-        out = []
-        for item, undone, to_photo, trace, (field, cell_to_pixel) in zip(
-            loaded, work, back, found, fields, strict=True
-        ):
-            if to_photo is None:
-                result = self.calibrate_with_field(
-                    item, field, cell_to_pixel, camera, method=method, use_exif=use_exif, seed=seed
-                )
-            else:
-                assert trace is not None
-                result = self.calibrate_with_field(
-                    undone, field, cell_to_pixel, undone_camera(trace, camera), method=method, use_exif=use_exif,
-                    seed=seed, frame_size=item.size, fusion=self.fusion_undone,
-                )
-                result = mapped_calibration(result, to_photo, item.size, camera)
-            if trace is not None:
-                evidence = {**(result.evidence or {}), "resampling": trace.as_dict()}
-                result = dataclasses.replace(result, evidence=evidence)
-            out.append(result)
-        return out
+        no_field: list[tuple[Any, Any]] = [(None, None)] * len(staged)
+        fields = self.predict_fields([pixels for _, pixels in staged]) if method != "vp" else no_field
+        settings = self.settings()
+        return [
+            finish_photo(
+                settings, work, field, cell_to_pixel, camera, method=method, use_exif=use_exif, seed=seed,
+                vanishing_points=functools.partial(estimate_from_vanishing_points, pixels, seed=seed),
+            )
+            for (work, pixels), (field, cell_to_pixel) in zip(staged, fields, strict=True)
+        ]
 
     def calibrate_shared(
         self, images: Sequence[Any], camera: str = "auto", *, method: str = "fused", seed: int = 0
@@ -537,46 +527,175 @@ class Calibrator:
         """Calibrate ``item`` from its already predicted field (see :meth:`predict_fields`; None
         with ``method="vp"``), so several methods can share one network pass. ``frame_size``:
         the genuine frame the FoV prior and the EXIF focal refer to (see :func:`fuse_intrinsics`;
-        default: the image's size); ``fusion``: the evidence weights (default: the card's)."""
-        fusion = fusion or self.fusion
-        width, height = item.size
-        chosen, full, simple, field_error = "simple", None, None, None
-        if field is not None:
-            try:
-                chosen, full, simple = self.solve_field(
-                    field, cell_to_pixel, (width, height), camera, seed=seed, **self._solver_options()
-                )
-            except CalibrationError as exc:
-                if method == "field":
-                    raise
-                field_error = str(exc)
-        if field_answers_alone(method, chosen, full, self.full_focal):
-            solve = full if chosen == "full" else simple
-            assert solve is not None
-            sigma = fusion.field_sigma if chosen == "simple" else math.nan
-            evidence = {"field": {"focal": solve.intrinsics.fx, "sigma": sigma, "used": True, "weight": 1.0}}
-            return Calibration(
-                solve.intrinsics, chosen, camera, solve.inlier_ratio, field, cell_to_pixel, full, simple, method,
-                evidence, sigma,
+        default: the image's size); ``fusion``: the evidence weights (default: the card's).
+        See :func:`calibrate_from_field`."""
+        return calibrate_from_field(
+            self.settings(), item.size, item.exif, field, cell_to_pixel, camera, method=method, use_exif=use_exif,
+            seed=seed, frame_size=frame_size, fusion=fusion,
+            vanishing_points=lambda: estimate_from_vanishing_points(item.pixels, seed=seed),
+        )
+
+    def settings(self) -> CalibrationSettings:
+        """This calibrator's settings besides the network (a picklable copy, for worker processes)."""
+        return CalibrationSettings(
+            self.fusion, self.fusion_undone, self.full_focal, self.solver_threshold, dict(self.auto_thresholds)
+        )
+
+
+@dataclass(frozen=True)
+class CalibrationSettings:
+    """What turns a predicted field into a calibration, besides the network: the weights' card
+    settings of :class:`Calibrator` (see its attributes). Plain data, so worker processes
+    (:mod:`wildcam.pipeline`) get a copy instead of the network."""
+
+    fusion: FusionSettings
+    fusion_undone: FusionSettings
+    full_focal: str
+    solver_threshold: float
+    auto_thresholds: dict[str, float]
+
+    def solver_options(self) -> dict[str, Any]:
+        """The keyword arguments of :meth:`Calibrator.solve_field` besides the field."""
+        return {"threshold": self.solver_threshold, "auto_thresholds": self.auto_thresholds}
+
+
+def calibrate_from_field(
+    settings: CalibrationSettings,
+    size: tuple[int, int],
+    exif: dict[str, Any],
+    field: np.ndarray | None,
+    cell_to_pixel: np.ndarray | None,
+    camera: str = "auto",
+    *,
+    method: str = "fused",
+    use_exif: bool = True,
+    seed: int = 0,
+    frame_size: tuple[int, int] | None = None,
+    fusion: FusionSettings | None = None,
+    vanishing_points: VanishingPointResult | Callable[[], VanishingPointResult],
+) -> Calibration:
+    """Calibrate an image of ``size = (width, height)`` with EXIF ``exif`` from its predicted
+    field (None with ``method="vp"``): the solvers, then, unless the field answers alone, the
+    fusion with the vanishing points, the EXIF focal and the FoV prior.
+
+    ``vanishing_points``: the image's :func:`~wildcam.cues.vanishing.estimate_from_vanishing_points`
+    result, or a function computing it (called only when the fusion needs it). ``frame_size``
+    and ``fusion`` as in :meth:`Calibrator.calibrate_with_field`.
+    """
+    fusion = fusion or settings.fusion
+    width, height = size
+    chosen, full, simple, field_error = "simple", None, None, None
+    if field is not None:
+        try:
+            chosen, full, simple = Calibrator.solve_field(
+                field, cell_to_pixel, (width, height), camera, seed=seed, **settings.solver_options()
             )
-        vp = estimate_from_vanishing_points(item.pixels, seed=seed)
-        vp_answer = (vp.focal, vp.confidence) if vp.intrinsics is not None else None
-        frame = frame_size or (width, height)
-        exif = focal_from_exif(item.exif, *frame) if use_exif and method != "vp" else None
-        intr, model, fused = fuse_intrinsics(
-            (width, height), chosen, full, simple, fusion,
-            vanishing_points=vp_answer, exif=exif, use_field=method != "vp", frame_size=frame_size,
-        )
-        evidence = dict(fused.evidence)
-        if field_error is not None:
-            evidence["field"] = {"used": False, "error": field_error}
-        if "vanishing_points" not in evidence:
-            evidence["vanishing_points"] = {"used": False, "reason": vp.reason or "confidence too low"}
-        solve = full if model == "full" else simple
-        ratio = solve.inlier_ratio if solve is not None else math.nan
+        except CalibrationError as exc:
+            if method == "field":
+                raise
+            field_error = str(exc)
+    if field_answers_alone(method, chosen, full, settings.full_focal):
+        solve = full if chosen == "full" else simple
+        assert solve is not None
+        sigma = fusion.field_sigma if chosen == "simple" else math.nan
+        evidence = {"field": {"focal": solve.intrinsics.fx, "sigma": sigma, "used": True, "weight": 1.0}}
         return Calibration(
-            intr, model, camera, ratio, field, cell_to_pixel, full, simple, method, evidence, fused.sigma
+            solve.intrinsics, chosen, camera, solve.inlier_ratio, field, cell_to_pixel, full, simple, method,
+            evidence, sigma,
         )
+    vp = vanishing_points() if callable(vanishing_points) else vanishing_points
+    vp_answer = (vp.focal, vp.confidence) if vp.intrinsics is not None else None
+    frame = frame_size or (width, height)
+    exif_focal = focal_from_exif(exif, *frame) if use_exif and method != "vp" else None
+    intr, model, fused = fuse_intrinsics(
+        (width, height), chosen, full, simple, fusion,
+        vanishing_points=vp_answer, exif=exif_focal, use_field=method != "vp", frame_size=frame_size,
+    )
+    evidence = dict(fused.evidence)
+    if field_error is not None:
+        evidence["field"] = {"used": False, "error": field_error}
+    if "vanishing_points" not in evidence:
+        evidence["vanishing_points"] = {"used": False, "reason": vp.reason or "confidence too low"}
+    solve = full if model == "full" else simple
+    ratio = solve.inlier_ratio if solve is not None else math.nan
+    return Calibration(intr, model, camera, ratio, field, cell_to_pixel, full, simple, method, evidence, fused.sigma)
+
+
+@dataclass(frozen=True)
+class PhotoWork:
+    """One photo on its way through :meth:`Calibrator.calibrate_batch`, without its pixels.
+
+    Attributes:
+        size: ``(width, height)`` of the photo as given (as displayed).
+        exif: its EXIF metadata (:class:`~wildcam.io.LoadedImage`).
+        work_size: ``(width, height)`` of the image the network and the cues see: the photo, or
+            its shrunk-back copy when its resampling trace showed an enlargement.
+        to_photo: 3x3 map from the shrunk-back copy's pixels to the photo's; None when the photo
+            itself is calibrated.
+        trace: the photo's resampling trace (None when it was not looked for).
+    """
+
+    size: tuple[int, int]
+    exif: dict[str, Any]
+    work_size: tuple[int, int]
+    to_photo: np.ndarray | None
+    trace: ResamplingTrace | None
+
+
+def stage_photo(
+    item: LoadedImage,
+    camera: str = "auto",
+    *,
+    method: str = "fused",
+    undo_resampling: bool = True,
+    trace: ResamplingTrace | None = None,
+) -> tuple[PhotoWork, np.ndarray]:
+    """``(work, pixels)``: the first, network-free step of calibrating one photo. With the fused
+    method (and ``undo_resampling``) its resampling trace is detected (unless given as
+    ``trace``); an enlargement it shows is undone (:func:`undone_copy`). ``pixels`` (``(H, W, 3)``
+    uint8) is what the network and the vanishing points then see."""
+    look = undo_resampling and method == "fused"
+    found = (trace if trace is not None else detect_resampling(item.pixels)) if look else None
+    if found is not None and undoes_enlargement(found, camera):
+        undone, to_photo = undone_copy(item, found)
+        return PhotoWork(item.size, item.exif, undone.size, to_photo, found), undone.pixels
+    return PhotoWork(item.size, item.exif, item.size, None, found), item.pixels
+
+
+def finish_photo(
+    settings: CalibrationSettings,
+    work: PhotoWork,
+    field: np.ndarray | None,
+    cell_to_pixel: np.ndarray | None,
+    camera: str = "auto",
+    *,
+    method: str = "fused",
+    use_exif: bool = True,
+    seed: int = 0,
+    vanishing_points: VanishingPointResult | Callable[[], VanishingPointResult],
+) -> Calibration:
+    """The last step: :func:`calibrate_from_field` of the staged image (``work``, see
+    :func:`stage_photo`), mapped back to the photo when it was a shrunk-back copy (as a crop of
+    a genuine photo of the photo's own size: :func:`undone_camera`, ``fusion_undone``), with the
+    trace in ``evidence["resampling"]``. ``field`` and ``vanishing_points`` are those of the
+    staged image."""
+    if work.to_photo is None:
+        result = calibrate_from_field(
+            settings, work.size, work.exif, field, cell_to_pixel, camera, method=method, use_exif=use_exif,
+            seed=seed, vanishing_points=vanishing_points,
+        )
+    else:
+        assert work.trace is not None
+        result = calibrate_from_field(
+            settings, work.work_size, work.exif, field, cell_to_pixel, undone_camera(work.trace, camera),
+            method=method, use_exif=use_exif, seed=seed, frame_size=work.size, fusion=settings.fusion_undone,
+            vanishing_points=vanishing_points,
+        )
+        result = mapped_calibration(result, work.to_photo, work.size, camera)
+    if work.trace is not None:
+        evidence = {**(result.evidence or {}), "resampling": work.trace.as_dict()}
+        result = dataclasses.replace(result, evidence=evidence)
+    return result
 
 
 def undone_copy(item: LoadedImage, trace: ResamplingTrace) -> tuple[LoadedImage, np.ndarray]:
