@@ -60,6 +60,20 @@ def add_parser(subparsers: Any) -> None:
         help="draw the predicted incidence field over the image (several images: the image name is "
         "appended to the file name)",
     )
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=0,
+        help="worker processes for decoding, the cues and the solvers (0, default: none); the network runs "
+        "in this process, on --device",
+    )
+    p.add_argument(
+        "--batch-size",
+        type=int,
+        default=1,
+        help="photos per network pass (default 1; larger batches are faster on a GPU and change K only "
+        "in the last digits)",
+    )
     add_model_options(p)
     p.set_defaults(run=run)
 
@@ -82,9 +96,9 @@ def _describe(record: dict[str, Any]) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from ..calibrator import Calibrator
-    from ..io import ImageLoadError, load_image
+    from ..io import load_image
     from ..model.weights import WeightsError
-    from ..solvers import CalibrationError
+    from ..pipeline import calibrate_many
     from ..visualize import draw_field, save_image_atomic
 
     if args.long_side is not None and not 32 <= args.long_side <= 4096:
@@ -96,32 +110,34 @@ def run(args: argparse.Namespace) -> int:
 
     if args.shared:
         return _run_shared(args, calibrator)
+    if args.workers < 0 or args.batch_size < 1:
+        return fail(f"--workers must be >= 0 and --batch-size >= 1, got {args.workers} and {args.batch_size}")
     failed = 0
     many = len(args.images) > 1
-    for name in args.images:
-        path = Path(name)
-        try:
-            loaded = load_image(path)
-            result = calibrator.calibrate(
-                loaded, args.camera, method=args.method, use_exif=args.exif, seed=args.seed,
-                undo_resampling=args.resampling,
-            )
-        except (ImageLoadError, CalibrationError) as exc:
+    outcomes = calibrate_many(
+        args.images, calibrator, args.camera, method=args.method, use_exif=args.exif, seed=args.seed,
+        undo_resampling=args.resampling, batch_size=args.batch_size, workers=args.workers,
+    )
+    for outcome in outcomes:
+        path = Path(args.images[outcome.index])
+        result = outcome.result
+        if result is None:
             failed += 1
-            fail(str(exc) if str(exc).startswith(str(path)) else f"{path}: {exc}", code=EXIT_SOME_FAILED)
+            fail(str(outcome.error), code=EXIT_SOME_FAILED)
             continue
         record = {
             "image": str(path),
             **result.to_dict(),
             "k_for": "displayed image (EXIF orientation applied)",
-            "exif_orientation": loaded.orientation,
+            "exif_orientation": outcome.orientation,
         }
         if args.exif and args.method != "field":
             record["exif_check"] = exif_agreement(result)
         if args.save_field is not None and result.field is not None:
             target = field_path(args.save_field, path, many)
             try:
-                drawing = draw_field(loaded.pixels, result.field, result.cell_to_pixel, estimate=result.intrinsics)
+                pixels = load_image(path).pixels  # the workers keep no pixels; decoding again is cheap
+                drawing = draw_field(pixels, result.field, result.cell_to_pixel, estimate=result.intrinsics)
                 save_image_atomic(target, drawing)
                 record["field_image"] = str(target)
             except (OSError, ValueError) as exc:

@@ -40,6 +40,8 @@ __all__ = [
     "PreparedImage",
     "image_layout",
     "prepare_image",
+    "resize_for_network",
+    "normalise_resized",
     "stack_prepared",
     "output_size",
     "valid_output_size",
@@ -127,14 +129,37 @@ def prepare_image(
         when shrinking and ``INTER_LINEAR`` when enlarging; both follow the pixel-centre
         convention of :mod:`wildcam.camera`.
     """
+    layout, resized = resize_for_network(image, long_side, multiple)
+    return normalise_resized(layout, resized, mean=mean, std=std)
+
+
+def resize_for_network(image: np.ndarray, long_side: int = 320, multiple: int = 32) -> tuple[ImageLayout, np.ndarray]:
+    """The first half of :func:`prepare_image`: ``(layout, resized)``, the photo resized with
+    its aspect kept (``(h_r, w_r, 3)`` uint8, the image itself when no resize is needed). Small
+    enough to pass between processes; :func:`normalise_resized` finishes the job."""
     image = np.asarray(image)
     if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
         raise ValueError(f"image must be (H, W, 3) uint8 RGB, got {image.dtype} array of shape {image.shape}")
     h, w = image.shape[:2]
     layout = image_layout(w, h, long_side, multiple)
-    (wr, hr), (wp, hp) = layout.resized_size, layout.padded_size
+    wr, hr = layout.resized_size
     interp = cv2.INTER_AREA if wr < w or hr < h else cv2.INTER_LINEAR
     resized = image if (wr, hr) == (w, h) else cv2.resize(image, (wr, hr), interpolation=interp)
+    return layout, resized
+
+
+def normalise_resized(
+    layout: ImageLayout,
+    resized: np.ndarray,
+    *,
+    mean: Sequence[float] = IMAGENET_MEAN,
+    std: Sequence[float] = IMAGENET_STD,
+) -> PreparedImage:
+    """The second half of :func:`prepare_image`: normalise ``resized`` (from
+    :func:`resize_for_network`) and pad it bottom/right to ``layout.padded_size``."""
+    (wr, hr), (wp, hp) = layout.resized_size, layout.padded_size
+    if resized.shape[:2] != (hr, wr):
+        raise ValueError(f"resized image is {resized.shape[1]}x{resized.shape[0]}, the layout says {wr}x{hr}")
     mean_a = np.asarray(mean, dtype=np.float32).reshape(1, 1, 3)
     std_a = np.asarray(std, dtype=np.float32).reshape(1, 1, 3)
     canvas = np.zeros((hp, wp, 3), dtype=np.float32)

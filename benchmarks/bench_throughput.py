@@ -1,0 +1,131 @@
+"""Throughput of calibrating many photos: one at a time against :func:`wildcam.pipeline.calibrate_many`.
+
+Run: ``python benchmarks/bench_throughput.py [--photos 48] [--workers 2] [--batch-size 8] [--device cpu]``.
+
+The photos are real ones from ``../shared/data/calibrated`` (a few per folder), brought to
+640x480 (scaled to cover, centre-cropped) and saved as JPEG (quality 95) in a temporary folder,
+so that decoding is part of the time, as in ``wildcam calibrate``. For the fused method (the
+default) and the field alone it times, in one run on one machine:
+
+* ``one by one``: :meth:`Calibrator.calibrate` per file, in this process (``wildcam calibrate``'s
+  default, ``--workers 0 --batch-size 1``);
+* ``pipeline``: ``calibrate_many`` with ``--workers`` worker processes and network batches of
+  ``--batch-size`` (``wildcam calibrate --workers W --batch-size B``), worker start-up
+  included; the start-up alone (one photo through a fresh pool) is printed too, since a long
+  job pays it once.
+
+and prints photos per second, their ratio, and the largest relative difference of fx between
+the two (network batches change float rounding, so K may differ in the last digits). With
+``--device cuda`` the network runs on the GPU (the issue's batched-throughput figure is for an
+H100); ``torch`` and OpenCV use ``--threads`` threads in this process.
+
+No timing assertions anywhere: the table is the measurement.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from wildcam.calibrator import Calibrator
+from wildcam.data.datasets import load_shared_sources
+from wildcam.io import load_image
+from wildcam.pipeline import calibrate_many
+
+REPO = Path(__file__).resolve().parents[1]
+SIZE = (640, 480)
+
+
+def make_photos(root: Path, count: int, folder: Path) -> list[Path]:
+    """``count`` real photos at 640x480 as JPEG files in ``folder``, taken round-robin from the
+    undistorted calibrated folders (cube faces left out: they are renders)."""
+    sources = {name: recs for name, recs in sorted(load_shared_sources(root).items()) if "cubefaces" not in name}
+    queues = [list(recs) for recs in sources.values() if recs]
+    paths: list[Path] = []
+    round_index = 0
+    while len(paths) < count and any(queues):
+        for records in queues:
+            if round_index < len(records) and len(paths) < count:
+                pixels = load_image(records[round_index].path).pixels
+                paths.append(_save_640x480(pixels, folder / f"photo_{len(paths):04d}.jpg"))
+        round_index += 1
+    return paths
+
+
+def _save_640x480(pixels: np.ndarray, path: Path) -> Path:
+    h, w = pixels.shape[:2]
+    scale = max(SIZE[0] / w, SIZE[1] / h)
+    resized = cv2.resize(pixels, (round(w * scale), round(h * scale)), interpolation=cv2.INTER_AREA)
+    y0, x0 = (resized.shape[0] - SIZE[1]) // 2, (resized.shape[1] - SIZE[0]) // 2
+    crop = resized[y0 : y0 + SIZE[1], x0 : x0 + SIZE[0]]
+    cv2.imwrite(str(path), cv2.cvtColor(crop, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 95])
+    return path
+
+
+def one_by_one(calibrator: Calibrator, paths: list[Path], method: str) -> tuple[float, list[float]]:
+    start = time.perf_counter()
+    fx = [calibrator.calibrate(path, method=method).intrinsics.fx for path in paths]
+    return time.perf_counter() - start, fx
+
+
+def pipelined(
+    calibrator: Calibrator, paths: list[Path], method: str, workers: int, batch_size: int
+) -> tuple[float, list[float]]:
+    """``(seconds, fx per photo)`` of one ``calibrate_many`` run, worker start-up included."""
+    start = time.perf_counter()
+    fx: list[float] = []
+    for outcome in calibrate_many(paths, calibrator, method=method, workers=workers, batch_size=batch_size):
+        if outcome.result is None:
+            raise RuntimeError(outcome.error)
+        fx.append(outcome.result.intrinsics.fx)
+    return time.perf_counter() - start, fx
+
+
+def start_up(calibrator: Calibrator, path: Path, workers: int) -> float:
+    """Seconds ``calibrate_many`` takes for one photo with ``workers`` workers: mostly spawning
+    them and importing wildcam there, which a long job pays once."""
+    start = time.perf_counter()
+    for _ in calibrate_many([path], calibrator, method="field", workers=workers, batch_size=1):
+        pass
+    return time.perf_counter() - start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--root", type=Path, default=REPO.parent / "shared" / "data" / "calibrated")
+    parser.add_argument("--photos", type=int, default=48)
+    parser.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 2) - 1))
+    parser.add_argument("--batch-size", type=int, default=8)
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--threads", type=int, default=2, help="torch and OpenCV threads in this process")
+    parser.add_argument("--methods", default="fused,field")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    cv2.setNumThreads(args.threads)
+
+    calibrator = Calibrator(device=args.device)
+    device = torch.cuda.get_device_name(0) if args.device.startswith("cuda") else f"CPU ({os.cpu_count()} cores)"
+    with tempfile.TemporaryDirectory() as tmp:
+        paths = make_photos(args.root, args.photos, Path(tmp))
+        print(f"{len(paths)} photos at 640x480 (JPEG q95); network on {args.device}: {device}; "
+              f"{args.threads} threads here; pipeline: {args.workers} workers, batches of {args.batch_size}\n")
+        print(f"pipeline start-up (one photo, fresh workers): {start_up(calibrator, paths[0], args.workers):.1f} s\n")
+        print(f"{'method':8s} {'one by one':>12s} {'pipeline':>12s} {'ratio':>7s} {'max |dfx|/fx':>13s}")
+        for method in args.methods.split(","):
+            calibrator.calibrate(paths[0], method=method)  # warm-up: first-call allocations
+            seconds_one, fx_one = one_by_one(calibrator, paths, method)
+            seconds_pipe, fx_pipe = pipelined(calibrator, paths, method, args.workers, args.batch_size)
+            rate_one, rate_pipe = len(paths) / seconds_one, len(paths) / seconds_pipe
+            diff = max(abs(a - b) / a for a, b in zip(fx_one, fx_pipe, strict=True))
+            print(f"{method:8s} {rate_one:8.1f} p/s {rate_pipe:8.1f} p/s {rate_pipe / rate_one:6.2f}x {diff:13.2e}")
+
+
+if __name__ == "__main__":
+    main()
