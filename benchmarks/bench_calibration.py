@@ -59,7 +59,7 @@ from wildcam.cues.resampling import detect_resampling
 from wildcam.cues.vanishing import estimate_from_vanishing_points
 from wildcam.data.augment import random_resize_crop
 from wildcam.data.datasets import load_shared_sources
-from wildcam.exif import focal_from_exif
+from wildcam.exif import exif_describes_frame, focal_from_exif
 from wildcam.fusion import FusionSettings
 from wildcam.io import LoadedImage, load_image
 from wildcam.metrics import e_b, e_f
@@ -99,7 +99,8 @@ def collect(cal: Calibrator, item: LoadedImage, truth: Intrinsics, seed: int) ->
     solver threshold of ``THRESHOLDS``, and the vanishing-point estimate."""
     w, h = item.size
     field, c2p = cal.predict_fields([item.pixels])[0]
-    out = {"truth": truth, "size": (w, h), "solves": {}, "vp": None, "exif": focal_from_exif(item.exif, w, h)}
+    out = {"truth": truth, "size": (w, h), "solves": {}, "vp": None, "exif": focal_from_exif(item.exif, w, h),
+           "exif_full_frame": exif_describes_frame(item.exif, w, h)}
     for threshold in THRESHOLDS:
         solves = out["solves"].setdefault(threshold, {"full": None, "simple": None})
         for camera in ("full", "simple"):
@@ -126,7 +127,8 @@ def fused(rec: dict, chosen: str, params: dict, use_field: bool = True, use_exif
         solves = rec["solves"][params["solver_threshold"]]
         _FUSED[key] = fuse_intrinsics(
             rec["size"], chosen, solves["full"], solves["simple"], settings,
-            vanishing_points=rec["vp"], exif=rec.get("exif") if use_exif else None, use_field=use_field,
+            vanishing_points=rec["vp"], exif=rec.get("exif") if use_exif else None,
+            exif_full_frame=rec.get("exif_full_frame", False), use_field=use_field,
             frame_size=rec.get("frame_size"),
         )[0]
     return _FUSED[key]
@@ -326,7 +328,7 @@ def main() -> None:
 
     weights_file = Path(args.weights) if args.weights else DEFAULT_WEIGHTS
     key = {"weights_sha256": sha256_of(weights_file), "max_per_source": args.max_per_source, "seed": args.seed,
-           "records": "with exif, simple from full, resampling trace v7 (content check)",
+           "records": "with exif and its frame check, simple from full, resampling trace v7 (content check)",
            **({"long_side": args.long_side} if args.long_side else {}),
            **({"edit_interpolation": args.edit_interpolation} if args.edit_interpolation != "bilinear" else {}),
            "sources": sorted(sources)}
@@ -381,6 +383,7 @@ def traced(cal: Calibrator, item: LoadedImage, rec: dict, seed: int) -> dict:
         undone = collect(cal, copy, rec["truth"], seed)
         undone["frame_size"] = item.size
         undone["exif"] = focal_from_exif(item.exif, *item.size)
+        undone["exif_full_frame"] = exif_describes_frame(item.exif, *item.size)
         out["undone"] = undone
         out["to_photo"] = to_photo
     return out

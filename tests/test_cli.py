@@ -159,6 +159,14 @@ def test_exif_focal_is_used_as_evidence_and_checked(capsys, tmp_path):
     code, ignored, err = run_cli(capsys, "calibrate", tagged, "--no-exif", "--json", "--camera", "simple")
     assert code == 0, err
     assert "exif" not in ignored[0]["evidence"] and "exif_check" not in ignored[0]
+    assert evidence["full_frame"] is False  # no pixel dimensions recorded
+    # with the camera's pixel dimensions recorded (the photo's own), the frame is the camera's
+    exif.get_ifd(0x8769)[0xA002], exif.get_ifd(0x8769)[0xA003] = 640, 480
+    image.save(tagged, exif=exif.tobytes())
+    code, framed, err = run_cli(capsys, "calibrate", tagged, "--json", "--camera", "simple")
+    assert code == 0, err
+    assert framed[0]["evidence"]["exif"]["full_frame"] is True
+    assert framed[0]["evidence"]["exif"]["trust"] > evidence["trust"]
 
 
 def test_calibrate_reports_an_enlargement(capsys, tmp_path):

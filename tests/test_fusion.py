@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from wildcam.exif import focal_from_exif, intrinsics_from_exif
+from wildcam.exif import exif_describes_frame, focal_from_exif, intrinsics_from_exif
 from wildcam.fusion import (
     OUTLIER_DENSITY,
     FocalEvidence,
@@ -190,3 +190,35 @@ def test_implausible_exif_focals_are_ignored():
     assert focal_from_exif({"focal_length_mm": 0.05, "focal_plane_x_resolution": 128.0,
                             "focal_plane_resolution_unit": 4}, 640, 480) is None
     assert focal_from_exif({"focal_length_35mm": 600.0}, 640, 480) is not None  # a long telephoto
+
+
+def test_exif_of_the_cameras_own_frame_outweighs_agreeing_content():
+    # the 18-degree shot again (exif_consumer's DSCN0010), with its field (~55 degrees) and weak
+    # vanishing points: believed as metadata of any frame its EXIF focal loses to the prior and
+    # the field, believed as the camera's own frame (EXIF's pixel dimensions are the photo's) it wins
+    prior = prior_evidence(640, 480)
+    content = [
+        field_evidence(623.0, 0.57, 0.2, trust=0.5),
+        vanishing_point_evidence(1089.0, 0.031, sigma=0.12, odds_scale=2.0),
+    ]
+    unknown = fuse_focal([prior, *content, exif_evidence(2071.0, "f35")])
+    full_frame = fuse_focal([prior, *content, exif_evidence(2071.0, "f35", full_frame=True)])
+    assert "exif" in unknown.rejected
+    assert "exif" in full_frame.used and full_frame.focal == pytest.approx(2071.0, rel=0.08)
+    # but strong content far from it still overrules placeholder metadata
+    strong = [vanishing_point_evidence(600.0, 0.9, sigma=0.04, odds_scale=1.0, name=f"vp{i}") for i in range(2)]
+    placeholder = fuse_focal(
+        [prior, field_evidence(610.0, 0.8, 0.2), *strong, exif_evidence(2071.0, "f35", full_frame=True)]
+    )
+    assert "exif" in placeholder.rejected and placeholder.focal == pytest.approx(600.0, rel=0.1)
+
+
+def test_exif_describes_the_frame_it_recorded():
+    recorded = {"exif_width": 4000, "exif_height": 3000}
+    assert exif_describes_frame(recorded, 4000, 3000)
+    assert exif_describes_frame(recorded, 3000, 4000)  # displayed after an EXIF rotation
+    assert exif_describes_frame(recorded, 1024, 769)  # shrunk, one side rounded
+    assert not exif_describes_frame(recorded, 4000, 2250)  # cropped to 16:9
+    assert not exif_describes_frame({}, 4000, 3000)  # nothing recorded
+    assert not exif_describes_frame({"exif_width": "n/a", "exif_height": 3000}, 4000, 3000)
+    assert not exif_describes_frame({"exif_width": 0, "exif_height": 0}, 4000, 3000)

@@ -24,7 +24,7 @@ import torch
 from .camera import Intrinsics
 from .cues.resampling import ResamplingTrace, detect_resampling, undo_enlargement, undoes_enlargement
 from .cues.vanishing import VanishingPointResult, estimate_from_vanishing_points
-from .exif import focal_from_exif
+from .exif import exif_describes_frame, focal_from_exif
 from .fusion import FocalEvidence, FusedFocal, FusionSettings, exif_evidence, fuse_focal
 from .io import LoadedImage, load_image
 from .model.network import IncidenceNet
@@ -181,12 +181,14 @@ def fuse_intrinsics(
     *,
     vanishing_points: tuple[float, float] | None = None,
     exif: tuple[float, str] | None = None,
+    exif_full_frame: bool = False,
     use_field: bool = True,
     frame_size: tuple[int, int] | None = None,
 ) -> tuple[Intrinsics, str, FusedFocal]:
     """K from the fused focal: the FoV-60 prior, the field's focal (its 4-DoF solve for a photo
     judged edited, else its 1-DoF one; unless ``use_field`` is False), the vanishing points'
-    ``(focal, confidence)`` and the EXIF ``(focal, method)`` when given.
+    ``(focal, confidence)`` and the EXIF ``(focal, method)`` when given (``exif_full_frame``:
+    the photo's frame is the one EXIF recorded, :func:`wildcam.exif.exif_describes_frame`).
 
     Returns ``(K, camera model, fusion)``: an edited photo (``chosen == "full"`` with a full
     solve) gets the field's aspect ``fy / fx`` and principal point, weighted towards the genuine
@@ -206,7 +208,7 @@ def fuse_intrinsics(
     if vanishing_points is not None and (vp := settings.vanishing_points(*vanishing_points)) is not None:
         pieces.append(vp)
     if exif is not None:
-        pieces.append(exif_evidence(*exif))
+        pieces.append(exif_evidence(*exif, full_frame=exif_full_frame))
     fused = fuse_focal(pieces)
     f = fused.focal
     if edited:
@@ -609,7 +611,8 @@ def calibrate_from_field(
     exif_focal = focal_from_exif(exif, *frame) if use_exif and method != "vp" else None
     intr, model, fused = fuse_intrinsics(
         (width, height), chosen, full, simple, fusion,
-        vanishing_points=vp_answer, exif=exif_focal, use_field=method != "vp", frame_size=frame_size,
+        vanishing_points=vp_answer, exif=exif_focal, exif_full_frame=exif_describes_frame(exif, *frame),
+        use_field=method != "vp", frame_size=frame_size,
     )
     evidence = dict(fused.evidence)
     if field_error is not None:

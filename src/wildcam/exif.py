@@ -21,13 +21,23 @@ from typing import Any
 
 from .camera import Intrinsics
 
-__all__ = ["PLAUSIBLE_35MM_RANGE", "focal_from_exif", "intrinsics_from_exif", "same_camera_from_exif"]
+__all__ = [
+    "FRAME_ASPECT_TOLERANCE",
+    "PLAUSIBLE_35MM_RANGE",
+    "exif_describes_frame",
+    "focal_from_exif",
+    "intrinsics_from_exif",
+    "same_camera_from_exif",
+]
 
 _FULL_FRAME_DIAGONAL_MM = math.hypot(36.0, 24.0)
 _UNIT_MM = {2: 25.4, 3: 10.0, 4: 1.0, 5: 1e-3}
 #: 35 mm-equivalent focal lengths (mm) that real lenses have: a circular fisheye to a 2400 mm
 #: super-telephoto (FoV across the long side ~150 deg to ~0.9 deg)
 PLAUSIBLE_35MM_RANGE = (4.0, 2400.0)
+#: relative difference of aspect ratios under which EXIF's recorded pixel dimensions count as
+#: the photo's frame (a uniform downscale rounds each side to whole pixels)
+FRAME_ASPECT_TOLERANCE = 0.01
 
 
 def focal_from_exif(exif: dict[str, Any], width: int, height: int) -> tuple[float, str] | None:
@@ -62,6 +72,28 @@ def _focal_from_exif(exif: dict[str, Any], width: int, height: int) -> tuple[flo
             focal *= max(width, height) / max(float(exif_width), float(exif_height))
         return focal, "focal_length_mm+focal_plane_resolution"
     return None
+
+
+def exif_describes_frame(exif: dict[str, Any], width: int, height: int) -> bool:
+    """Whether a ``width`` x ``height`` frame is still the one the camera wrote: EXIF records its
+    pixel dimensions (``PixelXDimension``, ``PixelYDimension``) and they have the frame's aspect
+    ratio, in either orientation (the photo as shot, or shrunk uniformly). False when they are
+    missing or differ (a crop, or metadata of another image).
+
+    >>> exif_describes_frame({"exif_width": 4000, "exif_height": 3000}, 1600, 1200)
+    True
+    >>> exif_describes_frame({"exif_width": 4000, "exif_height": 3000}, 1600, 1000)
+    False
+    """
+    try:
+        recorded = float(exif.get("exif_width") or 0.0), float(exif.get("exif_height") or 0.0)
+    except (TypeError, ValueError):
+        return False
+    if not (min(recorded) > 0 and width > 0 and height > 0):
+        return False
+    recorded_aspect = max(recorded) / min(recorded)
+    aspect = max(width, height) / min(width, height)
+    return abs(recorded_aspect / aspect - 1.0) <= FRAME_ASPECT_TOLERANCE
 
 
 def intrinsics_from_exif(exif: dict[str, Any], width: int, height: int) -> Intrinsics | None:

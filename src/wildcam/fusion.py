@@ -43,6 +43,7 @@ __all__ = [
     "PRIOR_TAIL_SIGMA",
     "EXIF_SIGMA",
     "EXIF_TRUST",
+    "EXIF_TRUST_FULL_FRAME",
 ]
 
 #: spread of log(f / f_60) over ordinary cameras (phones, compacts, webcams, driving cameras)
@@ -64,6 +65,12 @@ EXIF_SIGMA = 0.08
 #: drops right EXIF focals of narrow shots: on exif_consumer (``benchmarks/bench_exif.py``)
 #: 0.9 / 0.97 / 0.99 gave genuine e_f 0.283 / 0.228 / 0.216 with --exif (0.378 without).
 EXIF_TRUST = 0.99
+#: ... and more when the photo still has the camera's frame (:func:`wildcam.exif.exif_describes_frame`:
+#: EXIF's recorded pixel dimensions have the photo's aspect): then only wrong metadata, or a crop
+#: that kept the aspect and was shrunk, makes the EXIF focal wrong, and the content has to be
+#: a thousand times likelier elsewhere to overrule it. With 0.99 a right EXIF focal of a narrow
+#: shot (18 deg) lost to the prior, the field and weak vanishing points agreeing on ~55 deg.
+EXIF_TRUST_FULL_FRAME = 0.999
 #: no cue is ever certain except the prior
 MAX_TRUST = 0.99
 #: density of a wrong answer: flat over 3 units of log f (a 20x range of focal lengths)
@@ -241,9 +248,11 @@ def vanishing_point_evidence(
     return FocalEvidence(name, focal, sigma, {"confidence": confidence}, belief)
 
 
-def exif_evidence(focal: float, method: str) -> FocalEvidence:
-    """EXIF focal length converted to pixels (nominal, +-5-10 %)."""
-    return FocalEvidence("exif", focal, EXIF_SIGMA, {"method": method}, EXIF_TRUST)
+def exif_evidence(focal: float, method: str, full_frame: bool = False) -> FocalEvidence:
+    """EXIF focal length converted to pixels (nominal, +-5-10 %); ``full_frame``: the photo still
+    has the frame the camera recorded (trusted more, :data:`EXIF_TRUST_FULL_FRAME`)."""
+    trust = EXIF_TRUST_FULL_FRAME if full_frame else EXIF_TRUST
+    return FocalEvidence("exif", focal, EXIF_SIGMA, {"method": method, "full_frame": full_frame}, trust)
 
 
 @dataclass(frozen=True)
