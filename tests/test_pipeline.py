@@ -127,3 +127,7 @@ def test_cli_with_workers_prints_what_the_default_prints(capsys, photos):
     assert [json.loads(line)["image"] for line in lines] == [str(photos[i]) for i in (0, 2, 4)]
     assert main(["calibrate", str(TUM), "--workers", "-1"]) == 2
     assert "--workers" in capsys.readouterr().err
+    # more workers than CPUs: capped, with a warning, not a machine full of idle processes
+    assert main(["calibrate", str(TUM), "--json", "--workers", "100000"]) == 0
+    out, err = capsys.readouterr()
+    assert "more than this machine's" in err and json.loads(out)["image"] == str(TUM)

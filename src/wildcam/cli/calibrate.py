@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 from pathlib import Path
 from typing import Any
 
-from .common import EXIT_OK, EXIT_SOME_FAILED, add_model_options, emit_json, fail
+from .common import EXIT_OK, EXIT_SOME_FAILED, add_model_options, emit_json, fail, warn
 
 __all__ = ["add_parser"]
 
@@ -112,6 +113,10 @@ def run(args: argparse.Namespace) -> int:
         return _run_shared(args, calibrator)
     if args.workers < 0 or args.batch_size < 1:
         return fail(f"--workers must be >= 0 and --batch-size >= 1, got {args.workers} and {args.batch_size}")
+    cpus = os.cpu_count() or 1
+    if args.workers > cpus:
+        warn(f"--workers {args.workers} is more than this machine's {cpus} CPUs: using {cpus}")
+        args.workers = cpus
     failed = 0
     many = len(args.images) > 1
     outcomes = calibrate_many(
