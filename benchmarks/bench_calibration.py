@@ -328,7 +328,7 @@ def main() -> None:
 
     weights_file = Path(args.weights) if args.weights else DEFAULT_WEIGHTS
     key = {"weights_sha256": sha256_of(weights_file), "max_per_source": args.max_per_source, "seed": args.seed,
-           "records": "with exif and its frame check, simple from full, resampling trace v7 (content check)",
+           "records": "with exif and its frame check, simple from full, resampling trace v8 (block-harmonic shoulders)",
            **({"long_side": args.long_side} if args.long_side else {}),
            **({"edit_interpolation": args.edit_interpolation} if args.edit_interpolation != "bilinear" else {}),
            "sources": sorted(sources)}

@@ -14,6 +14,7 @@ from test_calibrator import PerfectNet
 
 from wildcam.calibrator import Calibrator
 from wildcam.camera import Intrinsics
+from wildcam.cues import resampling
 from wildcam.cues.resampling import axis_trace, detect_resampling, predictor_signal, undo_enlargement
 from wildcam.data.augment import random_resize_crop
 from wildcam.io import load_image
@@ -285,3 +286,38 @@ def test_a_page_of_text_is_not_read_as_enlarged():
     grey = cv2.cvtColor(page, cv2.COLOR_BGR2GRAY)
     vetoed = axis_trace(grey, 0, signal="predictor")
     assert vetoed.strength >= 16 and vetoed.content > CONTENT_RATIO and not vetoed.detected
+
+
+def _jpeg(image: np.ndarray, quality: int) -> np.ndarray:
+    ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])
+    assert ok
+    return cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+
+
+def test_a_block_harmonics_shoulder_is_not_a_peak():
+    """A strong 1/8 block harmonic leaks past its band; the leak must not be read as a trace,
+    while a peak of its own beside the band (an enlargement by ~1.16) still is."""
+    rng = np.random.default_rng(4)
+    n = 640
+    x = np.arange(n)
+    noise = rng.normal(0.0, 1.0, n)
+    blocky = noise + 4.0 * np.cos(2 * np.pi * 0.1265 * x)  # off-bin: its lobe spills over the band
+    freqs, whitened, usable = resampling._whitened_spectrum(blocky, jpeg_bands=False)
+    near = np.abs(freqs - 0.125) <= resampling._JPEG_SHOULDER
+    assert whitened[near & ~usable].max() > 3 * np.median(whitened[usable])  # the leak is there ...
+    assert not (near & usable & (whitened > whitened[near].max() / 4)).any()  # ... and not usable
+    enlarged = blocky + 8.0 * np.cos(2 * np.pi * 0.1375 * x)
+    freqs, whitened, usable = resampling._whitened_spectrum(enlarged, jpeg_bands=False)
+    best = freqs[np.argmax(np.where(usable, whitened, -np.inf))]
+    assert best == pytest.approx(0.1375, abs=2 / n)
+
+
+def test_a_strongly_compressed_genuine_photo_peaks_off_the_block_grid():
+    """Re-saved at JPEG quality 75, the strongest peak of a genuine frame is no longer the
+    shoulder of the 1/8 harmonic (a factor 8/7 read from the block grid: before the shoulders were
+    left out, frames of this camera raised alarms there)."""
+    photo = _jpeg(cv2.imread(str(DATA / "hololens.jpg")), 75)
+    trace = detect_resampling(photo)
+    assert not trace.detected
+    for axis in (trace.x, trace.y):
+        assert not 1.12 <= axis.factor <= 1.16

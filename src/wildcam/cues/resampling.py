@@ -100,8 +100,19 @@ DEFAULT_MIN_STRENGTH = 16.0
 #: genuine photo affected (1.5 times: 37 recovered, 4 wrong)
 SECOND_AXIS_MIN_STRENGTH = 6.0
 SECOND_AXIS_DOMINANCE = 2.5
-#: half-width (in cycles / pixel) of the bands around JPEG's k / 8 block harmonics
+#: half-width (in cycles / pixel) of the bands around JPEG's k / 8 block harmonics, and at least
+#: the Hann window's main lobe (``_MAIN_LOBE_BINS`` bins: a short axis's harmonic is wider)
 _JPEG_BAND = 0.004
+_MAIN_LOBE_BINS = 2
+#: half-width of a band's shoulders: a strong block harmonic (a re-save at quality 75) spreads
+#: past ``_JPEG_BAND`` into a skirt of bumps, so next to a band that does not count, a bin under
+#: ``_SKIRT_RATIO`` of the band's peak is not a peak of its own. Measured with
+#: ``bench_resampling.py``: after a re-save at quality 75, wrong factors 34-40 % -> 1 % of the
+#: found axes and false alarms 1.9 % -> 0; at 90 and 95 (harmonics ~20, a detectable peak >= 10)
+#: nothing changes. The skirt of a quality-75 harmonic reaches ~0.07 of its height, an
+#: enlargement's peak beside a quality-95 one ~0.5
+_JPEG_SHOULDER = 0.01
+_SKIRT_RATIO = 0.25
 #: band below 0.5 cycles / pixel left out: colour-filter and interlace patterns of genuine
 #: photos show there (a TUM RGB-D frame peaks at 0.496), so enlargements over 1.96 are not seen
 _NYQUIST_BAND = 0.01
@@ -207,8 +218,9 @@ def _whitened_spectrum(signal: np.ndarray, jpeg_bands: bool = True) -> tuple[np.
     usable = (freqs >= 1.0 - 1.0 / MIN_FACTOR) & (freqs <= 1.0 - 1.0 / MAX_FACTOR)
     usable &= freqs < 0.5 - _NYQUIST_BAND  # an enlargement by 2 leaves no trace; sensors' 2-pixel patterns do
     fit = usable.copy()
+    band_width = max(_JPEG_BAND, _MAIN_LOBE_BINS * float(freqs[1]))
     for k in range(1, 4):
-        fit &= np.abs(freqs - k / 8) > _JPEG_BAND
+        fit &= np.abs(freqs - k / 8) > band_width
     log_spec = np.log(spectrum + 1e-12)
     design = np.column_stack([np.log(np.maximum(freqs, 1e-3)), np.ones(n // 2 + 1)])
     if fit.sum() < 3:
@@ -217,11 +229,13 @@ def _whitened_spectrum(signal: np.ndarray, jpeg_bands: bool = True) -> tuple[np.
     trend = design @ coef
     trend += np.median(log_spec[fit] - trend[fit])
     whitened = np.exp(log_spec - trend)
-    bands = [np.abs(freqs - k / 8) <= _JPEG_BAND for k in range(1, 4)]
+    bands = [np.abs(freqs - k / 8) <= band_width for k in range(1, 4)]
     peaks = [float(whitened[band].max()) if band.any() else 0.0 for band in bands]
     for k, band in enumerate(bands):
         if not jpeg_bands or peaks[k] < JPEG_DOMINANCE * max(p for j, p in enumerate(peaks) if j != k):
             usable &= ~band  # a block grid's peak, or too weak to tell from one
+            shoulder = np.abs(freqs - (k + 1) / 8) <= _JPEG_SHOULDER
+            usable &= ~(shoulder & (whitened < _SKIRT_RATIO * peaks[k]))  # the harmonic's skirt
     return freqs, whitened, usable
 
 
