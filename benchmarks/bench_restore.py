@@ -13,7 +13,9 @@ whose resampling trace shows an enlargement gets the fused calibration of its sh
 and the trace enters both cases: ``--no-trace`` leaves it out), then
 
 * **Case 1** (the true original K given): mIoU of the restored box (the edited image's corners
-  through ``delta_K^-1``) against the true crop box, over the edited images;
+  through ``delta_K^-1``) against the true crop box, over the edited images; an enlarged
+  photo's crop is placed by its vanishing points at the known focal, as ``wildcam restore``
+  does (``--no-locate``: centred in the enlarged frame);
 * **Case 2** (K unknown): accuracy of "edited" vs "genuine" over all images.
 
 Next to it: the baseline that always answers "genuine, full frame" (mIoU of the whole frame
@@ -43,7 +45,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from wildcam.apps.restore import box_iou, edit_box, frame_box, restore_known, restore_unknown
+from wildcam.apps.restore import (
+    box_iou,
+    edit_box,
+    frame_box,
+    locate_crop_principal_point,
+    restore_known,
+    restore_unknown,
+)
 from wildcam.calibrator import Calibrator
 from wildcam.cues.resampling import detect_resampling, undoes_enlargement
 from wildcam.data.augment import random_resize_crop, resize_long_side
@@ -91,7 +100,10 @@ def evaluate_source(name: str, records: list[ImageRecord], calibrator: Calibrato
             rows["fail"] += 1
         true_box = edit_box(T, truth.size)
         if edited:
-            box = frame_box(*intr.size) if estimate is None else restore_known(estimate, intr, trace=trace).box
+            located = None if trace is None or not args.locate else locate_crop_principal_point(image, intr, trace,
+                                                                                                 seed=args.seed)
+            box = (frame_box(*intr.size) if estimate is None
+                   else restore_known(estimate, intr, trace=trace, principal_point=located).box)
             rows["iou"].append(box_iou(box, true_box))
             rows["iou_base"].append(box_iou(frame_box(*intr.size), true_box))
             rows["iou_oracle"].append(box_iou(restore_known(truth, intr).box, true_box))
@@ -147,6 +159,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
     parser.add_argument("--no-trace", dest="trace", action="store_false",
                         help="ignore the resampling trace (the geometry alone, as before it)")
+    parser.add_argument("--no-locate", dest="locate", action="store_false",
+                        help="Case 1: leave an enlarged photo's crop centred instead of placing it by its vanishing "
+                             "points (as `wildcam restore` does)")
     parser.add_argument("--fit-tolerances", action="store_true",
                         help="also fit the Case 2 tolerances (aspect, centre) on these sources, leave-one-source-out")
     args = parser.parse_args(argv)

@@ -21,6 +21,7 @@ from wildcam.apps.restore import (
     exif_intrinsics,
     frame_box,
     intrinsics_from_exif,
+    locate_crop_principal_point,
     original_from_exif,
     restore,
     restore_image,
@@ -450,3 +451,51 @@ def test_restore_photo_calibrates_as_the_command_does():
     assert calls[-1][:3] == ("full", "field", False)  # genuine-looking: the field alone
     restore_photo(enlarged, calibrate, camera="simple")
     assert calls[-1][:2] == ("simple", "field")  # a stretch is not undone for a simple camera
+
+
+def test_case1_places_the_crop_at_a_given_principal_point_inside_the_enlarged_frame():
+    original = Intrinsics(500.0, 500.0, 319.5, 239.5, 640, 480)
+    edited = original.scaled(1.5, 1.2).cropped(100, 30, 640, 480)
+    wrong = Intrinsics(600.0, 700.0, 330.0, 250.0, 640, 480)
+    located = restore_known(wrong, original, trace=_trace(1.5, 1.2), principal_point=(edited.cx, edited.cy))
+    assert located.box == pytest.approx(restore_known(edited, original).box)
+    # a principal point no crop of the enlarged frame could have is moved to the nearest one
+    beyond = restore_known(wrong, original, trace=_trace(1.5, 1.2), principal_point=(5000.0, -5000.0)).box
+    assert beyond[0] == pytest.approx(-0.5) and beyond[3] == pytest.approx(479.5)
+
+
+def _line_drawing(K: np.ndarray, seed: int) -> np.ndarray:
+    """A 640 x 480 drawing of the edges of boxes aligned with the world axes, seen by ``K``."""
+    import cv2
+    from test_vanishing import box_scene_segments, rotation
+
+    segs = box_scene_segments(K, rotation(0.6, -0.35, 0.05), np.random.default_rng(seed), n_boxes=14)
+    image = np.full((480, 640, 3), 255, np.uint8)
+    for x1, y1, x2, y2 in segs:
+        cv2.line(image, (round(x1 * 16), round(y1 * 16)), (round(x2 * 16), round(y2 * 16)), (0, 0, 0), 2,
+                 cv2.LINE_AA, shift=4)
+    return image
+
+
+def test_case1_locates_an_off_centre_crop_from_its_vanishing_points():
+    """An enlargement cropped at its top-left corner: the vanishing points at the known focal put
+    the principal point far nearer the truth than a centred crop does, and the box with it."""
+    import cv2
+
+    original = Intrinsics(520.0, 520.0, 319.5, 239.5, 640, 480)
+    image = _line_drawing(original.K, seed=2)
+    sx, sy = 1.5, 1.4
+    big = cv2.resize(image, (round(640 * sx), round(480 * sy)), interpolation=cv2.INTER_LINEAR)
+    edited = np.ascontiguousarray(big[:480, :640])
+    truth = original.transformed(crop_transform(0, 0) @ resize_transform(sx, sy), 640, 480)
+    trace = _trace(sx, sy)
+    located = locate_crop_principal_point(edited, original, trace)
+    assert located is not None
+    centred = restore_known(truth, original, trace=trace).estimate
+    error = max(abs(located[0] - truth.cx) / 320, abs(located[1] - truth.cy) / 240)
+    centre_error = max(abs(centred.cx - truth.cx) / 320, abs(centred.cy - truth.cy) / 240)
+    assert centre_error > 0.35 and error < centre_error / 3
+    true_box = restore_known(truth, original).box
+    iou = box_iou(restore_known(truth, original, trace=trace, principal_point=located).box, true_box)
+    assert iou > 0.9 > box_iou(restore_known(truth, original, trace=trace).box, true_box)
+    assert locate_crop_principal_point(edited, original, _trace(sx, None)) is None  # one axis: no copy

@@ -22,6 +22,7 @@ from wildcam.cues.vanishing import (
     fit_vanishing_point,
     focal_from_orthogonal_vps,
     orthocentre_and_focal,
+    principal_point_given_focal,
     segment_vp_residuals,
 )
 
@@ -357,3 +358,49 @@ def test_three_finite_vps_give_the_principal_point():
     assert (res.intrinsics.cx, res.intrinsics.cy) == pytest.approx((cx, cy), abs=0.5)
     assert res.focal == pytest.approx(f, rel=1e-3)
     assert res.intrinsics_centred.is_simple()
+
+
+# ------------------------------------------------------------- principal point, focal known
+@pytest.mark.parametrize("angles", [(0.6, -0.5, 0.1), (0.5, -0.12, 0.05)])
+def test_principal_point_given_the_focal_is_exact_on_clean_scenes(angles):
+    """An off-centre principal point (a crop's) is recovered at the known focal, also in a
+    near two-point perspective, where the free orthocentre is not determined."""
+    rng = np.random.default_rng(3)
+    f, cx, cy = 520.0, 419.5, 179.5
+    K = camera(f, cx, cy)
+    res = estimate_from_segments(box_scene_segments(K, rotation(*angles), rng, n_boxes=12), W, H, seed=0)
+    pp = principal_point_given_focal(res, f, prior_sigma=1.0)
+    assert pp is not None and pp.n_segments > 30
+    assert (pp.cx, pp.cy) == pytest.approx((cx, cy), abs=1.0)
+    assert max(pp.sigma_x, pp.sigma_y) < 5.0
+
+
+def test_principal_point_given_the_focal_under_noise_and_clutter():
+    """Noisy segments and clutter: far closer to the truth than the centre is, and within a few
+    of its reported sigmas."""
+    errors, centre_errors = [], []
+    for seed in range(4):
+        rng = np.random.default_rng(20 + seed)
+        f, cx, cy = 480.0, 319.5 + rng.uniform(-120, 120), 239.5 + rng.uniform(-90, 90)
+        K = camera(f, cx, cy)
+        segs = box_scene_segments(K, rotation(0.7, -0.3 + 0.1 * seed, 0.05), rng, noise=0.7, clutter=60)
+        pp = principal_point_given_focal(estimate_from_segments(segs, W, H, seed=0), f)
+        assert pp is not None
+        errors.append(math.hypot(pp.cx - cx, pp.cy - cy))
+        centre_errors.append(math.hypot(319.5 - cx, 239.5 - cy))
+        assert abs(pp.cx - cx) < 4 * pp.sigma_x + 2 and abs(pp.cy - cy) < 4 * pp.sigma_y + 2
+    assert np.mean(errors) < np.mean(centre_errors) / 3
+
+
+def test_principal_point_prior_and_declines():
+    rng = np.random.default_rng(5)
+    K = camera(500.0, 380.0, 200.0)
+    res = estimate_from_segments(box_scene_segments(K, rotation(0.6, -0.4, 0.1), rng), W, H, seed=0)
+    tight = principal_point_given_focal(res, 500.0, prior=(300.0, 260.0), prior_sigma=1e-4)
+    assert tight is not None and (tight.cx, tight.cy) == pytest.approx((300.0, 260.0), abs=0.5)
+    flat = estimate_from_segments(np.zeros((0, 4)), W, H)
+    assert principal_point_given_focal(flat, 500.0) is None
+    with pytest.raises(ValueError, match="focal"):
+        principal_point_given_focal(res, float("nan"))
+    with pytest.raises(ValueError, match="prior_sigma"):
+        principal_point_given_focal(res, 500.0, prior_sigma=0.0)

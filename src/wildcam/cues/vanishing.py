@@ -61,6 +61,8 @@ __all__ = [
     "segment_vp_residuals",
     "focal_from_orthogonal_vps",
     "orthocentre_and_focal",
+    "PrincipalPointEstimate",
+    "principal_point_given_focal",
 ]
 
 
@@ -854,3 +856,103 @@ def _result(best: _Fit, others: list[_Fit], s: _Segments, seg: np.ndarray, norm:
         segments=seg,
         confidence_terms=terms,
     )
+
+
+# ------------------------------------------------------------- principal point, focal known
+#: inlier bands of :func:`principal_point_given_focal`, in multiples of the options'
+#: ``inlier_threshold``, widest first
+_PP_ANNEALING = (8.0, 4.0, 2.0, 1.0)
+
+
+@dataclass(frozen=True)
+class PrincipalPointEstimate:
+    """The principal point of :func:`principal_point_given_focal`.
+
+    Attributes:
+        cx, cy: pixels.
+        sigma_x, sigma_y: posterior standard deviations, pixels.
+        n_segments: the segments that pointed at the three vanishing points at the end.
+    """
+
+    cx: float
+    cy: float
+    sigma_x: float
+    sigma_y: float
+    n_segments: int
+
+
+def principal_point_given_focal(
+    result: VanishingPointResult,
+    focal: float,
+    *,
+    prior: tuple[float, float] | None = None,
+    prior_sigma: float = 0.3,
+    iterations: int = 8,
+) -> PrincipalPointEstimate | None:
+    """The principal point that makes a photo's Manhattan directions orthogonal at a known focal.
+
+    With the focal fixed, the vanishing points constrain the principal point far better than with
+    it free (the orthocentre, which :func:`estimate_from_segments` uses only when well
+    determined): two orthogonal VPs put it on a circle, a third or a prior fixes it. This is
+    robust Gauss-Newton (Tukey IRLS, as the focal's own refinement) over ``(rotation, c)`` on
+    the segment residuals of ``result``'s Manhattan frame, with a Gaussian prior on ``c``.
+
+    Measured on shrunk-back crops of the paper's edits (12 photos per benchmark folder, the true
+    focal given): the worse-axis error of the principal point, in half the side, 0.387 for the
+    crop's centre and 0.355 for this (better on 5 of 7 folders); with the focal 15 % off
+    (log-normal), 0.365.
+
+    Args:
+        result: :func:`estimate_from_vanishing_points` of the photo (its ``rotation`` and
+            ``segments`` are used).
+        focal: square-pixel focal length in pixels.
+        prior: prior mean ``(cx, cy)`` in pixels (default: the image centre).
+        prior_sigma: prior standard deviation in units of half the long side (0.3: about the
+            spread of a crop's principal point in the paper's edits).
+        iterations: Gauss-Newton steps at most.
+
+    Returns:
+        The estimate, or None when ``result`` has no Manhattan frame or fewer than 8 segments
+        support it.
+    """
+    if not (math.isfinite(focal) and focal > 0):
+        raise ValueError(f"focal must be positive and finite, got {focal}")
+    if not (math.isfinite(prior_sigma) and prior_sigma > 0):
+        raise ValueError(f"prior_sigma must be positive and finite, got {prior_sigma}")
+    if result.rotation is None or result.intrinsics is None or len(result.segments) < 8:
+        return None
+    width, height = result.intrinsics.size
+    norm = _Normaliser(width, height)
+    s = _prepare(norm.segments(np.asarray(result.segments, dtype=np.float64)))
+    tau = VanishingPointOptions().inlier_threshold
+    f = focal / norm.scale
+    mean = np.zeros(2) if prior is None else (np.asarray(prior, dtype=np.float64) - norm.centre) / norm.scale
+    c, R = mean.copy(), np.array(result.rotation, dtype=np.float64)
+    H = None
+    n = 0
+    for scale in _PP_ANNEALING:  # a wide inlier band first: the centred frame's labels are off
+        band = scale * tau
+        for _ in range(iterations):
+            _, labels = _score(s, _frame_vps(f, R, c), band)
+            inl = np.flatnonzero(labels >= 0)
+            n = len(inl)
+            if n < 8:
+                return None
+            sub, lab = _take(s, inl), labels[inl]
+            r0, J = _residual_jacobian(sub, lab, f, R, c, True)
+            J = J[:, 1:]  # the focal is known: (rotation, c)
+            w = sub.length * np.clip(1.0 - (r0 / band) ** 2, 0.0, None) ** 2
+            noise2 = float((w * r0**2).sum() / max(w.sum(), 1e-300)) + 1e-12  # residual variance
+            H = np.einsum("mi,m,mj->ij", J, w, J) / noise2
+            g = np.einsum("mi,m->i", J, w * r0) / noise2
+            H[3:, 3:] += np.eye(2) / prior_sigma**2
+            g[3:] += (c - mean) / prior_sigma**2
+            step = -np.linalg.solve(H + 1e-9 * np.trace(H) * np.eye(5), g)
+            R = R @ _rodrigues(step[:3])
+            c = c + np.clip(step[3:], -0.1, 0.1)
+            if np.abs(step).max() < 1e-6:
+                break
+    assert H is not None
+    sd = np.sqrt(np.clip(np.diag(np.linalg.inv(H))[3:], 0.0, None)) * norm.scale
+    c_px = norm.centre + c * norm.scale
+    return PrincipalPointEstimate(float(c_px[0]), float(c_px[1]), float(sd[0]), float(sd[1]), n)
