@@ -499,3 +499,5 @@ def test_case1_locates_an_off_centre_crop_from_its_vanishing_points():
     iou = box_iou(restore_known(truth, original, trace=trace, principal_point=located).box, true_box)
     assert iou > 0.9 > box_iou(restore_known(truth, original, trace=trace).box, true_box)
     assert locate_crop_principal_point(edited, original, _trace(sx, None)) is None  # one axis: no copy
+    assert locate_crop_principal_point(np.zeros((2, 2, 3), np.uint8), original, trace) is None  # nothing left
+    assert locate_crop_principal_point(np.zeros((480, 640), np.uint8), original, trace) is None  # no lines

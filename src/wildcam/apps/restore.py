@@ -270,6 +270,8 @@ def locate_crop_principal_point(pixels: np.ndarray, original: Intrinsics, trace:
     if not (trace.x.detected and trace.y.detected):
         return None
     copy, to_copy = undo_enlargement(pixels, trace.scale)
+    if min(copy.shape[:2]) < 2:
+        return None
     vp = estimate_from_vanishing_points(copy, seed=seed)
     if vp.intrinsics is None:
         return None
