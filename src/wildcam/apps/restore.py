@@ -45,8 +45,9 @@ import cv2
 import numpy as np
 
 from ..camera import Intrinsics, pad_transform, resize_transform
+from ..cues.lines import detect_line_segments
 from ..cues.resampling import AxisTrace, ResamplingTrace, detect_resampling, undo_enlargement, undoes_enlargement
-from ..cues.vanishing import estimate_from_vanishing_points, principal_point_given_focal
+from ..cues.vanishing import estimate_from_segments, principal_point_given_focal
 from ..exif import focal_from_exif, intrinsics_from_exif
 from ..io import DEFAULT_MAX_PIXELS, LoadedImage
 
@@ -260,19 +261,25 @@ def locate_crop_principal_point(pixels: np.ndarray, original: Intrinsics, trace:
     """Case 1: where the principal point of an enlarged and cropped photo lies, from its
     vanishing points at the original's known focal, in the photo's pixels.
 
-    The photo is shrunk back by its trace's factors (a crop of the original at its own scale, so
-    its focal is the original's), and :func:`~wildcam.cues.vanishing.principal_point_given_focal`
-    places its principal point. Measured on the paper's edits (12 photos per benchmark folder,
-    true factors): the worse-axis error, in half the side, 0.387 for the centre and 0.321 for
-    this, better on every folder. None when an axis shows no enlargement or the scene has no
-    usable Manhattan frame.
+    The photo shrunk back by its trace's factors is a crop of the original at its own scale, so
+    its focal is the original's. The photo's line segments, mapped onto that copy, give its
+    Manhattan frame, and :func:`~wildcam.cues.vanishing.principal_point_given_focal` places its
+    principal point. Measured on the paper's edits (12 photos per benchmark folder, true factors)
+    as the worse-axis error in half the side: 0.387 for the centre, 0.332 with the copy's own
+    segments, 0.297 with the photo's (more pixels; better on 5 of 7 folders). None when an axis
+    shows no enlargement or the scene has no usable Manhattan frame.
     """
     if not (trace.x.detected and trace.y.detected):
         return None
     copy, to_copy = undo_enlargement(pixels, trace.scale)
-    if min(copy.shape[:2]) < 2:
+    height, width = copy.shape[:2]
+    if min(width, height) < 2:
         return None
-    vp = estimate_from_vanishing_points(copy, seed=seed)
+    # the photo's own segments (it has more pixels than the copy), mapped onto the copy: a resize
+    # keeps lines straight
+    segments = detect_line_segments(pixels).reshape(-1, 2, 2)
+    segments = segments * np.diag(to_copy)[:2] + to_copy[:2, 2]
+    vp = estimate_from_segments(segments.reshape(-1, 4), width, height, seed=seed)
     if vp.intrinsics is None:
         return None
     pp = principal_point_given_focal(vp, math.sqrt(original.fx * original.fy))
