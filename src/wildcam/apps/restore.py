@@ -265,8 +265,8 @@ def locate_crop_principal_point(pixels: np.ndarray, original: Intrinsics, trace:
     its focal is the original's. The photo's line segments, mapped onto that copy, give its
     Manhattan frame, and :func:`~wildcam.cues.vanishing.principal_point_given_focal` places its
     principal point. Measured on the paper's edits (12 photos per benchmark folder, true factors)
-    as the worse-axis error in half the side: 0.387 for the centre, 0.332 with the copy's own
-    segments, 0.297 with the photo's (more pixels; better on 5 of 7 folders). None when an axis
+    as the worse-axis error in half the side: 0.387 for the centre, 0.339 with the copy's own
+    segments, 0.292 with the photo's (more pixels). None when an axis
     shows no enlargement or the scene has no usable Manhattan frame.
     """
     if not (trace.x.detected and trace.y.detected):

@@ -862,6 +862,9 @@ def _result(best: _Fit, others: list[_Fit], s: _Segments, seg: np.ndarray, norm:
 #: inlier bands of :func:`principal_point_given_focal`, in multiples of the options'
 #: ``inlier_threshold``, widest first
 _PP_ANNEALING = (8.0, 4.0, 2.0, 1.0)
+#: starting principal points of :func:`principal_point_given_focal`, in prior sigmas from the
+#: prior mean: the fit from the centre can settle in a wrong basin
+_PP_STARTS = tuple(np.array(p, dtype=np.float64) for p in ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1)))
 
 
 @dataclass(frozen=True)
@@ -898,9 +901,12 @@ def principal_point_given_focal(
     the segment residuals of ``result``'s Manhattan frame, with a Gaussian prior on ``c``.
 
     Measured on shrunk-back crops of the paper's edits (12 photos per benchmark folder, the true
-    focal given): the worse-axis error of the principal point, in half the side, 0.387 for the
-    crop's centre and 0.355 for this (better on 5 of 7 folders); with the focal 15 % off
-    (log-normal), 0.365.
+    focal given), as the worse-axis error of the principal point in half the side: 0.387 for the
+    crop's centre, 0.339 for this on the crop's own segments and 0.292 on the enlarged photo's
+    segments mapped onto the crop (:func:`wildcam.apps.restore.locate_crop_principal_point`).
+
+    The fit starts at the prior's mean and one prior sigma to each side (:data:`_PP_STARTS`) and
+    keeps the start with the best robust posterior.
 
     Args:
         result: :func:`estimate_from_vanishing_points` of the photo (its ``rotation`` and
@@ -927,9 +933,24 @@ def principal_point_given_focal(
     tau = VanishingPointOptions().inlier_threshold
     f = focal / norm.scale
     mean = np.zeros(2) if prior is None else (np.asarray(prior, dtype=np.float64) - norm.centre) / norm.scale
-    c, R = mean.copy(), np.array(result.rotation, dtype=np.float64)
-    H = None
-    n = 0
+    fits = [_fit_principal_point(s, f, np.array(result.rotation, dtype=np.float64), mean + start * prior_sigma, mean,
+                                 prior_sigma, tau, iterations) for start in _PP_STARTS]
+    found = [fit for fit in fits if fit is not None]
+    if not found:
+        return None
+    # one noise scale for all: each start's own would favour a fit of fewer, tighter segments
+    noise2 = found[0][3]
+    c, sd, n, _ = min(found, key=lambda fit: _pp_objective(s, f, fit[4], fit[0], mean, prior_sigma, tau, noise2))[:4]
+    sd = sd * norm.scale
+    c_px = norm.centre + c * norm.scale
+    return PrincipalPointEstimate(float(c_px[0]), float(c_px[1]), float(sd[0]), float(sd[1]), n)
+
+
+def _fit_principal_point(s: _Segments, f: float, R: np.ndarray, c: np.ndarray, mean: np.ndarray, prior_sigma: float,
+                         tau: float, iterations: int) -> tuple[np.ndarray, np.ndarray, int, float, np.ndarray] | None:
+    """``(c, sd (2,), inliers, residual variance, R)`` of one start of
+    :func:`principal_point_given_focal` (normalised units), or None with under 8 inliers."""
+    H, n, noise2 = None, 0, 1.0
     for scale in _PP_ANNEALING:  # a wide inlier band first: the centred frame's labels are off
         band = scale * tau
         for _ in range(iterations):
@@ -953,6 +974,15 @@ def principal_point_given_focal(
             if np.abs(step).max() < 1e-6:
                 break
     assert H is not None
-    sd = np.sqrt(np.clip(np.diag(np.linalg.inv(H))[3:], 0.0, None)) * norm.scale
-    c_px = norm.centre + c * norm.scale
-    return PrincipalPointEstimate(float(c_px[0]), float(c_px[1]), float(sd[0]), float(sd[1]), n)
+    sd = np.sqrt(np.clip(np.diag(np.linalg.inv(H))[3:], 0.0, None))
+    return c, sd, n, noise2, R
+
+
+def _pp_objective(s: _Segments, f: float, R: np.ndarray, c: np.ndarray, mean: np.ndarray, prior_sigma: float,
+                  tau: float, noise2: float) -> float:
+    """The robust (Tukey) negative log posterior of a principal point ``c`` and rotation ``R``
+    at the focal ``f``, each segment at its nearest Manhattan direction, noise variance
+    ``noise2`` (normalised units)."""
+    r = np.abs(_residuals(s, _frame_vps(f, R, c))).min(axis=1)
+    rho = (tau**2 / 6.0) * (1.0 - np.clip(1.0 - (r / tau) ** 2, 0.0, None) ** 3)
+    return float((s.length * rho).sum() / noise2 + 0.5 * ((c - mean) ** 2).sum() / prior_sigma**2)
