@@ -344,6 +344,13 @@ def test_cli_detects_a_strong_edit(shipped_weights, tmp_path, capsys):
     assert code == 0, err
     record = json.loads(out)
     assert record["edited"] and box_iou(tuple(record["box"]), true_box) > 0.5
+    # the trace gives the scale and the vanishing points the crop's place: far better than the
+    # box of that size centred in the frame
+    m = record["measures"]
+    assert "located_cx" in m and "located_cy" in m
+    w, h = 640 / m["scale_x"], 480 / m["scale_y"]
+    centred = ((640 - w) / 2 - 0.5, (480 - h) / 2 - 0.5, (640 + w) / 2 - 0.5, (480 + h) / 2 - 0.5)
+    assert box_iou(tuple(record["box"]), true_box) > 0.85 > box_iou(centred, true_box) + 0.2
 
 
 def test_cli_end_to_end_exif(shipped_weights, tmp_path, capsys):
