@@ -46,7 +46,7 @@ import numpy as np
 
 from ..camera import Intrinsics, pad_transform, resize_transform
 from ..cues.lines import detect_line_segments
-from ..cues.resampling import AxisTrace, ResamplingTrace, detect_resampling, undo_enlargement, undoes_enlargement
+from ..cues.resampling import AxisTrace, ResamplingTrace, detect_resampling, undoes_enlargement, undone_geometry
 from ..cues.vanishing import estimate_from_segments, principal_point_given_focal
 from ..exif import focal_from_exif, intrinsics_from_exif
 from ..io import DEFAULT_MAX_PIXELS, LoadedImage
@@ -262,7 +262,8 @@ def locate_crop_principal_point(pixels: np.ndarray, original: Intrinsics, trace:
     vanishing points at the original's known focal, in the photo's pixels.
 
     The photo shrunk back by its trace's factors is a crop of the original at its own scale, so
-    its focal is the original's. The photo's line segments, mapped onto that copy, give its
+    its focal is the original's. The photo's line segments, mapped onto that copy (its geometry
+    only: :func:`~wildcam.cues.resampling.undone_geometry`; no pixels are resized), give its
     Manhattan frame, and :func:`~wildcam.cues.vanishing.principal_point_given_focal` places its
     principal point. Measured on the paper's edits (12 photos per benchmark folder, true factors)
     as the worse-axis error in half the side: 0.387 for the centre, 0.339 with the copy's own
@@ -271,8 +272,7 @@ def locate_crop_principal_point(pixels: np.ndarray, original: Intrinsics, trace:
     """
     if not (trace.x.detected and trace.y.detected):
         return None
-    copy, to_copy = undo_enlargement(pixels, trace.scale)
-    height, width = copy.shape[:2]
+    (width, height), to_copy = undone_geometry(pixels.shape[1], pixels.shape[0], trace.scale)
     if min(width, height) < 2:
         return None
     # the photo's own segments (it has more pixels than the copy), mapped onto the copy: a resize

@@ -86,6 +86,7 @@ __all__ = [
     "repeat_signal",
     "smoothness_signal",
     "undo_enlargement",
+    "undone_geometry",
     "undoes_enlargement",
 ]
 
@@ -423,15 +424,22 @@ def undoes_enlargement(trace: ResamplingTrace, camera: str) -> bool:
     return trace.detected and (camera != "simple" or trace.uniform)
 
 
+def undone_geometry(width: int, height: int, scale: tuple[float, float]) -> tuple[tuple[int, int], np.ndarray]:
+    """``((width', height'), T)``: the size :func:`undo_enlargement` shrinks a ``width`` x
+    ``height`` image to, ``round(W / sx) x round(H / sy)``, and the 3x3 map ``T`` from its pixels
+    to the smaller image's (exact for the rounded size, see :func:`wildcam.camera.resize_transform`)."""
+    sx, sy = scale
+    small = max(1, round(width / sx)), max(1, round(height / sy))
+    return small, resize_transform(small[0] / width, small[1] / height)
+
+
 def undo_enlargement(image: np.ndarray, scale: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
-    """``(smaller, T)``: ``image`` (``(H, W[, C])``) shrunk by ``scale = (sx, sy)`` to
-    ``round(W / sx) x round(H / sy)`` by area averaging, and the 3x3 map ``T`` from ``image``'s
-    pixels to ``smaller``'s (exact for the rounded size, see :func:`wildcam.camera.resize_transform`).
+    """``(smaller, T)``: ``image`` (``(H, W[, C])``) shrunk by ``scale = (sx, sy)`` by area
+    averaging, and the 3x3 map ``T`` from ``image``'s pixels to ``smaller``'s
+    (:func:`undone_geometry`).
 
     Intrinsics map as ``K_small = T @ K`` and back as ``K = inv(T) @ K_small``.
     """
     h, w = image.shape[:2]
-    sx, sy = scale
-    width, height = max(1, round(w / sx)), max(1, round(h / sy))
-    smaller = cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA)
-    return smaller, resize_transform(width / w, height / h)
+    size, T = undone_geometry(w, h, scale)
+    return cv2.resize(image, size, interpolation=cv2.INTER_AREA), T
