@@ -45,6 +45,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -939,17 +940,26 @@ def principal_point_given_focal(
     if not found:
         return None
     # one noise scale for all: each start's own would favour a fit of fewer, tighter segments
-    noise2 = found[0][3]
-    c, sd, n, _ = min(found, key=lambda fit: _pp_objective(s, f, fit[4], fit[0], mean, prior_sigma, tau, noise2))[:4]
-    sd = sd * norm.scale
-    c_px = norm.centre + c * norm.scale
-    return PrincipalPointEstimate(float(c_px[0]), float(c_px[1]), float(sd[0]), float(sd[1]), n)
+    noise2 = found[0].noise2
+    best = min(found, key=lambda fit: _pp_objective(s, f, fit.R, fit.c, mean, prior_sigma, tau, noise2))
+    sd = best.sd * norm.scale
+    c_px = norm.centre + best.c * norm.scale
+    return PrincipalPointEstimate(float(c_px[0]), float(c_px[1]), float(sd[0]), float(sd[1]), best.n_inliers)
+
+
+class _PointFit(NamedTuple):
+    """One start of :func:`principal_point_given_focal`, in normalised units."""
+
+    c: np.ndarray  # (2,) principal point
+    sd: np.ndarray  # (2,) its posterior standard deviations
+    n_inliers: int
+    noise2: float  # residual variance of the last step
+    R: np.ndarray  # (3, 3) camera-from-Manhattan rotation
 
 
 def _fit_principal_point(s: _Segments, f: float, R: np.ndarray, c: np.ndarray, mean: np.ndarray, prior_sigma: float,
-                         tau: float, iterations: int) -> tuple[np.ndarray, np.ndarray, int, float, np.ndarray] | None:
-    """``(c, sd (2,), inliers, residual variance, R)`` of one start of
-    :func:`principal_point_given_focal` (normalised units), or None with under 8 inliers."""
+                         tau: float, iterations: int) -> _PointFit | None:
+    """One start of :func:`principal_point_given_focal` from ``c``, or None with under 8 inliers."""
     H, n, noise2 = None, 0, 1.0
     for scale in _PP_ANNEALING:  # a wide inlier band first: the centred frame's labels are off
         band = scale * tau
@@ -975,7 +985,7 @@ def _fit_principal_point(s: _Segments, f: float, R: np.ndarray, c: np.ndarray, m
                 break
     assert H is not None
     sd = np.sqrt(np.clip(np.diag(np.linalg.inv(H))[3:], 0.0, None))
-    return c, sd, n, noise2, R
+    return _PointFit(c, sd, n, noise2, R)
 
 
 def _pp_objective(s: _Segments, f: float, R: np.ndarray, c: np.ndarray, mean: np.ndarray, prior_sigma: float,
