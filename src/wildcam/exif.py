@@ -1,12 +1,21 @@
 """Focal length in pixels from EXIF metadata (as read by :func:`wildcam.io.load_image`).
 
-Two routes, in order of preference:
+Three routes, in order of preference:
 
 1. ``FocalLengthIn35mmFilm``: ``f_px = f35 * diagonal_px / 43.27`` (43.27 mm is the diagonal
    of a 36 x 24 mm frame; the 35 mm equivalent is defined on the diagonal);
 2. ``FocalLength`` with ``FocalPlaneXResolution`` (pixels per unit on the sensor, for the
    ``PixelXDimension`` the camera wrote): ``f_px = f_mm * resolution / unit_mm``, scaled to
-   the image's actual width when it was resized since.
+   the image's actual width when it was resized since;
+3. ``FocalLength`` with the camera model's crop factor (``Make`` / ``Model`` looked up in
+   :mod:`wildcam.crop_factors`, from the lensfun database): ``f_px = f_mm * crop * diagonal_px
+   / 43.27``. It is also used instead of route 2 when the two disagree by more than
+   ``FOCAL_PLANE_TOLERANCE`` (some makers write a focal-plane resolution for another frame).
+   The diagonal rule is exact for the sensor's own aspect ratio; a photo cropped to another
+   in camera (16:9 from a 4:3 sensor) gets a focal about 8 % short.
+
+Routes 2 and 3 multiply by ``DigitalZoomRatio`` when it is above 1 (the camera cropped the
+frame and scaled it back up); the 35 mm equivalent of route 1 already includes it.
 
 Both give a nominal focal (+-5-10 %) for the full, uncropped frame, with the principal point
 assumed at the centre. A focal whose 35 mm equivalent lies outside ``PLAUSIBLE_35MM_RANGE``
@@ -20,8 +29,10 @@ import math
 from typing import Any
 
 from .camera import Intrinsics
+from .crop_factors import crop_factor
 
 __all__ = [
+    "FOCAL_PLANE_TOLERANCE",
     "FRAME_ASPECT_TOLERANCE",
     "PLAUSIBLE_35MM_RANGE",
     "exif_describes_frame",
@@ -38,6 +49,9 @@ PLAUSIBLE_35MM_RANGE = (4.0, 2400.0)
 #: relative difference of aspect ratios under which EXIF's recorded pixel dimensions count as
 #: the photo's frame (a uniform downscale rounds each side to whole pixels)
 FRAME_ASPECT_TOLERANCE = 0.01
+#: relative disagreement between the focal-plane route and the crop-factor route over which the
+#: crop factor (the camera model's sensor) is believed
+FOCAL_PLANE_TOLERANCE = 0.15
 
 
 def focal_from_exif(exif: dict[str, Any], width: int, height: int) -> tuple[float, str] | None:
@@ -62,16 +76,39 @@ def _focal_from_exif(exif: dict[str, Any], width: int, height: int) -> tuple[flo
     if f35 and f35 > 0:
         return float(f35) * math.hypot(width, height) / _FULL_FRAME_DIAGONAL_MM, "focal_length_35mm"
     f_mm = exif.get("focal_length_mm")
+    if not (f_mm and f_mm > 0):
+        return None
+    zoom = _digital_zoom(exif)
+    from_plane = _focal_from_focal_plane(exif, float(f_mm), width, height)
+    crop = crop_factor(exif.get("make"), exif.get("model"))
+    from_crop = float(f_mm) * crop * math.hypot(width, height) / _FULL_FRAME_DIAGONAL_MM if crop else None
+    if from_plane is not None and (from_crop is None or abs(from_plane / from_crop - 1.0) <= FOCAL_PLANE_TOLERANCE):
+        return from_plane * zoom, "focal_length_mm+focal_plane_resolution"
+    if from_crop is not None:
+        return from_crop * zoom, "focal_length_mm+crop_factor"
+    return None
+
+
+def _digital_zoom(exif: dict[str, Any]) -> float:
+    """``DigitalZoomRatio`` when above 1 (0 means "not used" in EXIF), else 1."""
+    try:
+        zoom = float(exif.get("digital_zoom_ratio") or 1.0)
+    except (TypeError, ValueError):
+        return 1.0
+    return zoom if math.isfinite(zoom) and zoom > 1.0 else 1.0
+
+
+def _focal_from_focal_plane(exif: dict[str, Any], f_mm: float, width: int, height: int) -> float | None:
     resolution = exif.get("focal_plane_x_resolution")
     unit = _UNIT_MM.get(int(exif.get("focal_plane_resolution_unit", 2) or 2))
-    if f_mm and f_mm > 0 and resolution and resolution > 0 and unit:
-        focal = float(f_mm) * float(resolution) / unit
-        exif_width, exif_height = exif.get("exif_width"), exif.get("exif_height")
-        if exif_width and exif_height and exif_width > 0:
-            # the resolution is for the long side the camera wrote; match the displayed long side
-            focal *= max(width, height) / max(float(exif_width), float(exif_height))
-        return focal, "focal_length_mm+focal_plane_resolution"
-    return None
+    if not (resolution and resolution > 0 and unit):
+        return None
+    focal = f_mm * float(resolution) / unit
+    exif_width, exif_height = exif.get("exif_width"), exif.get("exif_height")
+    if exif_width and exif_height and exif_width > 0:
+        # the resolution is for the long side the camera wrote; match the displayed long side
+        focal *= max(width, height) / max(float(exif_width), float(exif_height))
+    return focal
 
 
 def exif_describes_frame(exif: dict[str, Any], width: int, height: int) -> bool:

@@ -483,7 +483,8 @@ class ExifIntrinsics:
     Attributes:
         intrinsics: K for a ``width x height`` image.
         method: ``"focal_length_35mm"`` (``f_px = f35 * diagonal_px / 43.27``) or
-            ``"focal_length_mm+focal_plane_resolution"`` (``f_px = f_mm * pixels_per_mm``).
+            ``"focal_length_mm+focal_plane_resolution"`` (``f_px = f_mm * pixels_per_mm``) or
+            ``"focal_length_mm+crop_factor"`` (the camera model's crop factor, :mod:`wildcam.crop_factors`).
     """
 
     intrinsics: Intrinsics
