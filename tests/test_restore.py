@@ -401,8 +401,13 @@ def test_case1_takes_the_edits_scale_from_the_trace():
     assert (x1 - x0, y1 - y0) == pytest.approx((640 / 1.5, 480 / 1.2))  # the box has the true size
     assert ((x0 + x1) / 2, (y0 + y1) / 2) == pytest.approx((319.5, 239.5))  # centred: no offset known
     assert restore_known(edited, original).box != result.box
+    # an axis the trace misses is taken as not enlarged (the estimate's 700 would be a 1.4x zoom)
     x_only = restore_known(wrong, original, trace=_trace(1.5, None)).estimate
-    assert (x_only.fx, x_only.fy, x_only.cy) == (750.0, 700.0, 250.0)
+    assert (x_only.fx, x_only.fy, x_only.cy) == (750.0, 500.0, 239.5)
+    # ... unless the photo is taller than the original: then it is enlarged at least that much
+    taller = restore_known(Intrinsics(600.0, 700.0, 330.0, 250.0, 640, 600), original, trace=_trace(1.5, None))
+    assert taller.estimate.fy == pytest.approx(500.0 * 600 / 480)
+    assert taller.box[1] == pytest.approx(-0.5) and taller.box[3] == pytest.approx(479.5)
 
 
 def test_cli_reports_the_trace_of_an_enlarged_photo(shipped_weights, tmp_path, capsys):

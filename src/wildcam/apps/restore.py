@@ -67,6 +67,7 @@ __all__ = [
     "exif_intrinsics",
     "frame_box",
     "intrinsics_from_exif",
+    "known_enlargement_factors",
     "locate_crop_principal_point",
     "original_from_exif",
     "restore",
@@ -220,39 +221,64 @@ class RestoreResult:
 
 
 # ---------------------------------------------------------------------------------------- Case 1
+def known_enlargement_factors(trace: ResamplingTrace, size: tuple[int, int],
+                              original_size: tuple[int, int]) -> tuple[float, float]:
+    """Case 1: ``(sx, sy)``, the enlargement of a photo of ``size`` from an original of
+    ``original_size`` (both ``(width, height)``) per axis: the trace's factor where it shows
+    one, else the smallest the sizes allow, ``max(1, side / original side)``.
+
+    An axis the trace misses is taken as not enlarged: it finds nearly every enlargement from
+    1.05 on (``bench_resampling.py``), so what it misses is mostly a factor near 1. The
+    calibration's own focal, the alternative, errs far more on such an axis: on the paper's
+    edits its ratio to the original focal ranged 0.37-1.28 where the truth was 1.00-1.14.
+
+    >>> from wildcam.cues.resampling import AxisTrace
+    >>> trace = ResamplingTrace(AxisTrace(1.5, 40.0, True), AxisTrace(1.9, 3.0, False))
+    >>> known_enlargement_factors(trace, (640, 480), (640, 480))
+    (1.5, 1.0)
+    >>> known_enlargement_factors(trace, (640, 600), (640, 480))
+    (1.5, 1.25)
+    """
+    (w, h), (w0, h0) = size, original_size
+
+    def axis(found: AxisTrace, side: int, side0: int) -> float:
+        return found.factor if found.detected else max(1.0, side / side0)
+
+    return axis(trace.x, w, w0), axis(trace.y, h, h0)
+
+
 def with_known_enlargement(estimate: Intrinsics, original: Intrinsics, trace: ResamplingTrace,
                            principal_point: tuple[float, float] | None = None) -> Intrinsics:
-    """Case 1 with a resampling trace: on each axis that shows its enlargement ``s``, the edited
-    focal is ``s`` times the original's, and the principal point is ``principal_point`` (pixels
-    of the edited image, e.g. :func:`locate_crop_principal_point`) kept inside the enlarged
-    frame, or without it where a crop centred in the enlarged frame puts it (the mean of a
-    uniformly placed crop; the trace says nothing about the offset). Other axes keep
-    ``estimate``'s values.
+    """Case 1 with a resampling trace that shows an enlargement: per axis, the edited focal is
+    ``s`` times the original's (``s`` from :func:`known_enlargement_factors`), and the principal
+    point is ``principal_point`` (pixels of the edited image, e.g.
+    :func:`locate_crop_principal_point`) kept inside the enlarged frame, or without it where a
+    crop centred in the enlarged frame puts it (the mean of a uniformly placed crop; the trace
+    says nothing about the offset). A trace that shows none keeps ``estimate``.
 
     >>> original = Intrinsics(500.0, 500.0, 319.5, 239.5, 640, 480)
     >>> from wildcam.cues.resampling import AxisTrace
     >>> trace = ResamplingTrace(AxisTrace(1.5, 40.0, True), AxisTrace(1.0, 2.0, False))
     >>> k = with_known_enlargement(Intrinsics(700.0, 520.0, 300.0, 250.0, 640, 480), original, trace)
     >>> k.fx, k.cx, k.fy, k.cy
-    (750.0, 319.5, 520.0, 250.0)
+    (750.0, 319.5, 500.0, 239.5)
     >>> with_known_enlargement(Intrinsics(700.0, 520.0, 300.0, 250.0, 640, 480), original, trace, (900.0, 0.0)).cx
     479.5
     """
+    if not trace.detected:
+        return estimate
     w, h = estimate.size
+    sx, sy = known_enlargement_factors(trace, estimate.size, original.size)
     located = (None, None) if principal_point is None else principal_point
 
-    def axis(found: AxisTrace, f: float, c: float, f0: float, c0: float, side: int, side0: int,
-             at: float | None) -> tuple[float, float]:
-        if not found.detected:
-            return f, c
-        s = found.factor
+    def axis(s: float, f0: float, c0: float, side: int, side0: int, at: float | None) -> tuple[float, float]:
         spare = s * side0 - side  # the crop's offset lies between 0 and this
         centred = (c0 + 0.5) * s - 0.5
         offset = spare / 2.0 if at is None else min(max(centred - at, min(spare, 0.0)), max(spare, 0.0))
         return s * f0, centred - offset
 
-    fx, cx = axis(trace.x, estimate.fx, estimate.cx, original.fx, original.cx, w, original.width, located[0])
-    fy, cy = axis(trace.y, estimate.fy, estimate.cy, original.fy, original.cy, h, original.height, located[1])
+    fx, cx = axis(sx, original.fx, original.cx, w, original.width, located[0])
+    fy, cy = axis(sy, original.fy, original.cy, h, original.height, located[1])
     return Intrinsics(fx, fy, cx, cy, w, h)
 
 
@@ -267,8 +293,10 @@ def locate_crop_principal_point(pixels: np.ndarray, original: Intrinsics, trace:
     Manhattan frame, and :func:`~wildcam.cues.vanishing.principal_point_given_focal` places its
     principal point. Measured on the paper's edits (12 photos per benchmark folder, true factors)
     as the worse-axis error in half the side: 0.387 for the centre, 0.339 with the copy's own
-    segments, 0.292 with the photo's (more pixels). None when an axis
-    shows no enlargement or the scene has no usable Manhattan frame.
+    segments, 0.292 with the photo's (more pixels). None when an axis shows no enlargement
+    (placing such photos too, with that axis's factor 1, measured worse: 12 photos of
+    ``bench_restore.py --max-per-source 30``, mean IoU 0.659 -> 0.615) or the scene has no
+    usable Manhattan frame.
     """
     if not (trace.x.detected and trace.y.detected):
         return None
