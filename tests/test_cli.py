@@ -77,6 +77,22 @@ def test_bad_files_each_get_one_error_line_and_the_good_one_is_still_done(capsys
     assert "Traceback" not in err
 
 
+def test_images_too_small_to_calibrate_fail_one_by_one(capsys, tmp_path):
+    # a 1x1 image once stopped the whole run with a misleading shape error
+    tiny, thin = tmp_path / "tiny.png", tmp_path / "thin.png"
+    Image.fromarray(np.full((1, 1, 3), 90, np.uint8)).save(tiny)
+    Image.fromarray(np.full((200, 9, 3), 90, np.uint8)).save(thin)
+    code, records, err = run_cli(capsys, "calibrate", tiny, thin, TUM, "--json")
+    assert code == 1 and [r["image"] for r in records] == [str(TUM)]
+    assert err.count("calibration needs at least 16 px on each side") == 2 and "Traceback" not in err
+    code, records, err = run_cli(capsys, "calibrate", "--shared", tiny, TUM, TUM, "--json")
+    assert code == 1 and records[0]["frames"] == 2 and "tiny.png: the image is 1x1 px" in err
+    for command in (("restore", tiny), ("pose", tiny, TUM)):
+        code, _, err = run_cli(capsys, *command, "--json")
+        assert code == 2 and err.strip() == f"wildcam: error: {tiny}: the image is 1x1 px; calibration needs " \
+                                            "at least 16 px on each side"
+
+
 def test_exif_rotated_photo_reports_the_displayed_size(capsys, tmp_path):
     image = Image.open(TUM)
     exif = image.getexif()

@@ -129,6 +129,9 @@ def test_relative_pose_errors(rng):
         relative_pose(np.zeros((10, 3)), np.zeros((10, 3)), K1, K2)
     with pytest.raises(ValueError, match="method"):
         relative_pose(p1, p2, K1, K2, method="lmeds")
+    q1, *_ = synthetic_pair(rng, n=50)
+    with pytest.raises(PoseError, match="50 of the 50 matches do not move"):
+        relative_pose(q1, q1 + 0.1, K1, K1)
 
 
 def test_shared_intrinsics():

@@ -26,7 +26,7 @@ from .cues.resampling import ResamplingTrace, detect_resampling, undo_enlargemen
 from .cues.vanishing import VanishingPointResult, estimate_from_vanishing_points
 from .exif import exif_describes_frame, focal_from_exif
 from .fusion import FocalEvidence, FusedFocal, FusionSettings, exif_evidence, fuse_focal
-from .io import LoadedImage, load_image
+from .io import ImageLoadError, LoadedImage, load_image
 from .model.network import IncidenceNet
 from .model.preprocess import (
     ImageLayout,
@@ -40,6 +40,8 @@ from .model.weights import load_network
 from .solvers import CalibrationError, SolverResult, solve_1dof, solve_4dof
 
 __all__ = [
+    "MIN_IMAGE_SIDE",
+    "check_image_size",
     "Calibrator",
     "Calibration",
     "CAMERA_MODELS",
@@ -59,6 +61,8 @@ CAMERA_MODELS = ("auto", "simple", "full")
 METHODS = ("fused", "field", "vp")
 #: a shared calibration fuses at most this many frames' vanishing points (the most trusted)
 MAX_SHARED_VP_EVIDENCE = 100
+#: the smallest image side (pixels) calibrated: below it there is no geometry to read
+MIN_IMAGE_SIDE = 16
 #: the camera model fitted to a photo whose enlargement was undone along both axes (a crop of a
 #: genuine photo: square pixels; its principal point is left at the centre, where a uniformly
 #: placed crop puts it on average)
@@ -423,7 +427,8 @@ class Calibrator:
 
         Raises:
             CalibrationError: ``method="field"`` and the field gives no consistent camera.
-            wildcam.io.ImageLoadError: for an unreadable path.
+            wildcam.io.ImageLoadError: for an unreadable path, or an image under
+                ``MIN_IMAGE_SIDE`` pixels on a side.
         """
         if camera not in CAMERA_MODELS:
             raise ValueError(f"camera must be one of {CAMERA_MODELS}, got {camera!r}")
@@ -746,10 +751,25 @@ def mapped_calibration(result: Calibration, to_photo: np.ndarray, size: tuple[in
 
 def _as_loaded(image: Any) -> LoadedImage:
     if isinstance(image, LoadedImage):
-        return image
-    if isinstance(image, (str, Path)):
-        return load_image(image)
-    return LoadedImage(pixels=_as_rgb(image), path=Path("<array>"))
+        loaded = image
+    elif isinstance(image, (str, Path)):
+        loaded = load_image(image)
+    else:
+        loaded = LoadedImage(pixels=_as_rgb(image), path=Path("<array>"))
+    return check_image_size(loaded)
+
+
+def check_image_size(loaded: LoadedImage) -> LoadedImage:
+    """``loaded`` itself when both its sides have at least :data:`MIN_IMAGE_SIDE` pixels.
+
+    Raises:
+        wildcam.io.ImageLoadError: a smaller image (there is no geometry to read in it).
+    """
+    height, width = loaded.pixels.shape[:2]
+    if min(width, height) < MIN_IMAGE_SIDE:
+        raise ImageLoadError(f"{loaded.path}: the image is {width}x{height} px; calibration needs at least "
+                             f"{MIN_IMAGE_SIDE} px on each side")
+    return loaded
 
 
 def _as_rgb(image: Any) -> np.ndarray:

@@ -66,6 +66,9 @@ POSE_METHODS = ("usac", "ransac")
 MIN_MATCHES = 8
 """Fewest correspondences :func:`relative_pose` accepts (the five-point solver needs 5; RANSAC
 needs a margin to tell inliers from outliers)."""
+STILL_MATCH_PX = 0.5
+"""A match that moves less than this (pixels) between the photos is still; when most are, the
+photos show no camera motion (the same photo twice, a static camera) and no pose is estimated."""
 
 
 class PoseError(ValueError):
@@ -289,8 +292,9 @@ def relative_pose(
             (see the module docstring).
 
     Raises:
-        PoseError: fewer than :data:`MIN_MATCHES` correspondences, or no essential matrix with
-            points in front of both cameras.
+        PoseError: fewer than :data:`MIN_MATCHES` correspondences, most of them still (moved
+            under :data:`STILL_MATCH_PX`), or no essential matrix with points in front of both
+            cameras.
     """
     pts1, pts2 = _as_points(pts1, "pts1"), _as_points(pts2, "pts2")
     if pts1.shape != pts2.shape:
@@ -302,6 +306,10 @@ def relative_pose(
     n = pts1.shape[0]
     if n < MIN_MATCHES:
         raise PoseError(f"too few matches to estimate a pose: {n} (need at least {MIN_MATCHES})")
+    moved = np.linalg.norm(pts2 - pts1, axis=1) > STILL_MATCH_PX
+    if moved.mean() < 0.5:
+        raise PoseError(f"{n - int(moved.sum())} of the {n} matches do not move (the same photo twice?): "
+                        "no camera motion to estimate")
 
     f_mean = (K1.fx + K1.fy + K2.fx + K2.fy) / 4.0
     threshold = threshold_px / f_mean

@@ -13,6 +13,7 @@ import sys
 from collections.abc import Sequence
 
 from .. import __version__
+from ..io import ImageLoadError
 from .common import EXIT_USAGE, fail
 
 __all__ = ["main", "build_parser"]
@@ -52,6 +53,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return fail("interrupted", code=130)
     except BrokenPipeError:
         return 0
+    except ImageLoadError as exc:  # its message names the file and what is wrong with it
+        return fail(str(exc))
     except Exception as exc:  # noqa: BLE001 - the CLI promises one line, never a traceback
         return fail(f"{type(exc).__name__}: {exc}" if not str(exc).startswith(type(exc).__name__) else str(exc))
 

@@ -181,13 +181,14 @@ def exif_agreement(result: Any) -> dict[str, Any]:
 
 
 def _run_shared(args: argparse.Namespace, calibrator: Any) -> int:
+    from ..calibrator import check_image_size
     from ..io import ImageLoadError, load_image
     from ..solvers import CalibrationError
 
     loaded, failed = [], 0
     for name in args.images:
         try:
-            loaded.append(load_image(name))
+            loaded.append(check_image_size(load_image(name)))
         except ImageLoadError as exc:
             failed += 1
             fail(str(exc), code=EXIT_SOME_FAILED)
