@@ -29,6 +29,7 @@ Edited photos carry no EXIF; ``--edit-interpolation`` picks the kernel of their 
 from __future__ import annotations
 
 import argparse
+import io
 import itertools
 import json
 import math
@@ -43,6 +44,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import torch
+from PIL import Image
 
 from wildcam.calibrator import (
     Calibrator,
@@ -312,6 +314,9 @@ def main() -> None:
     parser.add_argument("--long-side", type=int, help="network input long side (default: the weights' own)")
     parser.add_argument("--edit-interpolation", choices=sorted(EDIT_INTERPOLATIONS), default="bilinear",
                         help="OpenCV interpolation of the edits' enlargement (default: bilinear)")
+    parser.add_argument("--edit-jpeg-quality", type=int, choices=range(1, 101), metavar="Q",
+                        help="save the edited photos as JPEG at this quality (PIL, 4:2:0) before calibrating them, "
+                        "as most edits are saved (default: not compressed)")
     parser.add_argument(
         "--cache",
         help="pickle of the per-image measurements (network solves and vanishing points): read when it was made "
@@ -328,9 +333,10 @@ def main() -> None:
 
     weights_file = Path(args.weights) if args.weights else DEFAULT_WEIGHTS
     key = {"weights_sha256": sha256_of(weights_file), "max_per_source": args.max_per_source, "seed": args.seed,
-           "records": "with exif and its frame check, simple from full, resampling trace v8 (block-harmonic shoulders)",
+           "records": "with exif and its frame check, simple from full, resampling trace v9 (threshold 12.8)",
            **({"long_side": args.long_side} if args.long_side else {}),
            **({"edit_interpolation": args.edit_interpolation} if args.edit_interpolation != "bilinear" else {}),
+           **({"edit_jpeg_quality": args.edit_jpeg_quality} if args.edit_jpeg_quality else {}),
            "sources": sorted(sources)}
     data = load_cache(args.cache, key) if args.cache else None
     if data is None:
@@ -339,6 +345,15 @@ def main() -> None:
             with open(args.cache, "wb") as fh:
                 pickle.dump({"key": key, "data": data}, fh)
     main_tables(cal, data, args)
+
+
+def jpeg_round_trip(pixels: np.ndarray, quality: int) -> np.ndarray:
+    """``(H, W, 3)`` uint8 RGB ``pixels`` encoded as JPEG at ``quality`` (PIL) and decoded."""
+    buffer = io.BytesIO()
+    Image.fromarray(pixels).save(buffer, format="JPEG", quality=quality)
+    buffer.seek(0)
+    with Image.open(buffer) as decoded:
+        return np.asarray(decoded.convert("RGB"))
 
 
 def load_cache(path: str, key: dict) -> dict[str, list[dict]] | None:
@@ -362,6 +377,8 @@ def measure(cal: Calibrator, sources: dict[str, list], args: argparse.Namespace)
             pixels, truth_edit, _ = random_resize_crop(
                 item.pixels, record.intr, rng, (1.0, 2.0), EDIT_INTERPOLATIONS[args.edit_interpolation]
             )
+            if args.edit_jpeg_quality:
+                pixels = jpeg_round_trip(pixels, args.edit_jpeg_quality)
             edited = LoadedImage(pixels=pixels, path=item.path)
             data.setdefault(name, []).append(
                 {
