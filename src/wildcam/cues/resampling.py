@@ -93,8 +93,15 @@ __all__ = [
 #: smallest and largest enlargement reported (alias frequencies 0.029 .. 0.5 cycles / pixel)
 MIN_FACTOR = 1.03
 MAX_FACTOR = 2.0
-#: a peak this strong (whitened height) counts as a trace on its own
-DEFAULT_MIN_STRENGTH = 16.0
+#: a peak this strong (whitened height) counts as a trace on its own. 16 until session 10; at
+#: 12.8 (``bench_resampling.py``, means over the benchmark folders), edits re-saved as JPEG are
+#: found far more often (quality 90: 0.737 -> 0.857 of the photos; 75: 0.310 -> 0.447; 95: 0.945
+#: -> 0.968) and genuine photos at their stored size raise 1.4 % alarms instead of 0.7 % (one
+#: more exif_consumer photo, a Canon SD300 frame that the camera shrank itself); at 640 px and
+#: after a re-save the alarms are unchanged. In ``bench_calibration.py`` (12 per folder) edited
+#: ``--camera full`` e_f went 0.275 -> 0.257 for edits saved at quality 90 and 0.215 -> 0.219
+#: for uncompressed ones; genuine rows unchanged.
+DEFAULT_MIN_STRENGTH = 12.8
 #: once one axis shows a trace, the other's peak counts from this height if it is at least
 #: ``SECOND_AXIS_DOMINANCE`` times its runner-up: measured on the paper's edits of the photos of
 #: ``shared/data`` (84 second axes missed at 16), this recovers 28 with no wrong factor and no
@@ -290,7 +297,7 @@ class ColumnSignal:
 
 
 #: the column signals, by name (see the module docstring). The predictor's threshold (10 at the
-#: default 16) was set on the photos of ``shared/data`` (``bench_resampling.py``): with it, the
+#: default of 16 then, 8 now) was set on the photos of ``shared/data`` (``bench_resampling.py``): with it, the
 #: genuine photos of the benchmark folders raise the alarms of the smoothness signal alone (0.7 %
 #: at their stored size: one digitally zoomed consumer photo) and that photo at 640 px too; the
 #: frames of ``phone_fox`` (left out there: distorted) show one factor, 1.176 along y, in 39 of
