@@ -52,6 +52,7 @@ from wildcam.calibrator import (
     field_answers_alone,
     fuse_intrinsics,
     simple_camera_of,
+    trace_for_calibration,
     undoes_enlargement,
     undone_camera,
     undone_copy,
@@ -333,7 +334,7 @@ def main() -> None:
 
     weights_file = Path(args.weights) if args.weights else DEFAULT_WEIGHTS
     key = {"weights_sha256": sha256_of(weights_file), "max_per_source": args.max_per_source, "seed": args.seed,
-           "records": "with exif and its frame check, simple from full, resampling trace v9 (threshold 12.8)",
+           "records": "exif, frame check, simple from full, resampling trace v9 (threshold 12.8, EXIF frame rule)",
            **({"long_side": args.long_side} if args.long_side else {}),
            **({"edit_interpolation": args.edit_interpolation} if args.edit_interpolation != "bilinear" else {}),
            **({"edit_jpeg_quality": args.edit_jpeg_quality} if args.edit_jpeg_quality else {}),
@@ -393,7 +394,7 @@ def traced(cal: Calibrator, item: LoadedImage, rec: dict, seed: int) -> dict:
     """``rec`` with the photo's resampling trace and, when it shows an enlargement, the record of
     the shrunk-back copy (``undone``; its prior and EXIF refer to the photo's frame) and the
     copy-to-photo pixel map (``to_photo``), as :meth:`Calibrator.calibrate_batch` uses them."""
-    trace = detect_resampling(item.pixels)
+    trace = trace_for_calibration(item, detect_resampling(item.pixels))
     out = {**rec, "trace": trace, "undone": None}
     if trace.detected:
         copy, to_photo = undone_copy(item, trace)

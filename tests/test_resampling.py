@@ -321,3 +321,32 @@ def test_a_strongly_compressed_genuine_photo_peaks_off_the_block_grid():
     assert not trace.detected
     for axis in (trace.x, trace.y):
         assert not 1.12 <= axis.factor <= 1.16
+
+
+def test_a_weak_trace_does_not_overrule_exif_of_the_photos_own_frame():
+    from wildcam.calibrator import stage_photo, trace_for_calibration
+    from wildcam.cues.resampling import DEFAULT_MIN_STRENGTH, EXIF_FRAME_MIN_STRENGTH, AxisTrace, ResamplingTrace
+    from wildcam.io import LoadedImage
+
+    assert DEFAULT_MIN_STRENGTH < EXIF_FRAME_MIN_STRENGTH
+    weak_strength = (DEFAULT_MIN_STRENGTH + EXIF_FRAME_MIN_STRENGTH) / 2
+    weak = ResamplingTrace(AxisTrace(1.4, weak_strength, True), AxisTrace(1.7, 3.0, False))
+    strong = ResamplingTrace(AxisTrace(1.4, EXIF_FRAME_MIN_STRENGTH + 1, True), AxisTrace(1.7, 3.0, False))
+    pixels = np.zeros((120, 160, 3), np.uint8)
+    camera_frame = {"focal_length_35mm": 35.0, "exif_width": 1600, "exif_height": 1200}
+    photo = LoadedImage(pixels=pixels, path=Path("p.jpg"), exif=camera_frame)
+    kept_aside = trace_for_calibration(photo, weak)
+    assert not kept_aside.detected and "EXIF" in kept_aside.as_dict()["set_aside"]
+    assert kept_aside.x.factor == 1.4  # what was seen is still reported
+    assert trace_for_calibration(photo, strong) is strong
+    assert trace_for_calibration(photo, weak, use_exif=False) is weak
+    # EXIF of another frame (a crop), or without a focal, does not outweigh the trace
+    cropped = LoadedImage(pixels=pixels, path=Path("p.jpg"), exif={**camera_frame, "exif_height": 900})
+    assert trace_for_calibration(cropped, weak) is weak
+    no_focal = LoadedImage(pixels=pixels, path=Path("p.jpg"), exif={"exif_width": 1600, "exif_height": 1200})
+    assert trace_for_calibration(no_focal, weak) is weak
+    # the staged photo is then calibrated as it is, not shrunk back
+    work, staged = stage_photo(photo, "full", trace=weak)
+    assert work.to_photo is None and staged.shape == pixels.shape and not work.trace.detected
+    work, staged = stage_photo(photo, "full", trace=strong)
+    assert work.to_photo is not None

@@ -22,7 +22,13 @@ import numpy as np
 import torch
 
 from .camera import Intrinsics
-from .cues.resampling import ResamplingTrace, detect_resampling, undo_enlargement, undoes_enlargement
+from .cues.resampling import (
+    EXIF_FRAME_MIN_STRENGTH,
+    ResamplingTrace,
+    detect_resampling,
+    undo_enlargement,
+    undoes_enlargement,
+)
 from .cues.vanishing import VanishingPointResult, estimate_from_vanishing_points
 from .exif import exif_describes_frame, focal_from_exif
 from .fusion import FocalEvidence, FusedFocal, FusionSettings, exif_evidence, fuse_focal
@@ -40,6 +46,7 @@ from .model.weights import load_network
 from .solvers import CalibrationError, SolverResult, solve_1dof, solve_4dof
 
 __all__ = [
+    "trace_for_calibration",
     "MIN_IMAGE_SIDE",
     "check_image_size",
     "Calibrator",
@@ -439,7 +446,7 @@ class Calibrator:
             raise ValueError(f"got {len(traces)} traces for {len(loaded)} images")
         given = list(traces) if traces is not None else [None] * len(loaded)
         staged = [
-            stage_photo(item, camera, method=method, undo_resampling=undo_resampling, trace=trace)
+            stage_photo(item, camera, method=method, undo_resampling=undo_resampling, trace=trace, use_exif=use_exif)
             for item, trace in zip(loaded, given, strict=True)
         ]
         no_field: list[tuple[Any, Any]] = [(None, None)] * len(staged)
@@ -657,17 +664,37 @@ def stage_photo(
     method: str = "fused",
     undo_resampling: bool = True,
     trace: ResamplingTrace | None = None,
+    use_exif: bool = True,
 ) -> tuple[PhotoWork, np.ndarray]:
     """``(work, pixels)``: the first, network-free step of calibrating one photo. With the fused
     method (and ``undo_resampling``) its resampling trace is detected (unless given as
-    ``trace``); an enlargement it shows is undone (:func:`undone_copy`). ``pixels`` (``(H, W, 3)``
-    uint8) is what the network and the vanishing points then see."""
+    ``trace``, and judged by :func:`trace_for_calibration`); an enlargement it shows is undone
+    (:func:`undone_copy`). ``pixels`` (``(H, W, 3)`` uint8) is what the network and the
+    vanishing points then see."""
     look = undo_resampling and method == "fused"
     found = (trace if trace is not None else detect_resampling(item.pixels)) if look else None
+    if found is not None:
+        found = trace_for_calibration(item, found, use_exif=use_exif)
     if found is not None and undoes_enlargement(found, camera):
         undone, to_photo = undone_copy(item, found)
         return PhotoWork(item.size, item.exif, undone.size, to_photo, found), undone.pixels
     return PhotoWork(item.size, item.exif, item.size, None, found), item.pixels
+
+
+def trace_for_calibration(item: LoadedImage, trace: ResamplingTrace, *, use_exif: bool = True) -> ResamplingTrace:
+    """``trace``, or ``trace`` set aside when it is weaker than
+    :data:`~wildcam.cues.resampling.EXIF_FRAME_MIN_STRENGTH` and the photo (with ``use_exif``)
+    has an EXIF focal for its own frame (:func:`~wildcam.exif.exif_describes_frame`): a camera's
+    metadata for the frame it wrote outweighs a faint periodic pattern. Measured with
+    ``bench_exif.py``: the one genuine photo the lower trace threshold flagged (a Canon SD300
+    frame, 1.72 x 1.41) keeps its EXIF focal again, and all 14 edited copies still show their
+    trace."""
+    if not (use_exif and trace.detected and trace.peak_strength < EXIF_FRAME_MIN_STRENGTH):
+        return trace
+    width, height = item.size
+    if exif_describes_frame(item.exif, width, height) and focal_from_exif(item.exif, width, height) is not None:
+        return trace.set_aside("weaker than the EXIF focal of the photo's own frame")
+    return trace
 
 
 def finish_photo(

@@ -102,6 +102,12 @@ MAX_FACTOR = 2.0
 #: ``--camera full`` e_f went 0.275 -> 0.257 for edits saved at quality 90 and 0.215 -> 0.219
 #: for uncompressed ones; genuine rows unchanged.
 DEFAULT_MIN_STRENGTH = 12.8
+#: the strength (as :data:`DEFAULT_MIN_STRENGTH`) a trace must reach on one axis to overrule EXIF
+#: that describes the photo's own frame (the camera's focal for the frame as shot): the former
+#: default. A weaker trace on such a photo is set aside (:meth:`ResamplingTrace.set_aside`) by
+#: :func:`wildcam.calibrator.trace_for_calibration`: it is the one false alarm the lower threshold
+#: added on the benchmark folders, and edits that keep their EXIF are rare
+EXIF_FRAME_MIN_STRENGTH = 16.0
 #: once one axis shows a trace, the other's peak counts from this height if it is at least
 #: ``SECOND_AXIS_DOMINANCE`` times its runner-up: measured on the paper's edits of the photos of
 #: ``shared/data`` (84 second axes missed at 16), this recovers 28 with no wrong factor and no
@@ -187,11 +193,24 @@ class ResamplingTrace:
 
     x: AxisTrace
     y: AxisTrace
+    #: why a detected trace was set aside (:meth:`set_aside`), else None
+    set_aside_because: str | None = None
 
     @property
     def detected(self) -> bool:
         """Whether either axis shows an enlargement."""
         return self.x.detected or self.y.detected
+
+    @property
+    def peak_strength(self) -> float:
+        """The strength of the strongest detected axis, in units of the smoothness signal's
+        threshold scale (comparable with :data:`DEFAULT_MIN_STRENGTH`), 0 when none is."""
+        return max((a.margin * DEFAULT_MIN_STRENGTH for a in (self.x, self.y) if a.detected), default=0.0)
+
+    def set_aside(self, reason: str) -> ResamplingTrace:
+        """This trace with neither axis counted, and ``reason`` recorded."""
+        return ResamplingTrace(dataclasses.replace(self.x, detected=False), dataclasses.replace(self.y, detected=False),
+                               reason)
 
     @property
     def uniform(self) -> bool:
@@ -206,12 +225,15 @@ class ResamplingTrace:
         return (self.x.factor if self.x.detected else 1.0, self.y.factor if self.y.detected else 1.0)
 
     def as_dict(self) -> dict[str, object]:
-        return {
+        out: dict[str, object] = {
             "detected": self.detected,
             "scale": [round(v, 4) for v in self.scale],
             "strength": [round(self.x.strength, 2), round(self.y.strength, 2)],
             "signal": [self.x.signal, self.y.signal],
         }
+        if self.set_aside_because:
+            out["set_aside"] = self.set_aside_because
+        return out
 
 
 def _whitened_spectrum(signal: np.ndarray, jpeg_bands: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
