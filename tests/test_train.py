@@ -76,11 +76,14 @@ def test_tiny_run_checkpoints_and_resumes(tmp_path):
     cfg = TrainConfig(
         name="tiny", out_dir=str(tmp_path), panorama_root=str(SHARED / "panoramas"),
         calibrated_root=str(SHARED / "calibrated"), steps=2, batch_size=2, long_sides=[128], val_every=10**6,
-        val_images_per_source=1, val_views=2, pano_max_width=1024,
+        val_images_per_source=1, val_views=2, pano_max_width=1024, inference_long_side=160,
     )
     checkpoint = train(cfg)
     state = torch.load(checkpoint, weights_only=True)
     assert state["step"] == 2 and state["images_seen"] == 4
+    # the weights' card says which long side they are run at
+    card = json.loads((tmp_path / "tiny" / "model.json").read_text())
+    assert card["meta"]["long_side"] == 160
     train(replace(cfg, steps=3))
     assert torch.load(checkpoint, weights_only=True)["step"] == 3
     log = [json.loads(line) for line in (tmp_path / "tiny" / "log.jsonl").read_text().splitlines()]

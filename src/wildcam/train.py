@@ -76,6 +76,9 @@ class TrainConfig:
     network_options: dict[str, Any] = field(default_factory=dict)
     stride: int = 4
     long_sides: list[int] = field(default_factory=lambda: [224, 256, 288, 320])
+    # the long side the trained weights are meant to be run at (their card's ``long_side``, which
+    # the Calibrator uses), and validated at
+    inference_long_side: int = 320
     batch_size: int = 8
     steps: int = 6000
     max_minutes: float | None = None  # stop (and save) after this wall time
@@ -528,7 +531,7 @@ def train(cfg: TrainConfig) -> Path:
         meta = {
             "images_seen": images_seen,
             "step": step,
-            "long_side": 320,
+            "long_side": cfg.inference_long_side,
             "run": cfg.name,
             "ema_decay": cfg.ema_decay if average is not None else 0.0,
         }
@@ -538,7 +541,7 @@ def train(cfg: TrainConfig) -> Path:
         record = {"step": step, "images_seen": images_seen, "time": time.time()}
         evaluated = shipped_network()
         for name, data in (("real", val_real), ("views", val_views)):
-            result = evaluate(evaluated, data)
+            result = evaluate(evaluated, data, long_side=cfg.inference_long_side)
             record[name] = result
             print(
                 f"  val {name}: e_f simple {result['e_f_simple']:.3f} full {result['e_f_full']:.3f} "
