@@ -74,19 +74,25 @@ def focal_from_exif(exif: dict[str, Any], width: int, height: int) -> tuple[floa
 def _focal_from_exif(exif: dict[str, Any], width: int, height: int) -> tuple[float, str] | None:
     f35 = exif.get("focal_length_35mm")
     if f35 and f35 > 0:
-        return float(f35) * math.hypot(width, height) / _FULL_FRAME_DIAGONAL_MM, "focal_length_35mm"
+        return _from_35mm(float(f35), width, height), "focal_length_35mm"
     f_mm = exif.get("focal_length_mm")
     if not (f_mm and f_mm > 0):
         return None
     zoom = _digital_zoom(exif)
     from_plane = _focal_from_focal_plane(exif, float(f_mm), width, height)
     crop = crop_factor(exif.get("make"), exif.get("model"))
-    from_crop = float(f_mm) * crop * math.hypot(width, height) / _FULL_FRAME_DIAGONAL_MM if crop else None
+    from_crop = _from_35mm(float(f_mm) * crop, width, height) if crop else None
     if from_plane is not None and (from_crop is None or abs(from_plane / from_crop - 1.0) <= FOCAL_PLANE_TOLERANCE):
         return from_plane * zoom, "focal_length_mm+focal_plane_resolution"
     if from_crop is not None:
         return from_crop * zoom, "focal_length_mm+crop_factor"
     return None
+
+
+def _from_35mm(f35: float, width: int, height: int) -> float:
+    """The focal in pixels of a ``width`` x ``height`` frame whose 35 mm equivalent is ``f35``
+    (defined on the diagonal)."""
+    return f35 * math.hypot(width, height) / _FULL_FRAME_DIAGONAL_MM
 
 
 def _digital_zoom(exif: dict[str, Any]) -> float:

@@ -205,7 +205,8 @@ class ResamplingTrace:
     def peak_strength(self) -> float:
         """The strength of the strongest detected axis, in units of the smoothness signal's
         threshold scale (comparable with :data:`DEFAULT_MIN_STRENGTH`), 0 when none is."""
-        return max((a.margin * DEFAULT_MIN_STRENGTH for a in (self.x, self.y) if a.detected), default=0.0)
+        return max((a.strength / SIGNALS[a.signal].threshold_scale for a in (self.x, self.y) if a.detected),
+                   default=0.0)
 
     def set_aside(self, reason: str) -> ResamplingTrace:
         """This trace with neither axis counted, and ``reason`` recorded."""
