@@ -49,6 +49,7 @@ from PIL import Image
 from wildcam.calibrator import (
     Calibrator,
     choose_camera_model,
+    crop_principal_point,
     field_answers_alone,
     fuse_intrinsics,
     simple_camera_of,
@@ -58,6 +59,7 @@ from wildcam.calibrator import (
     undone_copy,
 )
 from wildcam.camera import Intrinsics
+from wildcam.cues.crop_position import crop_segments, crop_vanishing_points
 from wildcam.cues.resampling import detect_resampling
 from wildcam.cues.vanishing import estimate_from_vanishing_points
 from wildcam.data.augment import random_resize_crop
@@ -144,12 +146,14 @@ TRACED = {"fused": "auto", "f-full": "full", "f-simple": "simple"}
 UNDONE_VARIANT = {"simple": "f-simple", "auto": "fused", "full": "f-full"}
 
 
-def variant(rec: dict, name: str, params: dict) -> tuple[Intrinsics, bool]:
+def variant(rec: dict, name: str, params: dict, place: bool = True) -> tuple[Intrinsics, bool]:
     """``(K, field_failed)`` of one variant; a failed field solve is scored as the FoV-60 guess.
     ``fused`` and ``vp`` are what :meth:`Calibrator.calibrate_with_field` answers with those
     parameters (``vp``: ``method="vp"``, the prior and the vanishing points). ``fused`` and
     ``f-full`` of a photo with a resampling trace are those of its undone copy, mapped back;
-    ``fused-nt`` / ``f-full-nt`` ignore the trace."""
+    ``fused-nt`` / ``f-full-nt`` ignore the trace. With ``place`` (the product's answer), a photo
+    undone on both axes gets its crop's principal point placed
+    (:func:`wildcam.calibrator.crop_principal_point`; it changes no focal, so the fits skip it)."""
     w, h = rec["size"]
     if name.endswith("-nt"):
         name = name[:-3]
@@ -157,7 +161,13 @@ def variant(rec: dict, name: str, params: dict) -> tuple[Intrinsics, bool]:
         camera = undone_camera(rec["trace"], TRACED[name])
         inner, failed = variant(rec["undone"], UNDONE_VARIANT[camera], {**params, **params.get("undone", {})})
         k = inner.transformed(rec["to_photo"], w, h)
-        return (simple_camera_of(k) if TRACED[name] == "simple" else k), failed
+        if TRACED[name] == "simple":
+            return simple_camera_of(k), failed
+        if place and rec.get("crop") is not None:
+            full = rec["undone"]["solves"][params["solver_threshold"]]["full"]
+            field = None if full is None else full.intrinsics.transformed(rec["to_photo"], w, h)
+            k = placed(rec, k, None if field is None else (field.cx, field.cy))
+        return k, failed
     if name == "fov60":
         return fov60(w, h), False
     if name == "vp":
@@ -185,8 +195,21 @@ def variant(rec: dict, name: str, params: dict) -> tuple[Intrinsics, bool]:
     return fused(rec, chosen, params), False
 
 
+_PLACED: dict[tuple, Intrinsics] = {}
+
+
+def placed(rec: dict, k: Intrinsics, field_centre: tuple[float, float] | None) -> Intrinsics:
+    """``k`` with the crop's principal point placed as the calibrator does (memoised)."""
+    key = (id(rec), k.fx, k.fy, field_centre)
+    if key not in _PLACED:
+        _PLACED[key] = crop_principal_point(
+            k, rec["crop"], rec["to_photo"], field_centre=field_centre, vanishing_points=rec["crop_vp"]
+        )[0]
+    return _PLACED[key]
+
+
 def per_source_error(
-    records: list[dict], name: str, params: dict, key: str = "genuine", path: str | None = None
+    records: list[dict], name: str, params: dict, key: str = "genuine", path: str | None = None, place: bool = True
 ) -> tuple[float, float]:
     """Mean ``(e_f, e_b)`` of a variant over one source's ``key`` photos; ``path="traced"`` /
     ``"plain"`` keeps only those photos whose resampling trace was / was not detected (NaN when
@@ -195,7 +218,7 @@ def per_source_error(
         records = [r for r in records if (r[key].get("undone") is not None) == (path == "traced")]
         if not records:
             return math.nan, math.nan
-    rows = [variant(r[key], name, params)[0] for r in records]
+    rows = [variant(r[key], name, params, place)[0] for r in records]
     truths = [r[key]["truth"] for r in records]
     return float(np.mean([e_f(k, t) for k, t in zip(rows, truths, strict=True)])), float(
         np.mean([e_b(k, t) for k, t in zip(rows, truths, strict=True)])
@@ -229,7 +252,7 @@ def _mean_over_sources(data: dict[str, list[dict]], terms: list[tuple[str, str, 
     return float(
         np.nanmean(
             [
-                np.nansum([per_source_error(recs, name, params, kind, path)[0] for name, kind, path in terms])
+                np.nansum([per_source_error(recs, name, params, kind, path, False)[0] for name, kind, path in terms])
                 for recs in data.values()
             ]
         )
@@ -334,7 +357,7 @@ def main() -> None:
 
     weights_file = Path(args.weights) if args.weights else DEFAULT_WEIGHTS
     key = {"weights_sha256": sha256_of(weights_file), "max_per_source": args.max_per_source, "seed": args.seed,
-           "records": "exif, frame check, simple from full, resampling trace v9 (threshold 12.8, EXIF frame rule)",
+           "records": "exif, frame check, simple from full, trace v9 (threshold 12.8, EXIF frame rule), crop vp",
            **({"long_side": args.long_side} if args.long_side else {}),
            **({"edit_interpolation": args.edit_interpolation} if args.edit_interpolation != "bilinear" else {}),
            **({"edit_jpeg_quality": args.edit_jpeg_quality} if args.edit_jpeg_quality else {}),
@@ -404,6 +427,8 @@ def traced(cal: Calibrator, item: LoadedImage, rec: dict, seed: int) -> dict:
         undone["exif_full_frame"] = exif_describes_frame(item.exif, *item.size)
         out["undone"] = undone
         out["to_photo"] = to_photo
+        out["crop"] = crop_segments(item.pixels, trace)
+        out["crop_vp"] = None if out["crop"] is None else crop_vanishing_points(out["crop"], seed=seed)
     return out
 
 

@@ -14,8 +14,9 @@ and the trace enters both cases: ``--no-trace`` leaves it out), then
 
 * **Case 1** (the true original K given): mIoU of the restored box (the edited image's corners
   through ``delta_K^-1``) against the true crop box, over the edited images; an enlarged
-  photo's crop is placed by its vanishing points at the known focal, as ``wildcam restore``
-  does (``--no-locate``: centred in the enlarged frame);
+  photo's crop is placed by its vanishing points at the known focal and the field's principal
+  point, as ``wildcam restore`` does (``--no-locate``: centred in the enlarged frame;
+  ``--no-field-centre``: the vanishing points alone);
 * **Case 2** (K unknown): accuracy of "edited" vs "genuine" over all images.
 
 Next to it: the baseline that always answers "genuine, full frame" (mIoU of the whole frame
@@ -94,14 +95,17 @@ def evaluate_source(name: str, records: list[ImageRecord], calibrator: Calibrato
         undo = trace is not None and undoes_enlargement(trace, "full")
         method = "fused" if undo else args.method  # as `wildcam restore`
         try:
-            estimate = calibrator.calibrate(image, "full", method=method, seed=args.seed, trace=trace).intrinsics
+            calibration = calibrator.calibrate(image, "full", method=method, seed=args.seed, trace=trace)
+            estimate = calibration.intrinsics
+            full = calibration.full.intrinsics if calibration.full is not None else None
         except CalibrationError:
-            estimate = None
+            estimate, full = None, None
             rows["fail"] += 1
         true_box = edit_box(T, truth.size)
         if edited:
-            located = None if trace is None or not args.locate else locate_crop_principal_point(image, intr, trace,
-                                                                                                 seed=args.seed)
+            field = None if full is None or not args.field_centre else (full.cx, full.cy)
+            located = (None if trace is None or not args.locate
+                       else locate_crop_principal_point(image, intr, trace, field_centre=field, seed=args.seed))
             box = (frame_box(*intr.size) if estimate is None
                    else restore_known(estimate, intr, trace=trace, principal_point=located).box)
             rows["iou"].append(box_iou(box, true_box))
@@ -162,6 +166,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-locate", dest="locate", action="store_false",
                         help="Case 1: leave an enlarged photo's crop centred instead of placing it by its vanishing "
                              "points (as `wildcam restore` does)")
+    parser.add_argument("--no-field-centre", dest="field_centre", action="store_false",
+                        help="Case 1: place the crop by its vanishing points alone, without the learned field's "
+                             "principal point as a second measurement")
     parser.add_argument("--fit-tolerances", action="store_true",
                         help="also fit the Case 2 tolerances (aspect, centre) on these sources, leave-one-source-out")
     args = parser.parse_args(argv)

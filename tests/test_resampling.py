@@ -154,7 +154,12 @@ def test_calibrator_undoes_an_enlargement_and_maps_k_back():
     k = result.intrinsics
     assert result.camera_model == "full" and result.evidence["resampling"]["detected"]
     assert k.fy / k.fx == pytest.approx(truth.fy / truth.fx, rel=0.01)
-    assert (k.cx, k.cy) == pytest.approx((319.5, 239.5))  # a crop's centre, on average
+    # the crop's principal point: the exact field's (a texture has no vanishing points) pulls it
+    # from where a uniformly placed crop is on average, the centre, towards the truth
+    placement = result.evidence["principal_point"]
+    assert placement["used"] and placement["field"] and not placement["vanishing_points"]
+    for c, centre, true in ((k.cx, 319.5, truth.cx), (k.cy, 239.5, truth.cy)):
+        assert min(centre, true) < c < max(centre, true)
     # the fused focal lies between the exact field's and the prior's (60 deg across the frame)
     prior = Intrinsics.from_fov(60.0, 640, 480).fx
     assert min(prior, 560.0) <= k.fx / 1.6 * (1 + 1e-3) and k.fx / 1.6 <= max(prior, 560.0) * (1 + 1e-3)

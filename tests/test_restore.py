@@ -30,6 +30,7 @@ from wildcam.apps.restore import (
 )
 from wildcam.camera import Intrinsics, crop_transform, resize_transform
 from wildcam.cli import main
+from wildcam.cues.crop_position import LocatedPrincipalPoint
 from wildcam.data.augment import random_resize_crop
 from wildcam.io import LoadedImage
 
@@ -454,7 +455,7 @@ def test_restore_photo_calibrates_as_the_command_does():
 
     def calibrate(photo, camera, *, method, trace, seed):
         calls.append((camera, method, trace.detected, seed))
-        return SimpleNamespace(intrinsics=Intrinsics(1.45 * 400, 1.3 * 400, 300.0, 200.0, *photo.size))
+        return SimpleNamespace(intrinsics=Intrinsics(1.45 * 400, 1.3 * 400, 300.0, 200.0, *photo.size), full=None)
 
     restored = restore_photo(enlarged, calibrate, seed=3)
     assert calls == [("full", "fused", True, 3)]  # traced: the fused calibration of the shrunk-back copy
@@ -469,11 +470,17 @@ def test_case1_places_the_crop_at_a_given_principal_point_inside_the_enlarged_fr
     original = Intrinsics(500.0, 500.0, 319.5, 239.5, 640, 480)
     edited = original.scaled(1.5, 1.2).cropped(100, 30, 640, 480)
     wrong = Intrinsics(600.0, 700.0, 330.0, 250.0, 640, 480)
-    located = restore_known(wrong, original, trace=_trace(1.5, 1.2), principal_point=(edited.cx, edited.cy))
+    sharp = LocatedPrincipalPoint(edited.cx, edited.cy, 1e-6, 1e-6)
+    located = restore_known(wrong, original, trace=_trace(1.5, 1.2), principal_point=sharp)
     assert located.box == pytest.approx(restore_known(edited, original).box)
     # a principal point no crop of the enlarged frame could have is moved to the nearest one
-    beyond = restore_known(wrong, original, trace=_trace(1.5, 1.2), principal_point=(5000.0, -5000.0)).box
+    outside = LocatedPrincipalPoint(5000.0, -5000.0, 1.0, 1.0)
+    beyond = restore_known(wrong, original, trace=_trace(1.5, 1.2), principal_point=outside).box
     assert beyond[0] == pytest.approx(-0.5) and beyond[3] == pytest.approx(479.5)
+    # a vague one leaves the crop where a uniformly placed crop is on average: centred
+    vague = LocatedPrincipalPoint(edited.cx, edited.cy, 1e6, 1e6)
+    centred = restore_known(wrong, original, trace=_trace(1.5, 1.2)).box
+    assert restore_known(wrong, original, trace=_trace(1.5, 1.2), principal_point=vague).box == pytest.approx(centred)
 
 
 def _line_drawing(K: np.ndarray, seed: int) -> np.ndarray:
@@ -504,7 +511,7 @@ def test_case1_locates_an_off_centre_crop_from_its_vanishing_points():
     located = locate_crop_principal_point(edited, original, trace)
     assert located is not None
     centred = restore_known(truth, original, trace=trace).estimate
-    error = max(abs(located[0] - truth.cx) / 320, abs(located[1] - truth.cy) / 240)
+    error = max(abs(located.cx - truth.cx) / 320, abs(located.cy - truth.cy) / 240)
     centre_error = max(abs(centred.cx - truth.cx) / 320, abs(centred.cy - truth.cy) / 240)
     assert centre_error > 0.35 and error < centre_error / 3
     true_box = restore_known(truth, original).box

@@ -22,6 +22,14 @@ import numpy as np
 import torch
 
 from .camera import Intrinsics
+from .cues.crop_position import (
+    CropSegments,
+    crop_interval,
+    crop_segments,
+    locate_principal_point,
+    place_in_interval,
+    with_field_centre,
+)
 from .cues.resampling import (
     EXIF_FRAME_MIN_STRENGTH,
     ResamplingTrace,
@@ -54,10 +62,12 @@ __all__ = [
     "CAMERA_MODELS",
     "METHODS",
     "choose_camera_model",
+    "crop_principal_point",
     "field_answers_alone",
     "field_piece",
     "fuse_intrinsics",
     "mapped_calibration",
+    "placed_principal_point",
     "simple_camera_of",
     "undoes_enlargement",
     "undone_camera",
@@ -648,6 +658,9 @@ class PhotoWork:
         to_photo: 3x3 map from the shrunk-back copy's pixels to the photo's; None when the photo
             itself is calibrated.
         trace: the photo's resampling trace (None when it was not looked for).
+        crop: the photo's line segments on its shrunk-back copy, to place the crop's principal
+            point (:func:`placed_principal_point`); None unless both axes were undone and the
+            answer may have a free principal point.
     """
 
     size: tuple[int, int]
@@ -655,6 +668,7 @@ class PhotoWork:
     work_size: tuple[int, int]
     to_photo: np.ndarray | None
     trace: ResamplingTrace | None
+    crop: CropSegments | None = None
 
 
 def stage_photo(
@@ -669,15 +683,17 @@ def stage_photo(
     """``(work, pixels)``: the first, network-free step of calibrating one photo. With the fused
     method (and ``undo_resampling``) its resampling trace is detected (unless given as
     ``trace``, and judged by :func:`trace_for_calibration`); an enlargement it shows is undone
-    (:func:`undone_copy`). ``pixels`` (``(H, W, 3)`` uint8) is what the network and the
-    vanishing points then see."""
+    (:func:`undone_copy`); when both axes were and ``camera`` is not ``"simple"``, the photo's
+    line segments on the copy are kept (``work.crop``) to place the crop's principal point.
+    ``pixels`` (``(H, W, 3)`` uint8) is what the network and the vanishing points then see."""
     look = undo_resampling and method == "fused"
     found = (trace if trace is not None else detect_resampling(item.pixels)) if look else None
     if found is not None:
         found = trace_for_calibration(item, found, use_exif=use_exif)
     if found is not None and undoes_enlargement(found, camera):
         undone, to_photo = undone_copy(item, found)
-        return PhotoWork(item.size, item.exif, undone.size, to_photo, found), undone.pixels
+        crop = crop_segments(item.pixels, found) if camera != "simple" else None
+        return PhotoWork(item.size, item.exif, undone.size, to_photo, found, crop), undone.pixels
     return PhotoWork(item.size, item.exif, item.size, None, found), item.pixels
 
 
@@ -727,10 +743,62 @@ def finish_photo(
             vanishing_points=vanishing_points,
         )
         result = mapped_calibration(result, work.to_photo, work.size, camera)
+        if work.crop is not None and method != "field" and result.camera_model == "full":
+            result = placed_principal_point(result, work.crop, work.to_photo, seed=seed)
     if work.trace is not None:
         evidence = {**(result.evidence or {}), "resampling": work.trace.as_dict()}
         result = dataclasses.replace(result, evidence=evidence)
     return result
+
+
+def placed_principal_point(result: Calibration, crop: CropSegments, to_photo: np.ndarray, *,
+                           seed: int = 0) -> Calibration:
+    """``result`` (a photo's calibration through its copy shrunk back on both axes, mapped back)
+    with its principal point placed by :func:`crop_principal_point`; ``evidence["principal_point"]``
+    says how."""
+    field = (result.full.intrinsics.cx, result.full.intrinsics.cy) if result.full is not None else None
+    intrinsics, note = crop_principal_point(result.intrinsics, crop, to_photo, field_centre=field, seed=seed)
+    evidence = {**(result.evidence or {}), "principal_point": note}
+    return dataclasses.replace(result, intrinsics=intrinsics, evidence=evidence)
+
+
+def crop_principal_point(
+    intrinsics: Intrinsics, crop: CropSegments, to_photo: np.ndarray, *,
+    field_centre: tuple[float, float] | None = None, vanishing_points: VanishingPointResult | None = None,
+    seed: int = 0,
+) -> tuple[Intrinsics, dict[str, Any]]:
+    """``(K, note)``: ``intrinsics`` of a photo enlarged on both axes (``to_photo``: its
+    shrunk-back copy's pixels to its own) with the principal point placed by the photo's
+    vanishing points at the copy's focal, inside the interval the crop allows
+    (:mod:`wildcam.cues.crop_position`; the genuine frame is taken to have the photo's size,
+    centred, as for the FoV prior). Without a Manhattan frame it is the interval's middle, the
+    photo's centre. ``field_centre``: the learned field's principal point (its 4-DoF solve, the
+    photo's pixels), a second measurement
+    (:func:`~wildcam.cues.crop_position.with_field_centre`). ``vanishing_points``:
+    :func:`~wildcam.cues.crop_position.crop_vanishing_points` of ``crop`` when already computed.
+
+    Measured on the paper's edits (30 photos per benchmark folder, the 124 traced on both axes),
+    worse-axis error in half the side, mean over folders: 0.361 centred, 0.319 placed by the
+    vanishing points, 0.301 with the field's principal point as well. It costs
+    about 110 ms on the 2-core CPU (line segments of the photo, its Manhattan frame, the fit).
+    """
+    k = intrinsics
+    sx, sy = float(to_photo[0, 0]), float(to_photo[1, 1])
+    focal = math.sqrt(k.fx / sx * k.fy / sy)  # the copy's: square pixels
+    located = locate_principal_point(crop, focal, vanishing_points=vanishing_points, seed=seed)
+    measured = with_field_centre(located, field_centre, k.size)
+    low_x, high_x = crop_interval(sx, k.width, k.width, (k.width - 1) / 2.0)
+    low_y, high_y = crop_interval(sy, k.height, k.height, (k.height - 1) / 2.0)
+    note: dict[str, Any] = {"vanishing_points": located is not None, "field": field_centre is not None,
+                            "interval_x": [low_x, high_x], "interval_y": [low_y, high_y]}
+    if measured is None:
+        note.update(used=False, reason="no Manhattan frame and no field: the crop is taken as centred")
+        cx, cy = (low_x + high_x) / 2.0, (low_y + high_y) / 2.0
+    else:
+        cx = place_in_interval(low_x, high_x, measured.cx, measured.sigma_x)
+        cy = place_in_interval(low_y, high_y, measured.cy, measured.sigma_y)
+        note.update(used=True, measured=[measured.cx, measured.cy], sigma=[measured.sigma_x, measured.sigma_y])
+    return Intrinsics(k.fx, k.fy, cx, cy, k.width, k.height), note
 
 
 def undone_copy(item: LoadedImage, trace: ResamplingTrace) -> tuple[LoadedImage, np.ndarray]:

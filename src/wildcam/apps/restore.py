@@ -45,9 +45,15 @@ import cv2
 import numpy as np
 
 from ..camera import Intrinsics, pad_transform, resize_transform
-from ..cues.lines import detect_line_segments
-from ..cues.resampling import AxisTrace, ResamplingTrace, detect_resampling, undoes_enlargement, undone_geometry
-from ..cues.vanishing import estimate_from_segments, principal_point_given_focal
+from ..cues.crop_position import (
+    LocatedPrincipalPoint,
+    crop_interval,
+    crop_segments,
+    locate_principal_point,
+    place_in_interval,
+    with_field_centre,
+)
+from ..cues.resampling import AxisTrace, ResamplingTrace, detect_resampling, undoes_enlargement
 from ..exif import focal_from_exif, intrinsics_from_exif
 from ..io import DEFAULT_MAX_PIXELS, LoadedImage
 
@@ -248,13 +254,15 @@ def known_enlargement_factors(trace: ResamplingTrace, size: tuple[int, int],
 
 
 def with_known_enlargement(estimate: Intrinsics, original: Intrinsics, trace: ResamplingTrace,
-                           principal_point: tuple[float, float] | None = None) -> Intrinsics:
+                           principal_point: LocatedPrincipalPoint | None = None) -> Intrinsics:
     """Case 1 with a resampling trace that shows an enlargement: per axis, the edited focal is
     ``s`` times the original's (``s`` from :func:`known_enlargement_factors`), and the principal
-    point is ``principal_point`` (pixels of the edited image, e.g.
-    :func:`locate_crop_principal_point`) kept inside the enlarged frame, or without it where a
-    crop centred in the enlarged frame puts it (the mean of a uniformly placed crop; the trace
-    says nothing about the offset). A trace that shows none keeps ``estimate``.
+    point lies where the crop can have put it (:func:`~wildcam.cues.crop_position.crop_interval`):
+    at the middle of that interval (the mean of a uniformly placed crop; the trace says nothing
+    about the offset), or, given ``principal_point`` (pixels of the edited image, e.g.
+    :func:`locate_crop_principal_point`), where that measurement and the uniform prior put it
+    (:func:`~wildcam.cues.crop_position.place_in_interval`). A trace that shows none keeps
+    ``estimate``.
 
     >>> original = Intrinsics(500.0, 500.0, 319.5, 239.5, 640, 480)
     >>> from wildcam.cues.resampling import AxisTrace
@@ -262,64 +270,50 @@ def with_known_enlargement(estimate: Intrinsics, original: Intrinsics, trace: Re
     >>> k = with_known_enlargement(Intrinsics(700.0, 520.0, 300.0, 250.0, 640, 480), original, trace)
     >>> k.fx, k.cx, k.fy, k.cy
     (750.0, 319.5, 500.0, 239.5)
-    >>> with_known_enlargement(Intrinsics(700.0, 520.0, 300.0, 250.0, 640, 480), original, trace, (900.0, 0.0)).cx
+    >>> located = LocatedPrincipalPoint(900.0, 0.0, 1e-6, 1e-6)
+    >>> with_known_enlargement(Intrinsics(700.0, 520.0, 300.0, 250.0, 640, 480), original, trace, located).cx
     479.5
     """
     if not trace.detected:
         return estimate
     w, h = estimate.size
     sx, sy = known_enlargement_factors(trace, estimate.size, original.size)
-    located = (None, None) if principal_point is None else principal_point
+    at = principal_point
+    x_at, y_at = ((at.cx, at.sigma_x), (at.cy, at.sigma_y)) if at is not None else ((None, None), (None, None))
 
-    def axis(s: float, f0: float, c0: float, side: int, side0: int, at: float | None) -> tuple[float, float]:
-        spare = s * side0 - side  # the crop's offset lies between 0 and this
-        centred = (c0 + 0.5) * s - 0.5
-        offset = spare / 2.0 if at is None else min(max(centred - at, min(spare, 0.0)), max(spare, 0.0))
-        return s * f0, centred - offset
+    def axis(s: float, f0: float, c0: float, side: int, side0: int, measured: tuple) -> tuple[float, float]:
+        low, high = crop_interval(s, side, side0, c0)
+        return s * f0, place_in_interval(low, high, *measured)
 
-    fx, cx = axis(sx, original.fx, original.cx, w, original.width, located[0])
-    fy, cy = axis(sy, original.fy, original.cy, h, original.height, located[1])
+    fx, cx = axis(sx, original.fx, original.cx, w, original.width, x_at)
+    fy, cy = axis(sy, original.fy, original.cy, h, original.height, y_at)
     return Intrinsics(fx, fy, cx, cy, w, h)
 
 
 def locate_crop_principal_point(pixels: np.ndarray, original: Intrinsics, trace: ResamplingTrace, *,
-                                seed: int = 0) -> tuple[float, float] | None:
+                                field_centre: tuple[float, float] | None = None,
+                                seed: int = 0) -> LocatedPrincipalPoint | None:
     """Case 1: where the principal point of an enlarged and cropped photo lies, from its
-    vanishing points at the original's known focal, in the photo's pixels.
+    vanishing points at the original's known focal, in the photo's pixels, with its sigma
+    (:func:`wildcam.cues.crop_position.locate_principal_point` on the photo's segments mapped
+    onto its shrunk-back copy, whose focal is the original's), combined with the learned field's
+    principal point ``field_centre`` (photo pixels) when given
+    (:func:`~wildcam.cues.crop_position.with_field_centre`).
 
-    The photo shrunk back by its trace's factors is a crop of the original at its own scale, so
-    its focal is the original's. The photo's line segments, mapped onto that copy (its geometry
-    only: :func:`~wildcam.cues.resampling.undone_geometry`; no pixels are resized), give its
-    Manhattan frame, and :func:`~wildcam.cues.vanishing.principal_point_given_focal` places its
-    principal point. Measured on the paper's edits (12 photos per benchmark folder, true factors)
-    as the worse-axis error in half the side: 0.387 for the centre, 0.339 with the copy's own
-    segments, 0.292 with the photo's (more pixels). None when an axis shows no enlargement
-    (placing such photos too, with that axis's factor 1, measured worse: 12 photos of
-    ``bench_restore.py --max-per-source 30``, mean IoU 0.659 -> 0.615) or the scene has no
-    usable Manhattan frame.
+    None when an axis shows no enlargement (placing such photos too, with that axis's factor 1,
+    measured worse: 12 photos of ``bench_restore.py --max-per-source 30``, mean IoU 0.659 ->
+    0.615), or when the scene has no usable Manhattan frame and no ``field_centre`` is given.
     """
-    if not (trace.x.detected and trace.y.detected):
+    crop = crop_segments(pixels, trace)
+    if crop is None:
         return None
-    (width, height), to_copy = undone_geometry(pixels.shape[1], pixels.shape[0], trace.scale)
-    if min(width, height) < 2:
-        return None
-    # the photo's own segments (it has more pixels than the copy), mapped onto the copy: a resize
-    # keeps lines straight
-    segments = detect_line_segments(pixels).reshape(-1, 2, 2)
-    segments = segments * np.diag(to_copy)[:2] + to_copy[:2, 2]
-    vp = estimate_from_segments(segments.reshape(-1, 4), width, height, seed=seed)
-    if vp.intrinsics is None:
-        return None
-    pp = principal_point_given_focal(vp, math.sqrt(original.fx * original.fy))
-    if pp is None:
-        return None
-    x, y, z = np.linalg.solve(to_copy, np.array([pp.cx, pp.cy, 1.0]))
-    return float(x / z), float(y / z)
+    located = locate_principal_point(crop, math.sqrt(original.fx * original.fy), seed=seed)
+    return with_field_centre(located, field_centre, (pixels.shape[1], pixels.shape[0]))
 
 
 def restore_known(estimate: Intrinsics, original: Intrinsics, *, scale_tol: float = SCALE_TOL,
                   shift_tol: float = SHIFT_TOL, trace: ResamplingTrace | None = None,
-                  principal_point: tuple[float, float] | None = None) -> RestoreResult:
+                  principal_point: LocatedPrincipalPoint | None = None) -> RestoreResult:
     """Case 1: the original K is known; ``delta_K = K' K^-1``.
 
     ``delta_K`` is read as a resize by ``s = (delta_K[0, 0], delta_K[1, 1])`` followed by a
@@ -344,7 +338,7 @@ def restore_known(estimate: Intrinsics, original: Intrinsics, *, scale_tol: floa
     measures = {"scale_x": sx, "scale_y": sy, "offset_x_px": ox, "offset_y_px": oy,
                 "offset_x": ox / w, "offset_y": oy / h}
     if principal_point is not None and trace is not None and trace.detected:
-        measures["located_cx"], measures["located_cy"] = principal_point
+        measures["located_cx"], measures["located_cy"] = principal_point.cx, principal_point.cy
     reasons = []
     for axis, s in (("x", sx), ("y", sy)):
         if abs(math.log(s)) > scale_tol:
@@ -407,7 +401,7 @@ def restore_unknown(estimate: Intrinsics, *, aspect_tol: float = ASPECT_TOL,
 
 
 def restore(estimate: Intrinsics, original: Intrinsics | None = None, *, trace: ResamplingTrace | None = None,
-            principal_point: tuple[float, float] | None = None, **tolerances: float) -> RestoreResult:
+            principal_point: LocatedPrincipalPoint | None = None, **tolerances: float) -> RestoreResult:
     """:func:`restore_known` when ``original`` is given (with ``principal_point``), else
     :func:`restore_unknown`."""
     if original is not None:
@@ -443,7 +437,9 @@ def restore_photo(image: LoadedImage, calibrate: Callable[..., Any], original: I
     trace = detect_resampling(image.pixels)
     method = "fused" if undoes_enlargement(trace, camera) else "field"
     calibration = calibrate(image, camera, method=method, trace=trace, seed=seed)
-    located = None if original is None else locate_crop_principal_point(image.pixels, original, trace, seed=seed)
+    field = (calibration.full.intrinsics.cx, calibration.full.intrinsics.cy) if calibration.full is not None else None
+    located = (None if original is None
+               else locate_crop_principal_point(image.pixels, original, trace, field_centre=field, seed=seed))
     result = restore(calibration.intrinsics, original, trace=trace, principal_point=located, **tolerances)
     return PhotoRestoration(result, calibration, trace)
 
