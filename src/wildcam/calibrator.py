@@ -744,7 +744,8 @@ def finish_photo(
         )
         result = mapped_calibration(result, work.to_photo, work.size, camera)
         if work.crop is not None and method != "field" and result.camera_model == "full":
-            result = placed_principal_point(result, work.crop, work.to_photo, seed=seed)
+            result = placed_principal_point(result, work.crop, work.to_photo, threshold=settings.solver_threshold,
+                                            seed=seed)
     if work.trace is not None:
         evidence = {**(result.evidence or {}), "resampling": work.trace.as_dict()}
         result = dataclasses.replace(result, evidence=evidence)
@@ -752,14 +753,23 @@ def finish_photo(
 
 
 def placed_principal_point(result: Calibration, crop: CropSegments, to_photo: np.ndarray, *,
-                           seed: int = 0) -> Calibration:
+                           threshold: float = 0.02, seed: int = 0) -> Calibration:
     """``result`` (a photo's calibration through its copy shrunk back on both axes, mapped back)
-    with its principal point placed by :func:`crop_principal_point`; ``evidence["principal_point"]``
-    says how."""
-    field = (result.full.intrinsics.cx, result.full.intrinsics.cy) if result.full is not None else None
+    with its principal point placed by :func:`crop_principal_point`, the field's 4-DoF solve
+    (run here at the solvers' ``threshold`` when the calibration had none: the copy is
+    calibrated as a simple camera; it is kept as ``full``) giving its second measurement.
+    ``evidence["principal_point"]`` says how."""
+    full = result.full
+    if full is None and result.field is not None and result.cell_to_pixel is not None:
+        try:  # the mapped cell-to-pixel map gives the solve in the photo's pixels directly
+            full = solve_4dof(result.field, cell_to_pixel=result.cell_to_pixel, image_size=result.intrinsics.size,
+                              threshold=threshold, seed=seed)
+        except CalibrationError:
+            full = None
+    field = (full.intrinsics.cx, full.intrinsics.cy) if full is not None else None
     intrinsics, note = crop_principal_point(result.intrinsics, crop, to_photo, field_centre=field, seed=seed)
     evidence = {**(result.evidence or {}), "principal_point": note}
-    return dataclasses.replace(result, intrinsics=intrinsics, evidence=evidence)
+    return dataclasses.replace(result, intrinsics=intrinsics, evidence=evidence, full=full)
 
 
 def crop_principal_point(
@@ -777,7 +787,7 @@ def crop_principal_point(
     (:func:`~wildcam.cues.crop_position.with_field_centre`). ``vanishing_points``:
     :func:`~wildcam.cues.crop_position.crop_vanishing_points` of ``crop`` when already computed.
 
-    Measured on the paper's edits (30 photos per benchmark folder, the 124 traced on both axes),
+    Measured on the paper's edits (30 photos per benchmark folder, the 122 traced on both axes),
     worse-axis error in half the side, mean over folders: 0.361 centred, 0.319 placed by the
     vanishing points, 0.301 with the field's principal point as well. It costs
     about 110 ms on the 2-core CPU (line segments of the photo, its Manhattan frame, the fit).

@@ -22,8 +22,8 @@ normal's, which stays inside the interval and tends to its middle where the vani
 vague. The learned field's own principal point (its 4-DoF solve) is a second, vaguer
 measurement (:func:`with_field_centre`).
 
-Measured on the paper's edits (``bench_restore.py`` sampling, 30 photos per benchmark folder, the
-124 traced on both axes), as the worse axis's error in half the side, mean over folders: the
+Measured on the paper's edits (``bench_calibration.py`` sampling, 30 photos per benchmark folder, the
+122 traced on both axes), as the worse axis's error in half the side, mean over folders: the
 interval's middle 0.361; the located point clipped to the interval 0.311 at the true focal,
 0.355 at the calibration's focal; the posterior mean with the fit's sigma doubled
 (:data:`SIGMA_INFLATION`) 0.287 and 0.319; with the field's principal point as well 0.273 and
