@@ -13,7 +13,7 @@ It prints the reliability table (predicted vs. measured rate of right answers pe
 benchmark's held-out cameras are never used), the spread (sigma of log f) of the right answers,
 and writes the coefficients as JSON; ``src/wildcam/cues/vp_trust.py`` holds the fitted values.
 
-Run: ``python scripts/fit_vp_trust.py [--views 600] [--out vp_trust.json] [--cache measured.pkl]``
+Run: ``python scripts/fit_vp_trust.py [--views 600] [--out vp_trust.json] [--cache measured.pkl] [--mixture]``
 """
 
 from __future__ import annotations
@@ -169,6 +169,56 @@ def _loso_log_loss(rows: list[dict], y: np.ndarray, sources: np.ndarray, feature
     return _log_loss(out, y)
 
 
+#: ``--mixture``: the broadest sigma of a right answer (log-focal units)
+MIXTURE_SIGMA_MAX = 0.5
+
+
+def mixture_nll(theta: np.ndarray, confidence: np.ndarray, log_ratio: np.ndarray) -> float:
+    """Negative log-likelihood of the answers under ``--mixture``'s model: right with
+    probability ``logistic(a log c + b)`` and then ``log_ratio ~ N(0, sigma(c))``,
+    ``sigma(c) = min(exp(s0) c^-beta, MIXTURE_SIGMA_MAX)``; else flat over 3 log units.
+    ``theta = (a, b, s0, beta)``."""
+    a, b, s0, beta = theta
+    log_c = np.log(np.maximum(confidence, 1e-3))
+    right = 1.0 / (1.0 + np.exp(-(a * log_c + b)))
+    sigma = np.minimum(np.exp(s0 - beta * log_c), MIXTURE_SIGMA_MAX)
+    density = right * np.exp(-0.5 * (log_ratio / sigma) ** 2) / (sigma * math.sqrt(2 * math.pi)) + (1 - right) / 3.0
+    return float(-np.log(density).sum())
+
+
+def report_mixture(answered: list[dict]) -> None:
+    """``--mixture``: fit the model of :func:`mixture_nll` by maximum likelihood (and with
+    ``beta = 0``, one sigma for all), leave-one-source-out too, and print the right answers'
+    share and sigma per confidence sextile (EM per bin)."""
+    from scipy.optimize import minimize
+
+    c = np.array([r["confidence"] for r in answered])
+    e = np.array([r["log_ratio"] for r in answered])
+    src = np.array([r["source"] for r in answered])
+    models = {
+        "sigma by confidence": (lambda t, m: mixture_nll(t, c[m], e[m]), np.array([1.0, 2.0, math.log(0.03), 0.5])),
+        "one sigma": (lambda t, m: mixture_nll(np.append(t, 0.0), c[m], e[m]), np.array([1.0, 2.0, math.log(0.03)])),
+    }
+    print("\nmixture model (right: N(0, sigma(c)) with probability logistic(a log c + b); else flat):")
+    for name, (nll, start) in models.items():
+        fit = minimize(nll, start, args=(np.ones(len(e), bool),), method="Nelder-Mead", options={"maxiter": 4000})
+        held = 0.0
+        for source in np.unique(src):
+            train = minimize(nll, fit.x, args=(src != source,), method="Nelder-Mead", options={"maxiter": 4000})
+            held += nll(train.x, src == source)
+        print(f"  {name:20} parameters {np.round(fit.x, 4).tolist()}  NLL {fit.fun:.1f}  "
+              f"leave-one-source-out NLL {held:.1f}")
+    edges = np.quantile(c, np.linspace(0, 1, 7))
+    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+        x = e[(c >= lo) & (c <= hi)]
+        share, sigma = 0.5, 0.1
+        for _ in range(200):  # EM of a normal around 0 and the flat part
+            a = share * np.exp(-0.5 * (x / sigma) ** 2) / (sigma * math.sqrt(2 * math.pi))
+            w = a / (a + (1 - share) / 3.0)
+            share, sigma = float(w.mean()), float(np.sqrt((w * x**2).sum() / w.sum()))
+        print(f"  confidence [{lo:.3f}, {hi:.3f}]  n {len(x):3d}  right share {share:.2f}  right sigma {sigma:.3f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--views", type=int, default=600)
@@ -181,6 +231,9 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--cache", help="pickle of the measured answers (read if present, else written)")
     parser.add_argument("--out", help="write the fitted model here (JSON)")
+    parser.add_argument("--mixture", action="store_true",
+                        help="also fit a mixture whose right answers' sigma depends on the confidence (measured in "
+                             "session 11, not used by the fusion; needs scipy)")
     args = parser.parse_args()
 
     if args.cache and Path(args.cache).is_file():
@@ -228,6 +281,8 @@ def main() -> None:
         "sigma_right": sigma,
         "fitted_on": {name: len(idx) for name, idx in by_source.items()},
     }
+    if args.mixture:
+        report_mixture(answered)
     print("\n" + json.dumps(model))
     if args.out:
         Path(args.out).write_text(json.dumps(model, indent=1) + "\n")
