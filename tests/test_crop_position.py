@@ -134,3 +134,27 @@ def test_without_lines_or_a_second_axis_the_crop_stays_centred():
     placed, note = crop_principal_point(k, crop, np.linalg.inv(to_copy))
     assert not note["used"] and (placed.cx, placed.cy) == pytest.approx((319.5, 239.5))
     assert crop_segments(np.zeros((2, 2, 3), np.uint8), _trace(1.5, 1.4)) is None  # nothing left
+
+
+def test_a_real_edited_photo_gets_its_crop_placed_inside_the_interval(shipped_weights):
+    """The paper's edit of a real photo (tests/data): the calibration shrinks it back on both
+    axes, places the principal point by both measurements, inside the crop's interval, and
+    reports it in JSON-ready evidence."""
+    import json
+    from pathlib import Path
+
+    from wildcam.calibrator import Calibrator
+    from wildcam.data.augment import random_resize_crop
+    from wildcam.io import load_image
+
+    photo = load_image(Path(__file__).parent / "data" / "tum_office.jpg")
+    genuine = Intrinsics(535.4, 539.2, 320.1, 247.6, 640, 480)
+    edited, truth, _ = random_resize_crop(photo.pixels, genuine, np.random.default_rng(0))
+    result = Calibrator().calibrate(edited, "full")
+    trace, note = result.evidence["resampling"], result.evidence["principal_point"]
+    assert trace["detected"] and note["used"] and note["vanishing_points"] and note["field"]
+    k = result.intrinsics
+    for c, (low, high) in ((k.cx, note["interval_x"]), (k.cy, note["interval_y"])):
+        assert low <= c <= high and high - low > 10  # an enlargement leaves room for the crop
+    assert result.full is not None  # the 4-DoF solve that gave the field's measurement
+    json.dumps(result.to_dict())
