@@ -420,7 +420,9 @@ class Calibrator:
         :func:`wildcam.cues.resampling.detect_resampling` finds the periodic trace an
         enlargement by ``(sx, sy)`` leaves, the photo is shrunk back by it, calibrated as a crop
         of a genuine photo (:func:`undone_camera`), and its K mapped back
-        (``fx = sx f``, ``fy = sy f``; ``camera_model`` ``"full"``). With ``camera="simple"``
+        (``fx = sx f``, ``fy = sy f``; ``camera_model`` ``"full"``); when both axes were undone,
+        the crop's principal point is placed by the photo's vanishing points and the field's
+        4-DoF principal point (:func:`placed_principal_point`). With ``camera="simple"``
         only a uniform enlargement (a digital zoom, which keeps square pixels) is undone, and
         the answer stays a simple camera. The FoV prior and an EXIF
         focal then refer to a genuine frame of the photo's own size (the paper's edit: resize,
@@ -781,16 +783,17 @@ def crop_principal_point(
     shrunk-back copy's pixels to its own) with the principal point placed by the photo's
     vanishing points at the copy's focal, inside the interval the crop allows
     (:mod:`wildcam.cues.crop_position`; the genuine frame is taken to have the photo's size,
-    centred, as for the FoV prior). Without a Manhattan frame it is the interval's middle, the
-    photo's centre. ``field_centre``: the learned field's principal point (its 4-DoF solve, the
-    photo's pixels), a second measurement
+    centred, as for the FoV prior). With neither a Manhattan frame nor ``field_centre`` it is
+    the interval's middle, the photo's centre. ``field_centre``: the learned field's principal
+    point (its 4-DoF solve, the photo's pixels), a second measurement
     (:func:`~wildcam.cues.crop_position.with_field_centre`). ``vanishing_points``:
     :func:`~wildcam.cues.crop_position.crop_vanishing_points` of ``crop`` when already computed.
 
     Measured on the paper's edits (30 photos per benchmark folder, the 122 traced on both axes),
     worse-axis error in half the side, mean over folders: 0.361 centred, 0.319 placed by the
-    vanishing points, 0.301 with the field's principal point as well. It costs
-    about 110 ms on the 2-core CPU (line segments of the photo, its Manhattan frame, the fit).
+    vanishing points, 0.301 with the field's principal point as well (0.305 through
+    :meth:`Calibrator.calibrate`). It costs about 120 ms on the 2-core CPU (the photo's line
+    segments 25 ms, their Manhattan frame 24 ms, the fit 69 ms).
     """
     k = intrinsics
     sx, sy = float(to_photo[0, 0]), float(to_photo[1, 1])
