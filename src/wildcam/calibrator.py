@@ -24,10 +24,9 @@ import torch
 from .camera import Intrinsics
 from .cues.crop_position import (
     CropSegments,
-    crop_interval,
     crop_segments,
     locate_principal_point,
-    place_in_interval,
+    place_principal_point,
     with_field_centre,
 )
 from .cues.resampling import (
@@ -800,16 +799,13 @@ def crop_principal_point(
     focal = math.sqrt(k.fx / sx * k.fy / sy)  # the copy's: square pixels
     located = locate_principal_point(crop, focal, vanishing_points=vanishing_points, seed=seed)
     measured = with_field_centre(located, field_centre, k.size)
-    low_x, high_x = crop_interval(sx, k.width, k.width, (k.width - 1) / 2.0)
-    low_y, high_y = crop_interval(sy, k.height, k.height, (k.height - 1) / 2.0)
+    centre = ((k.width - 1) / 2.0, (k.height - 1) / 2.0)
+    (cx, cy), (interval_x, interval_y) = place_principal_point(measured, (sx, sy), k.size, k.size, centre)
     note: dict[str, Any] = {"vanishing_points": located is not None, "field": field_centre is not None,
-                            "interval_x": [low_x, high_x], "interval_y": [low_y, high_y]}
+                            "interval_x": list(interval_x), "interval_y": list(interval_y)}
     if measured is None:
         note.update(used=False, reason="no Manhattan frame and no field: the crop is taken as centred")
-        cx, cy = (low_x + high_x) / 2.0, (low_y + high_y) / 2.0
     else:
-        cx = place_in_interval(low_x, high_x, measured.cx, measured.sigma_x)
-        cy = place_in_interval(low_y, high_y, measured.cy, measured.sigma_y)
         note.update(used=True, measured=[measured.cx, measured.cy], sigma=[measured.sigma_x, measured.sigma_y])
     return Intrinsics(k.fx, k.fy, cx, cy, k.width, k.height), note
 

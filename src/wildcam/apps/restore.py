@@ -47,10 +47,9 @@ import numpy as np
 from ..camera import Intrinsics, pad_transform, resize_transform
 from ..cues.crop_position import (
     LocatedPrincipalPoint,
-    crop_interval,
     crop_segments,
     locate_principal_point,
-    place_in_interval,
+    place_principal_point,
     with_field_centre,
 )
 from ..cues.resampling import AxisTrace, ResamplingTrace, detect_resampling, undoes_enlargement
@@ -278,16 +277,8 @@ def with_known_enlargement(estimate: Intrinsics, original: Intrinsics, trace: Re
         return estimate
     w, h = estimate.size
     sx, sy = known_enlargement_factors(trace, estimate.size, original.size)
-    at = principal_point
-    x_at, y_at = ((at.cx, at.sigma_x), (at.cy, at.sigma_y)) if at is not None else ((None, None), (None, None))
-
-    def axis(s: float, f0: float, c0: float, side: int, side0: int, measured: tuple) -> tuple[float, float]:
-        low, high = crop_interval(s, side, side0, c0)
-        return s * f0, place_in_interval(low, high, *measured)
-
-    fx, cx = axis(sx, original.fx, original.cx, w, original.width, x_at)
-    fy, cy = axis(sy, original.fy, original.cy, h, original.height, y_at)
-    return Intrinsics(fx, fy, cx, cy, w, h)
+    (cx, cy), _ = place_principal_point(principal_point, (sx, sy), (w, h), original.size, (original.cx, original.cy))
+    return Intrinsics(sx * original.fx, sy * original.fy, cx, cy, w, h)
 
 
 def locate_crop_principal_point(pixels: np.ndarray, original: Intrinsics, trace: ResamplingTrace, *,

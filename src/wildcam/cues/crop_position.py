@@ -51,6 +51,7 @@ __all__ = [
     "crop_vanishing_points",
     "locate_principal_point",
     "place_in_interval",
+    "place_principal_point",
     "with_field_centre",
 ]
 
@@ -190,6 +191,30 @@ def crop_interval(scale: float, side: int, original_side: int, original_centre: 
     centred = (original_centre + 0.5) * scale - 0.5
     spare = scale * original_side - side
     return centred - max(spare, 0.0), centred - min(spare, 0.0)
+
+
+def place_principal_point(
+    measured: LocatedPrincipalPoint | None,
+    scale: tuple[float, float],
+    size: tuple[int, int],
+    original_size: tuple[int, int],
+    original_centre: tuple[float, float],
+) -> tuple[tuple[float, float], tuple[tuple[float, float], tuple[float, float]]]:
+    """``((cx, cy), (interval_x, interval_y))``: per axis, :func:`crop_interval` of a photo of
+    ``size`` cut from an original of ``original_size`` (principal point ``original_centre``)
+    enlarged by ``scale``, and :func:`place_in_interval` of ``measured`` in it (the middle
+    without a measurement). All ``(x, y)``, pixels.
+
+    >>> place_principal_point(None, (1.5, 1.0), (640, 480), (640, 480), (319.5, 239.5))
+    ((319.5, 239.5), ((159.5, 479.5), (239.5, 239.5)))
+    """
+    at = ((measured.cx, measured.sigma_x), (measured.cy, measured.sigma_y)) if measured else ((None, None),) * 2
+    intervals = tuple(
+        crop_interval(s, side, side0, c0) for s, side, side0, c0 in zip(scale, size, original_size, original_centre,
+                                                                        strict=True)
+    )
+    cx, cy = (place_in_interval(low, high, *axis_at) for (low, high), axis_at in zip(intervals, at, strict=True))
+    return (cx, cy), (intervals[0], intervals[1])
 
 
 def place_in_interval(low: float, high: float, at: float | None = None, sigma: float | None = None) -> float:
