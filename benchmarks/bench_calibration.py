@@ -59,7 +59,7 @@ from wildcam.calibrator import (
     undone_copy,
 )
 from wildcam.camera import Intrinsics
-from wildcam.cues.crop_position import crop_segments, crop_vanishing_points
+from wildcam.cues.crop_position import CropLines, crop_segments, crop_vanishing_points
 from wildcam.cues.resampling import detect_resampling
 from wildcam.cues.vanishing import estimate_from_vanishing_points
 from wildcam.data.augment import random_resize_crop
@@ -203,7 +203,7 @@ def placed(rec: dict, k: Intrinsics, field_centre: tuple[float, float] | None) -
     key = (id(rec), k.fx, k.fy, field_centre)
     if key not in _PLACED:
         _PLACED[key] = crop_principal_point(
-            k, rec["crop"], rec["to_photo"], field_centre=field_centre, vanishing_points=rec["crop_vp"]
+            k, CropLines(rec["crop"], rec["crop_vp"]), rec["to_photo"], field_centre=field_centre
         )[0]
     return _PLACED[key]
 

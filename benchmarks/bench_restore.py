@@ -20,7 +20,9 @@ and the trace enters both cases: ``--no-trace`` leaves it out), then
 * **Case 2** (K unknown): accuracy of "edited" vs "genuine" over all images.
 
 Next to it: the baseline that always answers "genuine, full frame" (mIoU of the whole frame
-against the true box; accuracy = the genuine share) and an oracle that is given the exact K'
+against the true box; accuracy = the genuine share), Case 1 with our scale but the true
+principal point (column ``true pp``: what a perfect placement of the crop would give, so that
+the gap to ``mIoU`` is the placement's share of the error) and an oracle that is given the exact K'
 and the same trace (mIoU 1; its accuracy is the ceiling of the Case 2 rule at its tolerances:
 it cannot see aspect-keeping resizes without a trace or centred crops, and flags genuine photos
 whose principal point is off centre). An
@@ -36,6 +38,7 @@ Run: ``python benchmarks/bench_restore.py [--weights PATH] [--max-per-source 10]
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import itertools
 import math
 import sys
@@ -81,8 +84,8 @@ def evaluate_source(name: str, records: list[ImageRecord], calibrator: Calibrato
     n = min(args.max_per_source, len(records))
     chosen = sorted(rng.choice(len(records), size=n, replace=False).tolist())
     edited_flags = rng.permutation(n) < (n + 1) // 2
-    rows = {"iou": [], "iou_base": [], "iou_oracle": [], "correct": [], "correct_base": [], "correct_oracle": [],
-            "fail": 0, "case2": []}
+    rows = {"iou": [], "iou_base": [], "iou_true_pp": [], "iou_oracle": [], "correct": [], "correct_base": [],
+            "correct_oracle": [], "fail": 0, "case2": []}
     for i, (index, edited) in enumerate(zip(chosen, edited_flags, strict=True)):
         record = records[index]
         image, intr, _ = resize_long_side(load_image(record.path), record.intr, min(args.long_side,
@@ -96,19 +99,25 @@ def evaluate_source(name: str, records: list[ImageRecord], calibrator: Calibrato
         method = "fused" if undo else args.method  # as `wildcam restore`
         try:
             calibration = calibrator.calibrate(image, "full", method=method, seed=args.seed, trace=trace)
-            estimate = calibration.intrinsics
+            estimate, lines = calibration.intrinsics, calibration.crop_lines
             full = calibration.full.intrinsics if calibration.full is not None else None
         except CalibrationError:
-            estimate, full = None, None
+            estimate, full, lines = None, None, None
             rows["fail"] += 1
         true_box = edit_box(T, truth.size)
         if edited:
             field = None if full is None or not args.field_centre else (full.cx, full.cy)
             located = (None if trace is None or not args.locate
-                       else locate_crop_principal_point(image, intr, trace, field_centre=field, seed=args.seed))
-            box = (frame_box(*intr.size) if estimate is None
-                   else restore_known(estimate, intr, trace=trace, principal_point=located).box)
+                       else locate_crop_principal_point(image, intr, trace, field_centre=field, seed=args.seed,
+                                                        lines=lines))
+            if estimate is None:
+                box = true_pp_box = frame_box(*intr.size)
+            else:
+                ours = restore_known(estimate, intr, trace=trace, principal_point=located)
+                box = ours.box
+                true_pp_box = restore_known(dataclasses.replace(ours.estimate, cx=truth.cx, cy=truth.cy), intr).box
             rows["iou"].append(box_iou(box, true_box))
+            rows["iou_true_pp"].append(box_iou(true_pp_box, true_box))
             rows["iou_base"].append(box_iou(frame_box(*intr.size), true_box))
             rows["iou_oracle"].append(box_iou(restore_known(truth, intr).box, true_box))
         said_edited = False
@@ -182,24 +191,24 @@ def main(argv: list[str] | None = None) -> int:
 
     print(f"weights: {args.weights or 'shipped'}; {args.max_per_source} images per source, seed {args.seed}, "
           f"resampling trace {'used' if args.trace else 'ignored'}")
-    header = (f"{'source':<22} {'n':>3} {'edit':>4} {'fail':>4} | {'mIoU':>6} {'base':>6} {'oracle':>6} | "
-              f"{'acc':>6} {'base':>6} {'oracle':>6}")
+    header = (f"{'source':<22} {'n':>3} {'edit':>4} {'fail':>4} | {'mIoU':>6} {'base':>6} {'truepp':>6} "
+              f"{'oracle':>6} | {'acc':>6} {'base':>6} {'oracle':>6}")
     print(header)
     print("-" * len(header))
     table, fails, total, case2 = [], 0, 0, {}
     for name, records in groups.items():
         r = evaluate_source(name, records, calibrator, args)
-        row = (mean(r["iou"]), mean(r["iou_base"]), mean(r["iou_oracle"]), mean(r["correct"]),
+        row = (mean(r["iou"]), mean(r["iou_base"]), mean(r["iou_true_pp"]), mean(r["iou_oracle"]), mean(r["correct"]),
                mean(r["correct_base"]), mean(r["correct_oracle"]))
         table.append(row)
         case2[name] = r["case2"]
         fails, total = fails + r["fail"], total + r["n"]
-        print(f"{name:<22} {r['n']:>3} {r['n_edited']:>4} {r['fail']:>4} | {row[0]:6.3f} {row[1]:6.3f} {row[2]:6.3f} | "
-              f"{row[3]:6.3f} {row[4]:6.3f} {row[5]:6.3f}", flush=True)
+        print(f"{name:<22} {r['n']:>3} {r['n_edited']:>4} {r['fail']:>4} | {row[0]:6.3f} {row[1]:6.3f} {row[2]:6.3f} "
+              f"{row[3]:6.3f} | {row[4]:6.3f} {row[5]:6.3f} {row[6]:6.3f}", flush=True)
     avg = np.nanmean(np.array(table), axis=0)
     print("-" * len(header))
-    print(f"{'average (of sources)':<22} {total:>3} {'':>4} {fails:>4} | {avg[0]:6.3f} {avg[1]:6.3f} {avg[2]:6.3f} | "
-          f"{avg[3]:6.3f} {avg[4]:6.3f} {avg[5]:6.3f}")
+    print(f"{'average (of sources)':<22} {total:>3} {'':>4} {fails:>4} | {avg[0]:6.3f} {avg[1]:6.3f} {avg[2]:6.3f} "
+          f"{avg[3]:6.3f} | {avg[4]:6.3f} {avg[5]:6.3f} {avg[6]:6.3f}")
     print(f"targets: mIoU >= 0.75 (baseline ~0.52), accuracy >= 0.85; {time.perf_counter() - start:.0f} s")
     if args.fit_tolerances:
         fit_tolerances(case2)

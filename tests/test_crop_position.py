@@ -4,6 +4,8 @@ posterior mean inside it, and the vanishing points' measurement (``wildcam.cues.
 
 from __future__ import annotations
 
+import dataclasses
+
 import cv2
 import numpy as np
 import pytest
@@ -15,6 +17,7 @@ from wildcam.calibrator import crop_principal_point
 from wildcam.camera import Intrinsics
 from wildcam.cues.crop_position import (
     crop_interval,
+    crop_lines,
     crop_segments,
     crop_vanishing_points,
     locate_principal_point,
@@ -105,11 +108,14 @@ def test_the_vanishing_points_place_an_off_centre_crop():
     crop = crop_segments(edited, trace)
     assert crop is not None and len(crop.segments) > 20
     assert crop.copy_size == undone_geometry(640, 480, (sx, sy))[0]
-    located = locate_principal_point(crop, genuine.fx)
+    lines = crop_lines(edited, trace)
+    assert lines is not None and lines.vanishing_points is not None
+    np.testing.assert_array_equal(lines.segments.segments, crop.segments)
+    located = locate_principal_point(lines, genuine.fx)
     assert located is not None and located.sigma_x > 0 and located.sigma_y > 0
     _, to_copy = undone_geometry(640, 480, (sx, sy))
     centred = Intrinsics(truth.fx, truth.fy, 319.5, 239.5, 640, 480)
-    placed, note = crop_principal_point(centred, crop, np.linalg.inv(to_copy))
+    placed, note = crop_principal_point(centred, lines, np.linalg.inv(to_copy))
     assert note["used"] and (placed.fx, placed.fy) == (truth.fx, truth.fy)
 
     def error(k: Intrinsics) -> float:
@@ -118,9 +124,10 @@ def test_the_vanishing_points_place_an_off_centre_crop():
     assert error(centred) > 0.35 and error(placed) < error(centred) / 3
     for c, (low, high) in ((placed.cx, note["interval_x"]), (placed.cy, note["interval_y"])):
         assert low <= c <= high
-    # the Manhattan frame may be computed once and given
-    given_vp = crop_principal_point(centred, crop, np.linalg.inv(to_copy), vanishing_points=crop_vanishing_points(crop))
-    assert given_vp[0] == placed
+    # the same lines placed at another focal move the answer (restore Case 1 reuses them)
+    wider = crop_principal_point(dataclasses.replace(centred, fx=0.8 * truth.fx, fy=0.8 * truth.fy), lines,
+                                 np.linalg.inv(to_copy))[0]
+    assert (wider.cx, wider.cy) != (placed.cx, placed.cy)
 
 
 def test_without_lines_or_a_second_axis_the_crop_stays_centred():
@@ -128,10 +135,12 @@ def test_without_lines_or_a_second_axis_the_crop_stays_centred():
     assert crop_segments(blank, _trace(1.5, None)) is None  # one axis: the crop's frame is unknown
     crop = crop_segments(blank, _trace(1.5, 1.4))
     assert crop is not None and crop_vanishing_points(crop) is None
-    assert locate_principal_point(crop, 500.0) is None
+    lines = crop_lines(blank, _trace(1.5, 1.4))
+    assert lines is not None and lines.vanishing_points is None
+    assert locate_principal_point(lines, 500.0) is None
     _, to_copy = undone_geometry(640, 480, (1.5, 1.4))
     k = Intrinsics(750.0, 700.0, 300.0, 250.0, 640, 480)
-    placed, note = crop_principal_point(k, crop, np.linalg.inv(to_copy))
+    placed, note = crop_principal_point(k, lines, np.linalg.inv(to_copy))
     assert not note["used"] and (placed.cx, placed.cy) == pytest.approx((319.5, 239.5))
     assert crop_segments(np.zeros((2, 2, 3), np.uint8), _trace(1.5, 1.4)) is None  # nothing left
 
@@ -158,3 +167,11 @@ def test_a_real_edited_photo_gets_its_crop_placed_inside_the_interval(shipped_we
         assert low <= c <= high and high - low > 10  # an enlargement leaves room for the crop
     assert result.full is not None  # the 4-DoF solve that gave the field's measurement
     json.dumps(result.to_dict())
+    # restore Case 1 places the crop again at the original's focal from the calibration's lines
+    assert result.crop_lines is not None and result.crop_lines.vanishing_points is not None
+    from wildcam.apps.restore import locate_crop_principal_point
+    from wildcam.cues.resampling import detect_resampling
+
+    found = detect_resampling(edited)
+    reused = locate_crop_principal_point(edited, genuine, found, lines=result.crop_lines)
+    assert reused is not None and reused == locate_crop_principal_point(edited, genuine, found)

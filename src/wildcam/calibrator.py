@@ -23,8 +23,10 @@ import torch
 
 from .camera import Intrinsics
 from .cues.crop_position import (
+    CropLines,
     CropSegments,
     crop_segments,
+    crop_vanishing_points,
     locate_principal_point,
     place_principal_point,
     with_field_centre,
@@ -102,6 +104,10 @@ class Calibration:
         evidence: each focal estimate considered (focal, sigma, trust, weight, used), by name.
         focal_sigma: log-space standard deviation of the focal length (a confidence: 0.05 is
             about +-5 %); NaN when unknown.
+        crop_lines: for a photo enlarged on both axes (undone by its resampling trace), the
+            line segments and Manhattan frame its crop's principal point was placed by, for
+            placing it again at another focal (``restore`` Case 1, :mod:`wildcam.apps.restore`);
+            else None.
     """
 
     intrinsics: Intrinsics
@@ -115,6 +121,7 @@ class Calibration:
     method: str = "field"
     evidence: dict[str, dict[str, Any]] | None = None
     focal_sigma: float = math.nan
+    crop_lines: CropLines | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """Flat JSON-ready summary (no field)."""
@@ -768,15 +775,15 @@ def placed_principal_point(result: Calibration, crop: CropSegments, to_photo: np
         except CalibrationError:
             full = None
     field = (full.intrinsics.cx, full.intrinsics.cy) if full is not None else None
-    intrinsics, note = crop_principal_point(result.intrinsics, crop, to_photo, field_centre=field, seed=seed)
+    lines = CropLines(crop, crop_vanishing_points(crop, seed=seed))
+    intrinsics, note = crop_principal_point(result.intrinsics, lines, to_photo, field_centre=field)
     evidence = {**(result.evidence or {}), "principal_point": note}
-    return dataclasses.replace(result, intrinsics=intrinsics, evidence=evidence, full=full)
+    return dataclasses.replace(result, intrinsics=intrinsics, evidence=evidence, full=full, crop_lines=lines)
 
 
 def crop_principal_point(
-    intrinsics: Intrinsics, crop: CropSegments, to_photo: np.ndarray, *,
-    field_centre: tuple[float, float] | None = None, vanishing_points: VanishingPointResult | None = None,
-    seed: int = 0,
+    intrinsics: Intrinsics, lines: CropLines, to_photo: np.ndarray, *,
+    field_centre: tuple[float, float] | None = None,
 ) -> tuple[Intrinsics, dict[str, Any]]:
     """``(K, note)``: ``intrinsics`` of a photo enlarged on both axes (``to_photo``: its
     shrunk-back copy's pixels to its own) with the principal point placed by the photo's
@@ -785,8 +792,8 @@ def crop_principal_point(
     centred, as for the FoV prior). With neither a Manhattan frame nor ``field_centre`` it is
     the interval's middle, the photo's centre. ``field_centre``: the learned field's principal
     point (its 4-DoF solve, the photo's pixels), a second measurement
-    (:func:`~wildcam.cues.crop_position.with_field_centre`). ``vanishing_points``:
-    :func:`~wildcam.cues.crop_position.crop_vanishing_points` of ``crop`` when already computed.
+    (:func:`~wildcam.cues.crop_position.with_field_centre`). ``lines``:
+    :func:`~wildcam.cues.crop_position.crop_lines` of the photo.
 
     Measured on the paper's edits (30 photos per benchmark folder, the 122 traced on both axes),
     worse-axis error in half the side, mean over folders: 0.361 centred, 0.319 placed by the
@@ -797,7 +804,7 @@ def crop_principal_point(
     k = intrinsics
     sx, sy = float(to_photo[0, 0]), float(to_photo[1, 1])
     focal = math.sqrt(k.fx / sx * k.fy / sy)  # the copy's: square pixels
-    located = locate_principal_point(crop, focal, vanishing_points=vanishing_points, seed=seed)
+    located = locate_principal_point(lines, focal)
     measured = with_field_centre(located, field_centre, k.size)
     centre = ((k.width - 1) / 2.0, (k.height - 1) / 2.0)
     (cx, cy), (interval_x, interval_y) = place_principal_point(measured, (sx, sy), k.size, k.size, centre)

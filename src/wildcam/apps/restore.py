@@ -46,8 +46,9 @@ import numpy as np
 
 from ..camera import Intrinsics, pad_transform, resize_transform
 from ..cues.crop_position import (
+    CropLines,
     LocatedPrincipalPoint,
-    crop_segments,
+    crop_lines,
     locate_principal_point,
     place_principal_point,
     with_field_centre,
@@ -282,23 +283,28 @@ def with_known_enlargement(estimate: Intrinsics, original: Intrinsics, trace: Re
 
 
 def locate_crop_principal_point(pixels: np.ndarray, original: Intrinsics, trace: ResamplingTrace, *,
-                                field_centre: tuple[float, float] | None = None,
-                                seed: int = 0) -> LocatedPrincipalPoint | None:
+                                field_centre: tuple[float, float] | None = None, seed: int = 0,
+                                lines: CropLines | None = None) -> LocatedPrincipalPoint | None:
     """Case 1: where the principal point of an enlarged and cropped photo lies, from its
     vanishing points at the original's known focal, in the photo's pixels, with its sigma
     (:func:`wildcam.cues.crop_position.locate_principal_point` on the photo's segments mapped
     onto its shrunk-back copy, whose focal is the original's), combined with the learned field's
     principal point ``field_centre`` (photo pixels) when given
-    (:func:`~wildcam.cues.crop_position.with_field_centre`).
+    (:func:`~wildcam.cues.crop_position.with_field_centre`). ``lines``: the photo's
+    :func:`~wildcam.cues.crop_position.crop_lines` when already found (the calibration's
+    ``crop_lines``); else they are found here.
 
     None when an axis shows no enlargement (placing such photos too, with that axis's factor 1,
     measured worse: 12 photos of ``bench_restore.py --max-per-source 30``, mean IoU 0.659 ->
     0.615), or when the scene has no usable Manhattan frame and no ``field_centre`` is given.
     """
-    crop = crop_segments(pixels, trace)
-    if crop is None:
+    if not (trace.x.detected and trace.y.detected):
         return None
-    located = locate_principal_point(crop, math.sqrt(original.fx * original.fy), seed=seed)
+    if lines is None:
+        lines = crop_lines(pixels, trace, seed=seed)
+    if lines is None:
+        return None
+    located = locate_principal_point(lines, math.sqrt(original.fx * original.fy))
     return with_field_centre(located, field_centre, (pixels.shape[1], pixels.shape[0]))
 
 
@@ -430,7 +436,8 @@ def restore_photo(image: LoadedImage, calibrate: Callable[..., Any], original: I
     calibration = calibrate(image, camera, method=method, trace=trace, seed=seed)
     field = (calibration.full.intrinsics.cx, calibration.full.intrinsics.cy) if calibration.full is not None else None
     located = (None if original is None
-               else locate_crop_principal_point(image.pixels, original, trace, field_centre=field, seed=seed))
+               else locate_crop_principal_point(image.pixels, original, trace, field_centre=field, seed=seed,
+                                                lines=calibration.crop_lines))
     result = restore(calibration.intrinsics, original, trace=trace, principal_point=located, **tolerances)
     return PhotoRestoration(result, calibration, trace)
 

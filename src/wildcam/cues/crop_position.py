@@ -44,9 +44,11 @@ from .vanishing import VanishingPointResult, estimate_from_segments, principal_p
 __all__ = [
     "FIELD_CENTRE_SIGMA",
     "SIGMA_INFLATION",
+    "CropLines",
     "CropSegments",
     "LocatedPrincipalPoint",
     "crop_interval",
+    "crop_lines",
     "crop_segments",
     "crop_vanishing_points",
     "locate_principal_point",
@@ -95,6 +97,21 @@ class CropSegments:
 
 
 @dataclass(frozen=True)
+class CropLines:
+    """An enlarged photo's line evidence, found once and reused to place its crop at several
+    focal lengths (the fused one, a known original's).
+
+    Attributes:
+        segments: :func:`crop_segments` of the photo.
+        vanishing_points: :func:`crop_vanishing_points` of them; None when they have no
+            Manhattan frame.
+    """
+
+    segments: CropSegments
+    vanishing_points: VanishingPointResult | None
+
+
+@dataclass(frozen=True)
 class LocatedPrincipalPoint:
     """Where the vanishing points put the principal point, in the photo's pixels, with the
     standard deviations of that answer (pixels)."""
@@ -132,20 +149,23 @@ def crop_vanishing_points(crop: CropSegments, *, seed: int = 0) -> VanishingPoin
     return vp if vp.intrinsics is not None else None
 
 
-def locate_principal_point(
-    crop: CropSegments, focal: float, *, vanishing_points: VanishingPointResult | None = None, seed: int = 0
-) -> LocatedPrincipalPoint | None:
+def crop_lines(pixels: np.ndarray, trace: ResamplingTrace, *, seed: int = 0) -> CropLines | None:
+    """:class:`CropLines` of a photo (its segments on the shrunk-back copy and their Manhattan
+    frame); None when :func:`crop_segments` gives none."""
+    segments = crop_segments(pixels, trace)
+    return None if segments is None else CropLines(segments, crop_vanishing_points(segments, seed=seed))
+
+
+def locate_principal_point(lines: CropLines, focal: float) -> LocatedPrincipalPoint | None:
     """The principal point that makes the copy's Manhattan directions orthogonal at ``focal``,
     in the photo's pixels, with the fit's sigma widened by :data:`SIGMA_INFLATION`; None when
     the scene has no usable Manhattan frame.
 
     Args:
-        crop: :func:`crop_segments` of the photo.
+        lines: :func:`crop_lines` of the photo.
         focal: the copy's focal length in pixels (square pixels: the original's focal).
-        vanishing_points: :func:`crop_vanishing_points` of ``crop`` when already computed.
-        seed: the vanishing-point search's seed.
     """
-    vp = vanishing_points if vanishing_points is not None else crop_vanishing_points(crop, seed=seed)
+    vp, crop = lines.vanishing_points, lines.segments
     if vp is None:
         return None
     pp = principal_point_given_focal(vp, focal)
