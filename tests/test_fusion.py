@@ -13,6 +13,7 @@ from wildcam.exif import exif_describes_frame, focal_from_exif, intrinsics_from_
 from wildcam.fusion import (
     OUTLIER_DENSITY,
     FocalEvidence,
+    dominant_mode,
     exif_evidence,
     field_evidence,
     fuse_focal,
@@ -222,3 +223,23 @@ def test_exif_describes_the_frame_it_recorded():
     assert not exif_describes_frame({}, 4000, 3000)  # nothing recorded
     assert not exif_describes_frame({"exif_width": "n/a", "exif_height": 3000}, 4000, 3000)
     assert not exif_describes_frame({"exif_width": 0, "exif_height": 0}, 4000, 3000)
+
+
+def test_the_dominant_mode_of_a_bimodal_posterior():
+    """``split_modes`` answers inside the mode of larger mass; the posterior median may fall
+    between the modes when one cue contradicts the rest."""
+    grid = np.linspace(-6.0, 6.0, 2401)
+    two = 0.7 * np.exp(-0.5 * ((grid + 2.5) / 0.8) ** 2) + 0.3 * np.exp(-0.5 * ((grid - 2.5) / 0.3) ** 2)
+    mode = dominant_mode(two / two.sum())
+    assert grid[mode.start] < -2.5 < grid[mode.stop - 1] < 2.0
+    one = np.exp(-0.5 * grid**2)
+    assert dominant_mode(one / one.sum()) == slice(0, len(grid))
+    prior = prior_evidence(640, 480)
+    field = field_evidence(400.0, 0.8, 0.2, trust=0.5)
+    vp = vanishing_point_evidence(900.0, 0.09, sigma=0.08, odds_scale=4.0)
+    median = fuse_focal([prior, field, vp])
+    split = fuse_focal([prior, field, vp], split_modes=True)
+    assert 700.0 < median.focal < 850.0  # between the modes, under the vanishing points' peak
+    assert split.focal == pytest.approx(900.0, rel=0.05) and split.used == ("prior", "vanishing_points")
+    agree = [prior, field_evidence(560.0, 0.8, 0.2), vanishing_point_evidence(580.0, 0.9, sigma=0.05)]
+    assert fuse_focal(agree, split_modes=True).focal == fuse_focal(agree).focal  # unimodal: the same

@@ -34,6 +34,7 @@ __all__ = [
     "FusedFocal",
     "FusionSettings",
     "fuse_focal",
+    "dominant_mode",
     "prior_evidence",
     "field_evidence",
     "vanishing_point_evidence",
@@ -142,7 +143,34 @@ def _log_mixtures(
     return log_density, right / np.maximum(total, 1e-300)
 
 
-def fuse_focal(evidence: list[FocalEvidence], *, step: float = 1e-3) -> FusedFocal:
+def dominant_mode(mass: np.ndarray, dip: float = 0.5) -> slice:
+    """The grid cells of the posterior's mode of largest probability mass.
+
+    ``mass`` ``(n,)`` is a normalised density on a uniform grid. The grid is cut at every local
+    minimum lower than ``dip`` times the lower of the two peaks it separates; the piece holding
+    the most mass is returned (the whole grid when the density is unimodal).
+
+    >>> x = np.linspace(-5, 5, 1001)
+    >>> m = 0.6 * np.exp(-0.5 * (x + 2) ** 2) + 0.4 * np.exp(-0.5 * (x - 2) ** 2)
+    >>> s = dominant_mode(m / m.sum()); bool(x[s.start] < -2 < x[s.stop - 1] < 2)
+    True
+    """
+    n = len(mass)
+    interior = np.arange(1, n - 1)
+    minima = interior[(mass[1:-1] < mass[:-2]) & (mass[1:-1] <= mass[2:])].tolist()
+    bounds = [0, *minima, n]
+    cuts = [0]
+    for k, i in enumerate(minima, start=1):
+        left_peak = float(mass[cuts[-1] : i].max())
+        right_peak = float(mass[i : bounds[k + 1]].max())
+        if mass[i] < dip * min(left_peak, right_peak):
+            cuts.append(i)
+    cuts.append(n)
+    pieces = [slice(a, b) for a, b in zip(cuts[:-1], cuts[1:], strict=True) if b > a]
+    return max(pieces, key=lambda sl: float(mass[sl].sum()))
+
+
+def fuse_focal(evidence: list[FocalEvidence], *, step: float = 1e-3, split_modes: bool = False) -> FusedFocal:
     """Posterior median of ``log f`` under the product of the evidence's mixtures (see the module).
 
     The posterior is evaluated on a grid of ``step`` (log units; finer when a piece is narrower
@@ -181,6 +209,11 @@ def fuse_focal(evidence: list[FocalEvidence], *, step: float = 1e-3) -> FusedFoc
     log_density, _ = _log_mixtures(grid, mu, sigma, trust, tail)
     mass = np.exp(log_density - log_density.max())
     mass /= mass.sum()
+    if split_modes:  # the median of the mode of largest mass, not a compromise between modes
+        mode = dominant_mode(mass)
+        inside = np.zeros_like(mass)
+        inside[mode] = mass[mode]
+        mass = inside / inside.sum()
     cumulative = np.cumsum(mass)
     k = int(np.searchsorted(cumulative, 0.5))
     # grid point k carries the mass of the cell [grid_k - step / 2, grid_k + step / 2]

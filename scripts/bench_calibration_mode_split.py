@@ -1,0 +1,27 @@
+"""``benchmarks/bench_calibration.py`` with the fused focal taken as the median of the
+posterior's dominant mode (``fuse_focal(..., split_modes=True)``) instead of the posterior's
+median. Measured in session 12, not adopted (``MODEL.md``); the arguments are the benchmark's.
+
+    python scripts/bench_calibration_mode_split.py --cache runs/cache12.pkl --no-timing
+"""
+
+from __future__ import annotations
+
+import functools
+import runpy
+import sys
+from pathlib import Path
+
+import wildcam.calibrator
+import wildcam.fusion
+
+
+def main() -> None:
+    wildcam.calibrator.fuse_focal = functools.partial(wildcam.fusion.fuse_focal, split_modes=True)
+    sys.argv = ["bench_calibration.py", *sys.argv[1:]]
+    runpy.run_path(str(Path(__file__).resolve().parents[1] / "benchmarks" / "bench_calibration.py"),
+                   run_name="__main__")
+
+
+if __name__ == "__main__":
+    main()
