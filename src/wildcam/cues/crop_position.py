@@ -16,7 +16,9 @@ the original at the original's scale, so at the original's focal its Manhattan d
 orthogonal only around the true principal point
 (:func:`~wildcam.cues.vanishing.principal_point_given_focal`). The segments come from the
 enlarged photo itself, mapped onto the shrunk-back copy (:func:`crop_segments`; a resize keeps
-lines straight, and the photo has more pixels than the copy). :func:`place_in_interval` combines
+lines straight, and the photo has more pixels than the copy); :func:`crop_lines` keeps them with
+their Manhattan frame, found once for placing the crop at several focals (the fused one, a known
+original's). :func:`place_in_interval` combines
 that normal likelihood with the uniform prior: the answer is the posterior mean, a truncated
 normal's, which stays inside the interval and tends to its middle where the vanishing points are
 vague. The learned field's own principal point (its 4-DoF solve) is a second, vaguer
