@@ -130,6 +130,26 @@ def test_the_vanishing_points_place_an_off_centre_crop():
     assert (wider.cx, wider.cy) != (placed.cx, placed.cy)
 
 
+def test_staging_finds_the_crop_lines_once_for_a_free_principal_point():
+    """``stage_photo`` keeps an enlarged photo's crop lines, Manhattan frame included, found at the
+    calibration's seed (the pipeline's workers do it); a simple camera, which has no principal point
+    to place, gets none."""
+    from wildcam.calibrator import stage_photo
+    from wildcam.io import LoadedImage
+
+    sx, sy = 1.5, 1.4
+    edited, _, _ = _enlarged_line_drawing(sx, sy)
+    photo, trace = LoadedImage(pixels=edited, path=None), _trace(sx, sy)
+    work, pixels = stage_photo(photo, "full", trace=trace, seed=3)
+    expected = crop_lines(edited, trace, seed=3)
+    assert work.crop_lines is not None and expected is not None and work.crop_lines.vanishing_points is not None
+    np.testing.assert_array_equal(work.crop_lines.segments.segments, expected.segments.segments)
+    assert work.crop_lines.vanishing_points.focal == expected.vanishing_points.focal
+    assert pixels.shape[:2] == work.work_size[::-1] != edited.shape[:2]
+    assert stage_photo(photo, "simple", trace=trace)[0].crop_lines is None
+    assert stage_photo(photo, "full", trace=_trace(sx, None))[0].crop_lines is None  # one axis: no frame
+
+
 def test_without_lines_or_a_second_axis_the_crop_stays_centred():
     blank = np.full((480, 640, 3), 128, np.uint8)
     assert crop_segments(blank, _trace(1.5, None)) is None  # one axis: the crop's frame is unknown

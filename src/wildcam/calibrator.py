@@ -24,9 +24,7 @@ import torch
 from .camera import Intrinsics
 from .cues.crop_position import (
     CropLines,
-    CropSegments,
-    crop_segments,
-    crop_vanishing_points,
+    crop_lines,
     locate_principal_point,
     place_principal_point,
     with_field_centre,
@@ -122,6 +120,12 @@ class Calibration:
     evidence: dict[str, dict[str, Any]] | None = None
     focal_sigma: float = math.nan
     crop_lines: CropLines | None = None
+
+    @property
+    def field_principal_point(self) -> tuple[float, float] | None:
+        """``(cx, cy)`` of the field's own 4-DoF solve (pixels of the image as given), the
+        learned field's measurement of the principal point; None without that solve."""
+        return None if self.full is None else (self.full.intrinsics.cx, self.full.intrinsics.cy)
 
     def to_dict(self) -> dict[str, Any]:
         """Flat JSON-ready summary (no field)."""
@@ -464,7 +468,8 @@ class Calibrator:
             raise ValueError(f"got {len(traces)} traces for {len(loaded)} images")
         given = list(traces) if traces is not None else [None] * len(loaded)
         staged = [
-            stage_photo(item, camera, method=method, undo_resampling=undo_resampling, trace=trace, use_exif=use_exif)
+            stage_photo(item, camera, method=method, undo_resampling=undo_resampling, trace=trace, use_exif=use_exif,
+                        seed=seed)
             for item, trace in zip(loaded, given, strict=True)
         ]
         no_field: list[tuple[Any, Any]] = [(None, None)] * len(staged)
@@ -666,7 +671,8 @@ class PhotoWork:
         to_photo: 3x3 map from the shrunk-back copy's pixels to the photo's; None when the photo
             itself is calibrated.
         trace: the photo's resampling trace (None when it was not looked for).
-        crop: the photo's line segments on its shrunk-back copy, to place the crop's principal
+        crop_lines: the photo's line segments on its shrunk-back copy and their Manhattan frame
+            (:func:`~wildcam.cues.crop_position.crop_lines`), to place the crop's principal
             point (:func:`placed_principal_point`); None unless both axes were undone and the
             answer may have a free principal point.
     """
@@ -676,7 +682,7 @@ class PhotoWork:
     work_size: tuple[int, int]
     to_photo: np.ndarray | None
     trace: ResamplingTrace | None
-    crop: CropSegments | None = None
+    crop_lines: CropLines | None = None
 
 
 def stage_photo(
@@ -687,21 +693,23 @@ def stage_photo(
     undo_resampling: bool = True,
     trace: ResamplingTrace | None = None,
     use_exif: bool = True,
+    seed: int = 0,
 ) -> tuple[PhotoWork, np.ndarray]:
     """``(work, pixels)``: the first, network-free step of calibrating one photo. With the fused
     method (and ``undo_resampling``) its resampling trace is detected (unless given as
     ``trace``, and judged by :func:`trace_for_calibration`); an enlargement it shows is undone
     (:func:`undone_copy`); when both axes were and ``camera`` is not ``"simple"``, the photo's
-    line segments on the copy are kept (``work.crop``) to place the crop's principal point.
-    ``pixels`` (``(H, W, 3)`` uint8) is what the network and the vanishing points then see."""
+    line segments on the copy and their Manhattan frame (found at ``seed``) are kept
+    (``work.crop_lines``) to place the crop's principal point. ``pixels`` (``(H, W, 3)`` uint8)
+    is what the network and the vanishing points then see."""
     look = undo_resampling and method == "fused"
     found = (trace if trace is not None else detect_resampling(item.pixels)) if look else None
     if found is not None:
         found = trace_for_calibration(item, found, use_exif=use_exif)
     if found is not None and undoes_enlargement(found, camera):
         undone, to_photo = undone_copy(item, found)
-        crop = crop_segments(item.pixels, found) if camera != "simple" else None
-        return PhotoWork(item.size, item.exif, undone.size, to_photo, found, crop), undone.pixels
+        lines = crop_lines(item.pixels, found, seed=seed) if camera != "simple" else None
+        return PhotoWork(item.size, item.exif, undone.size, to_photo, found, lines), undone.pixels
     return PhotoWork(item.size, item.exif, item.size, None, found), item.pixels
 
 
@@ -751,21 +759,22 @@ def finish_photo(
             vanishing_points=vanishing_points,
         )
         result = mapped_calibration(result, work.to_photo, work.size, camera)
-        if work.crop is not None and method != "field" and result.camera_model == "full":
-            result = placed_principal_point(result, work.crop, work.to_photo, threshold=settings.solver_threshold,
-                                            seed=seed)
+        if work.crop_lines is not None and method != "field" and result.camera_model == "full":
+            result = placed_principal_point(result, work.crop_lines, work.to_photo,
+                                            threshold=settings.solver_threshold, seed=seed)
     if work.trace is not None:
         evidence = {**(result.evidence or {}), "resampling": work.trace.as_dict()}
         result = dataclasses.replace(result, evidence=evidence)
     return result
 
 
-def placed_principal_point(result: Calibration, crop: CropSegments, to_photo: np.ndarray, *,
+def placed_principal_point(result: Calibration, lines: CropLines, to_photo: np.ndarray, *,
                            threshold: float = 0.02, seed: int = 0) -> Calibration:
     """``result`` (a photo's calibration through its copy shrunk back on both axes, mapped back)
-    with its principal point placed by :func:`crop_principal_point`, the field's 4-DoF solve
-    (run here at the solvers' ``threshold`` when the calibration had none: the copy is
-    calibrated as a simple camera; it is kept as ``full``) giving its second measurement.
+    with its principal point placed by :func:`crop_principal_point` from the photo's ``lines``
+    (:func:`~wildcam.cues.crop_position.crop_lines`, kept as ``crop_lines``), the field's 4-DoF
+    solve (run here at the solvers' ``threshold`` and ``seed`` when the calibration had none: the
+    copy is calibrated as a simple camera; it is kept as ``full``) giving its second measurement.
     ``evidence["principal_point"]`` says how."""
     full = result.full
     if full is None and result.field is not None and result.cell_to_pixel is not None:
@@ -774,11 +783,11 @@ def placed_principal_point(result: Calibration, crop: CropSegments, to_photo: np
                               threshold=threshold, seed=seed)
         except CalibrationError:
             full = None
-    field = (full.intrinsics.cx, full.intrinsics.cy) if full is not None else None
-    lines = CropLines(crop, crop_vanishing_points(crop, seed=seed))
-    intrinsics, note = crop_principal_point(result.intrinsics, lines, to_photo, field_centre=field)
+    result = dataclasses.replace(result, full=full, crop_lines=lines)
+    field_centre = result.field_principal_point
+    intrinsics, note = crop_principal_point(result.intrinsics, lines, to_photo, field_centre=field_centre)
     evidence = {**(result.evidence or {}), "principal_point": note}
-    return dataclasses.replace(result, intrinsics=intrinsics, evidence=evidence, full=full, crop_lines=lines)
+    return dataclasses.replace(result, intrinsics=intrinsics, evidence=evidence)
 
 
 def crop_principal_point(

@@ -130,7 +130,7 @@ def _stage(image: Any, options: _Options) -> _Staged | _Failed:
     except ValueError as exc:  # ImageLoadError included: unreadable file, or not an RGB array
         return _Failed(path, 1, _message(path, exc))
     work, pixels = stage_photo(item, options.camera, method=options.method, undo_resampling=options.undo_resampling,
-                               use_exif=options.use_exif)
+                               use_exif=options.use_exif, seed=options.seed)
     layout, resized = resize_for_network(pixels, options.long_side) if options.method != "vp" else (None, None)
     vp = estimate_from_vanishing_points(pixels, seed=options.seed) if options.method != "field" else None
     return _Staged(work, layout, resized, vp, path, item.orientation)

@@ -434,10 +434,9 @@ def restore_photo(image: LoadedImage, calibrate: Callable[..., Any], original: I
     trace = detect_resampling(image.pixels)
     method = "fused" if undoes_enlargement(trace, camera) else "field"
     calibration = calibrate(image, camera, method=method, trace=trace, seed=seed)
-    field = (calibration.full.intrinsics.cx, calibration.full.intrinsics.cy) if calibration.full is not None else None
     located = (None if original is None
-               else locate_crop_principal_point(image.pixels, original, trace, field_centre=field, seed=seed,
-                                                lines=calibration.crop_lines))
+               else locate_crop_principal_point(image.pixels, original, trace, seed=seed, lines=calibration.crop_lines,
+                                                field_centre=calibration.field_principal_point))
     result = restore(calibration.intrinsics, original, trace=trace, principal_point=located, **tolerances)
     return PhotoRestoration(result, calibration, trace)
 
