@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -423,12 +424,12 @@ def test_cli_pose_with_shipped_network(two_images, capsys):
 def test_uncalibrated_pose_api(two_images):
     from types import SimpleNamespace
 
-    from wildcam.apps.uncalibrated_pose import ONE_CAMERA_NOT_REFINED, uncalibrated_pose
+    from wildcam.apps.uncalibrated_pose import ONE_CAMERA_HINT, ONE_CAMERA_NOT_REFINED, uncalibrated_pose
     from wildcam.io import load_image
     from wildcam.solvers import CalibrationError
 
     a, b = (load_image(p) for p in two_images)
-    focals = iter([290.0, 310.0, 290.0, 310.0])
+    focals = iter([290.0, 310.0] * 3)
 
     def calibrate(image):
         w, h = image.size
@@ -440,8 +441,12 @@ def test_uncalibrated_pose_api(two_images):
     assert pooled.same_camera == "--same-camera" and pooled.refinement == {"skipped": ONE_CAMERA_NOT_REFINED}
     assert pooled.cameras[0].intrinsics == pooled.cameras[1].intrinsics
     assert pooled.cameras[0].sigma == pytest.approx(0.2 / math.sqrt(2))
+    assert ONE_CAMERA_HINT not in pooled.notes
     apart = uncalibrated_pose(a, b, calibrate=calibrate, refine=False)  # by default each photo its own camera
     assert apart.same_camera is None and (apart.cameras[0].intrinsics.fx, apart.cameras[1].intrinsics.fx) == (290, 310)
+    assert ONE_CAMERA_HINT in apart.notes  # one size, nothing naming one camera: the user is told
+    narrower = dataclasses.replace(b, pixels=np.ascontiguousarray(b.pixels[:, :300]))
+    assert ONE_CAMERA_HINT not in uncalibrated_pose(a, narrower, calibrate=calibrate, refine=False).notes
     known = Intrinsics(300.0, 300.0, 179.5, 149.5, 360, 300)
     given = uncalibrated_pose(a, b, K1=known, same_camera=True)  # the known K serves both; nothing calibrated
     assert [c.source for c in given.cameras] == ["given", "given"] and given.cameras[1].intrinsics == known

@@ -36,6 +36,7 @@ from .two_view import PoseResult, match_features, relative_pose, shared_intrinsi
 __all__ = [
     "FEW_INLIERS",
     "GIVEN_SIGMA",
+    "ONE_CAMERA_HINT",
     "ONE_CAMERA_NOT_REFINED",
     "UNKNOWN_SIGMA",
     "UncalibratedPose",
@@ -54,6 +55,14 @@ UNKNOWN_SIGMA = 0.35
 #: (AUC@20): the combined K 92.1, refined with the focals tied 90.7
 ONE_CAMERA_NOT_REFINED = (
     "one camera: its K is the two calibrations combined; the matches fix a ratio of focals, not their common scale"
+)
+#: the note for two photos of one size that nothing ties to one camera: the default treats them as
+#: two cameras, whose independent focal errors look like a zoom to the essential matrix. Measured
+#: on the Strecha pairs of ``bench_pose.py`` (AUC@20): each its own camera, refined with the matches
+#: 81.4; one camera 92.1 (a known K serving both: true K 95.5)
+ONE_CAMERA_HINT = (
+    "the photos have one size but nothing says one camera took both, so each has its own K; if one camera at one "
+    "zoom did, say so (--same-camera; same_camera=True in Python): its pose is more accurate"
 )
 
 
@@ -88,7 +97,8 @@ class UncalibratedPose:
         same_camera: why one K serves both photos, or None.
         refinement: the focal refinement's summary (``FocalRefinement.to_dict()``), or
             ``{"skipped": reason}``, or None when it was not asked for or not needed.
-        notes: warnings for the user (focals not refined, few inliers).
+        notes: warnings for the user (two photos of one size taken as two cameras, focals not
+            refined, few inliers).
     """
 
     pose: PoseResult
@@ -157,6 +167,8 @@ def uncalibrated_pose(
 
     pts1, pts2 = match_features(image1, image2, max_side=max_side)
     notes: list[str] = []
+    if reason is None and image1.size == image2.size and any(c.source != "given" for c in cameras):
+        notes.append(ONE_CAMERA_HINT)
     refinement: dict[str, Any] | None = None
     if refine and reason is not None and estimated:
         refinement = {"skipped": ONE_CAMERA_NOT_REFINED}
