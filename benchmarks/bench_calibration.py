@@ -120,12 +120,20 @@ def collect(cal: Calibrator, item: LoadedImage, truth: Intrinsics, seed: int) ->
     return out
 
 
-_FUSED: dict[tuple, Intrinsics] = {}  # the grid search repeats the same fusions
+_FUSED: dict[tuple, tuple] = {}  # the grid search repeats the same fusions
 
 
 def fused(rec: dict, chosen: str, params: dict, use_field: bool = True, use_exif: bool = True) -> Intrinsics:
-    """:func:`wildcam.calibrator.fuse_intrinsics` of one record (memoised); the EXIF focal is
-    used when the photo has one and ``use_exif`` (the default product does, ``--method vp`` not)."""
+    """K of :func:`fused_with_sigma`."""
+    return fused_with_sigma(rec, chosen, params, use_field, use_exif)[0]
+
+
+def fused_with_sigma(
+    rec: dict, chosen: str, params: dict, use_field: bool = True, use_exif: bool = True
+) -> tuple[Intrinsics, float]:
+    """``(K, focal sigma)`` of :func:`wildcam.calibrator.fuse_intrinsics` of one record
+    (memoised); the EXIF focal is used when the photo has one and ``use_exif`` (the default
+    product does, ``--method vp`` not)."""
     settings = FusionSettings.from_card(params)
     key = (id(rec), chosen, settings, use_field, use_exif, params["solver_threshold"])
     if key not in _FUSED:
@@ -135,8 +143,9 @@ def fused(rec: dict, chosen: str, params: dict, use_field: bool = True, use_exif
             vanishing_points=rec["vp"], exif=rec.get("exif") if use_exif else None,
             exif_full_frame=rec.get("exif_full_frame", False), use_field=use_field,
             frame_size=rec.get("frame_size"),
-        )[0]
-    return _FUSED[key]
+        )
+    k, _, fusion = _FUSED[key]
+    return k, fusion.sigma
 
 
 #: the variants that go through an enlarged photo's undone copy, as :meth:`Calibrator.calibrate`
@@ -164,9 +173,11 @@ def variant(rec: dict, name: str, params: dict, place: bool = True) -> tuple[Int
         if TRACED[name] == "simple":
             return simple_camera_of(k), failed
         if place and rec.get("crop") is not None:
+            assert UNDONE_VARIANT[camera] == "f-simple"  # both axes undone: the copy is a simple camera
+            sigma = fused_with_sigma(rec["undone"], "simple", {**params, **params.get("undone", {})})[1]
             full = rec["undone"]["solves"][params["solver_threshold"]]["full"]
             field = None if full is None else full.intrinsics.transformed(rec["to_photo"], w, h)
-            k = placed(rec, k, None if field is None else (field.cx, field.cy))
+            k = placed(rec, k, None if field is None else (field.cx, field.cy), sigma)
         return k, failed
     if name == "fov60":
         return fov60(w, h), False
@@ -198,12 +209,14 @@ def variant(rec: dict, name: str, params: dict, place: bool = True) -> tuple[Int
 _PLACED: dict[tuple, Intrinsics] = {}
 
 
-def placed(rec: dict, k: Intrinsics, field_centre: tuple[float, float] | None) -> Intrinsics:
-    """``k`` with the crop's principal point placed as the calibrator does (memoised)."""
-    key = (id(rec), k.fx, k.fy, field_centre)
+def placed(rec: dict, k: Intrinsics, field_centre: tuple[float, float] | None, focal_sigma: float) -> Intrinsics:
+    """``k`` with the crop's principal point placed as the calibrator does (memoised), its
+    focal refitted within the fusion's ``focal_sigma``."""
+    key = (id(rec), k.fx, k.fy, field_centre, focal_sigma)
     if key not in _PLACED:
+        sigma = focal_sigma if math.isfinite(focal_sigma) and focal_sigma > 0 else None
         _PLACED[key] = crop_principal_point(
-            k, CropLines(rec["crop"], rec["crop_vp"]), rec["to_photo"], field_centre=field_centre
+            k, CropLines(rec["crop"], rec["crop_vp"]), rec["to_photo"], field_centre=field_centre, focal_sigma=sigma
         )[0]
     return _PLACED[key]
 

@@ -392,6 +392,30 @@ def test_principal_point_given_the_focal_under_noise_and_clutter():
     assert np.mean(errors) < np.mean(centre_errors) / 3
 
 
+def test_principal_point_with_an_uncertain_focal_corrects_the_focal():
+    """Given a focal 15 % short, a fixed-focal fit bends the principal point to it; with the
+    focal's uncertainty (``focal_sigma``), three well-placed vanishing points refit the focal and
+    put the point back near the truth. A vanishing focal sigma is the fixed fit."""
+    rng = np.random.default_rng(3)
+    f, cx, cy = 520.0, 419.5, 179.5
+    res = estimate_from_segments(box_scene_segments(camera(f, cx, cy), rotation(0.6, -0.5, 0.1), rng, n_boxes=12),
+                                 W, H, seed=0)
+    fixed = principal_point_given_focal(res, 0.85 * f, prior_sigma=1.0)
+    free = principal_point_given_focal(res, 0.85 * f, prior_sigma=1.0, focal_sigma=0.3)
+    assert fixed is not None and free is not None
+
+    def error(pp) -> float:
+        return math.hypot(pp.cx - cx, pp.cy - cy)
+
+    assert error(fixed) > 10 and error(free) < 2.0
+    assert fixed.focal == pytest.approx(0.85 * f) and free.focal == pytest.approx(f, rel=0.005)
+    assert free.sigma_x > 0 and free.sigma_y > 0
+    pinned = principal_point_given_focal(res, 0.85 * f, prior_sigma=1.0, focal_sigma=1e-6)
+    assert pinned is not None and (pinned.cx, pinned.cy) == pytest.approx((fixed.cx, fixed.cy), abs=0.05)
+    with pytest.raises(ValueError, match="focal_sigma"):
+        principal_point_given_focal(res, f, focal_sigma=0.0)
+
+
 def test_principal_point_prior_and_declines():
     rng = np.random.default_rng(5)
     K = camera(500.0, 380.0, 200.0)

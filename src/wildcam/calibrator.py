@@ -775,6 +775,7 @@ def placed_principal_point(result: Calibration, lines: CropLines, to_photo: np.n
     (:func:`~wildcam.cues.crop_position.crop_lines`, kept as ``crop_lines``), the field's 4-DoF
     solve (run here at the solvers' ``threshold`` and ``seed`` when the calibration had none: the
     copy is calibrated as a simple camera; it is kept as ``full``) giving its second measurement.
+    The calibration's focal is estimated, so the placement refits it within ``focal_sigma``.
     ``evidence["principal_point"]`` says how."""
     full = result.full
     if full is None and result.field is not None and result.cell_to_pixel is not None:
@@ -785,14 +786,16 @@ def placed_principal_point(result: Calibration, lines: CropLines, to_photo: np.n
             full = None
     result = dataclasses.replace(result, full=full, crop_lines=lines)
     field_centre = result.field_principal_point
-    intrinsics, note = crop_principal_point(result.intrinsics, lines, to_photo, field_centre=field_centre)
+    sigma = result.focal_sigma if math.isfinite(result.focal_sigma) and result.focal_sigma > 0 else None
+    intrinsics, note = crop_principal_point(result.intrinsics, lines, to_photo, field_centre=field_centre,
+                                            focal_sigma=sigma)
     evidence = {**(result.evidence or {}), "principal_point": note}
     return dataclasses.replace(result, intrinsics=intrinsics, evidence=evidence)
 
 
 def crop_principal_point(
     intrinsics: Intrinsics, lines: CropLines, to_photo: np.ndarray, *,
-    field_centre: tuple[float, float] | None = None,
+    field_centre: tuple[float, float] | None = None, focal_sigma: float | None = None,
 ) -> tuple[Intrinsics, dict[str, Any]]:
     """``(K, note)``: ``intrinsics`` of a photo enlarged on both axes (``to_photo``: its
     shrunk-back copy's pixels to its own) with the principal point placed by the photo's
@@ -802,7 +805,13 @@ def crop_principal_point(
     the interval's middle, the photo's centre. ``field_centre``: the learned field's principal
     point (its 4-DoF solve, the photo's pixels), a second measurement
     (:func:`~wildcam.cues.crop_position.with_field_centre`). ``lines``:
-    :func:`~wildcam.cues.crop_position.crop_lines` of the photo.
+    :func:`~wildcam.cues.crop_position.crop_lines` of the photo. ``focal_sigma``: None when
+    ``intrinsics``' focal is known (restore Case 1, the original's); else its log-space sigma,
+    and the vanishing points fit the focal too, with that prior, instead of bending the
+    principal point to a wrong focal (:func:`~wildcam.cues.vanishing.principal_point_given_focal`).
+    Measured with the calibration's own ``focal_sigma`` against a fixed focal, on the placed
+    photos of the paper's edits (worse-axis error in half the side, mean over folders): 12 per
+    folder seed 0 0.289 -> 0.274, seed 1 0.315 -> 0.309; 20 per folder seed 2 0.282 -> 0.270.
 
     Measured on the paper's edits (30 photos per benchmark folder, the 122 traced on both axes),
     worse-axis error in half the side, mean over folders: 0.361 centred, 0.319 placed by the
@@ -813,7 +822,7 @@ def crop_principal_point(
     k = intrinsics
     sx, sy = float(to_photo[0, 0]), float(to_photo[1, 1])
     focal = math.sqrt(k.fx / sx * k.fy / sy)  # the copy's: square pixels
-    located = locate_principal_point(lines, focal)
+    located = locate_principal_point(lines, focal, focal_sigma)
     measured = with_field_centre(located, field_centre, k.size)
     centre = ((k.width - 1) / 2.0, (k.height - 1) / 2.0)
     (cx, cy), (interval_x, interval_y) = place_principal_point(measured, (sx, sy), k.size, k.size, centre)

@@ -158,7 +158,8 @@ def crop_lines(pixels: np.ndarray, trace: ResamplingTrace, *, seed: int = 0) -> 
     return None if segments is None else CropLines(segments, crop_vanishing_points(segments, seed=seed))
 
 
-def locate_principal_point(lines: CropLines, focal: float) -> LocatedPrincipalPoint | None:
+def locate_principal_point(lines: CropLines, focal: float, focal_sigma: float | None = None
+                           ) -> LocatedPrincipalPoint | None:
     """The principal point that makes the copy's Manhattan directions orthogonal at ``focal``,
     in the photo's pixels, with the fit's sigma widened by :data:`SIGMA_INFLATION`; None when
     the scene has no usable Manhattan frame.
@@ -166,11 +167,13 @@ def locate_principal_point(lines: CropLines, focal: float) -> LocatedPrincipalPo
     Args:
         lines: :func:`crop_lines` of the photo.
         focal: the copy's focal length in pixels (square pixels: the original's focal).
+        focal_sigma: None when ``focal`` is known (restore Case 1); else its log-space sigma,
+            and the focal is fitted too (:func:`~wildcam.cues.vanishing.principal_point_given_focal`).
     """
     vp, crop = lines.vanishing_points, lines.segments
     if vp is None:
         return None
-    pp = principal_point_given_focal(vp, focal)
+    pp = principal_point_given_focal(vp, focal, focal_sigma=focal_sigma)
     if pp is None:
         return None
     scale = np.diag(crop.to_copy)[:2]

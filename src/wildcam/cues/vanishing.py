@@ -876,6 +876,8 @@ class PrincipalPointEstimate:
         cx, cy: pixels.
         sigma_x, sigma_y: posterior standard deviations, pixels.
         n_segments: the segments that pointed at the three vanishing points at the end.
+        focal: the focal of the fit, pixels: the given one, or the fitted one with
+            ``focal_sigma``.
     """
 
     cx: float
@@ -883,6 +885,7 @@ class PrincipalPointEstimate:
     sigma_x: float
     sigma_y: float
     n_segments: int
+    focal: float = math.nan
 
 
 def principal_point_given_focal(
@@ -892,6 +895,7 @@ def principal_point_given_focal(
     prior: tuple[float, float] | None = None,
     prior_sigma: float = 0.3,
     iterations: int = 8,
+    focal_sigma: float | None = None,
 ) -> PrincipalPointEstimate | None:
     """The principal point that makes a photo's Manhattan directions orthogonal at a known focal.
 
@@ -917,6 +921,10 @@ def principal_point_given_focal(
         prior_sigma: prior standard deviation in units of half the long side (0.3: about the
             spread of a crop's principal point in the paper's edits).
         iterations: Gauss-Newton steps at most.
+        focal_sigma: None (default): ``focal`` is exact. Else the focal is fitted too, with a
+            log-normal prior of this log-space standard deviation about ``focal`` (an estimated
+            focal: three well-placed vanishing points then correct it rather than bend the
+            principal point to it, and the answer's sigma includes its uncertainty).
 
     Returns:
         The estimate, or None when ``result`` has no Manhattan frame or fewer than 8 segments
@@ -926,6 +934,8 @@ def principal_point_given_focal(
         raise ValueError(f"focal must be positive and finite, got {focal}")
     if not (math.isfinite(prior_sigma) and prior_sigma > 0):
         raise ValueError(f"prior_sigma must be positive and finite, got {prior_sigma}")
+    if focal_sigma is not None and not (math.isfinite(focal_sigma) and focal_sigma > 0):
+        raise ValueError(f"focal_sigma must be positive and finite, got {focal_sigma}")
     if result.rotation is None or result.intrinsics is None or len(result.segments) < 8:
         return None
     width, height = result.intrinsics.size
@@ -935,16 +945,18 @@ def principal_point_given_focal(
     f = focal / norm.scale
     mean = np.zeros(2) if prior is None else (np.asarray(prior, dtype=np.float64) - norm.centre) / norm.scale
     fits = [_fit_principal_point(s, f, np.array(result.rotation, dtype=np.float64), mean + start * prior_sigma, mean,
-                                 prior_sigma, tau, iterations) for start in _PP_STARTS]
+                                 prior_sigma, tau, iterations, focal_sigma) for start in _PP_STARTS]
     found = [fit for fit in fits if fit is not None]
     if not found:
         return None
     # one noise scale for all: each start's own would favour a fit of fewer, tighter segments
     noise2 = found[0].noise2
-    best = min(found, key=lambda fit: _pp_objective(s, f, fit.R, fit.c, mean, prior_sigma, tau, noise2))
+    best = min(found, key=lambda fit: _pp_objective(s, fit.f, fit.R, fit.c, mean, prior_sigma, tau, noise2)
+               + (0.0 if focal_sigma is None else 0.5 * (math.log(fit.f / f) / focal_sigma) ** 2))
     sd = best.sd * norm.scale
     c_px = norm.centre + best.c * norm.scale
-    return PrincipalPointEstimate(float(c_px[0]), float(c_px[1]), float(sd[0]), float(sd[1]), best.n_inliers)
+    return PrincipalPointEstimate(float(c_px[0]), float(c_px[1]), float(sd[0]), float(sd[1]), best.n_inliers,
+                                  float(best.f * norm.scale))
 
 
 class _PointFit(NamedTuple):
@@ -955,12 +967,15 @@ class _PointFit(NamedTuple):
     n_inliers: int
     noise2: float  # residual variance of the last step
     R: np.ndarray  # (3, 3) camera-from-Manhattan rotation
+    f: float  # the focal (the given one unless it was fitted)
 
 
 def _fit_principal_point(s: _Segments, f: float, R: np.ndarray, c: np.ndarray, mean: np.ndarray, prior_sigma: float,
-                         tau: float, iterations: int) -> _PointFit | None:
-    """One start of :func:`principal_point_given_focal` from ``c``, or None with under 8 inliers."""
+                         tau: float, iterations: int, focal_sigma: float | None = None) -> _PointFit | None:
+    """One start of :func:`principal_point_given_focal` from ``c``, or None with under 8 inliers;
+    with ``focal_sigma`` the focal is fitted too, with a log-normal prior about ``f``."""
     H, n, noise2 = None, 0, 1.0
+    f0, free = f, focal_sigma is not None
     for scale in _PP_ANNEALING:  # a wide inlier band first: the centred frame's labels are off
         band = scale * tau
         for _ in range(iterations):
@@ -971,21 +986,27 @@ def _fit_principal_point(s: _Segments, f: float, R: np.ndarray, c: np.ndarray, m
                 return None
             sub, lab = _take(s, inl), labels[inl]
             r0, J = _residual_jacobian(sub, lab, f, R, c, True)
-            J = J[:, 1:]  # the focal is known: (rotation, c)
+            if not free:
+                J = J[:, 1:]  # the focal is known: (rotation, c)
             w = sub.length * np.clip(1.0 - (r0 / band) ** 2, 0.0, None) ** 2
             noise2 = float((w * r0**2).sum() / max(w.sum(), 1e-300)) + 1e-12  # residual variance
             H = np.einsum("mi,m,mj->ij", J, w, J) / noise2
             g = np.einsum("mi,m->i", J, w * r0) / noise2
-            H[3:, 3:] += np.eye(2) / prior_sigma**2
-            g[3:] += (c - mean) / prior_sigma**2
-            step = -np.linalg.solve(H + 1e-9 * np.trace(H) * np.eye(5), g)
-            R = R @ _rodrigues(step[:3])
-            c = c + np.clip(step[3:], -0.1, 0.1)
+            H[-2:, -2:] += np.eye(2) / prior_sigma**2
+            g[-2:] += (c - mean) / prior_sigma**2
+            if free:
+                H[0, 0] += 1.0 / focal_sigma**2
+                g[0] += math.log(f / f0) / focal_sigma**2
+            step = -np.linalg.solve(H + 1e-9 * np.trace(H) * np.eye(len(g)), g)
+            if free:
+                f *= math.exp(float(np.clip(step[0], -0.3, 0.3)))
+            R = R @ _rodrigues(step[-5:-2])
+            c = c + np.clip(step[-2:], -0.1, 0.1)
             if np.abs(step).max() < 1e-6:
                 break
     assert H is not None
-    sd = np.sqrt(np.clip(np.diag(np.linalg.inv(H))[3:], 0.0, None))
-    return _PointFit(c, sd, n, noise2, R)
+    sd = np.sqrt(np.clip(np.diag(np.linalg.inv(H))[-2:], 0.0, None))
+    return _PointFit(c, sd, n, noise2, R, f)
 
 
 def _pp_objective(s: _Segments, f: float, R: np.ndarray, c: np.ndarray, mean: np.ndarray, prior_sigma: float,
