@@ -33,8 +33,8 @@ import io
 import itertools
 import json
 import math
+import os
 import pickle
-import resource
 import statistics
 import subprocess
 import sys
@@ -333,9 +333,11 @@ def cli_peak_memory(weights: str | None) -> float:
     command = [sys.executable, "-m", "wildcam.cli", "calibrate", str(REPO / "assets" / "sample.jpg"), "--json"]
     if weights:
         command += ["--weights", weights]
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    subprocess.run(command, check=False, capture_output=True)
-    return max(before, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss) / 1024
+    # the child's own peak (os.wait4): RUSAGE_CHILDREN would report the largest child ever waited for
+    child = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    _, _, usage = os.wait4(child.pid, 0)
+    child.returncode = 0  # reaped here; keeps Popen from waiting again
+    return usage.ru_maxrss / 1024
 
 
 def main() -> None:

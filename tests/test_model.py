@@ -129,6 +129,54 @@ def test_channels_last_matches_contiguous(nets: dict[int, IncidenceNet]) -> None
     assert torch.allclose(out, ref, atol=1e-5)
 
 
+@pytest.mark.parametrize("stride", [4, 8])
+def test_folded_batchnorm_computes_the_same_field(stride: int) -> None:
+    """Every batch norm is folded away, the field is the same at several input sizes (with
+    running statistics and affine parameters far from the identity), and the original network
+    keeps its batch norms and its mode."""
+    from wildcam.model import fold_batchnorm
+
+    gen = torch.Generator().manual_seed(stride)
+    net = IncidenceNet(pretrained=False, stride=stride).train()
+    norms = [m for m in net.modules() if isinstance(m, torch.nn.BatchNorm2d)]
+    assert len(norms) > 40
+    with torch.no_grad():
+        for m in norms:
+            m.running_mean.copy_(torch.randn(m.num_features, generator=gen) * 0.5)
+            m.running_var.copy_(torch.rand(m.num_features, generator=gen) * 2 + 0.2)
+            m.weight.copy_(torch.rand(m.num_features, generator=gen) + 0.5)
+            m.bias.copy_(torch.randn(m.num_features, generator=gen) * 0.2)
+    folded = fold_batchnorm(net)
+    assert net.training and sum(isinstance(m, torch.nn.BatchNorm2d) for m in net.modules()) == len(norms)
+    assert not folded.training and not any(isinstance(m, torch.nn.BatchNorm2d) for m in folded.modules())
+    net.eval()
+    for width, height in ((640, 480), (376, 1241)):
+        x = stack_prepared([prepare_image(_random_image(width, height, seed=width), long_side=192)])
+        with torch.no_grad():
+            ref = net.forward_tangents(x)
+            out = folded.forward_tangents(x.contiguous(memory_format=torch.channels_last))
+        assert out.shape == ref.shape and torch.allclose(out, ref, rtol=1e-4, atol=1e-4 * float(ref.abs().max()))
+
+
+def test_the_calibrators_network_is_folded_and_matches_the_loaded_one() -> None:
+    from wildcam.calibrator import Calibrator
+    from wildcam.model.weights import DEFAULT_WEIGHTS, load_network
+
+    if not DEFAULT_WEIGHTS.is_file():
+        pytest.skip("the shipped model is not built yet")
+    cal = Calibrator()
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in cal.network.modules())
+    loaded, _ = load_network()
+    image = cv2.cvtColor(cv2.imread(str(ROOT / "assets" / "sample.jpg")), cv2.COLOR_BGR2RGB)
+    field, _ = cal.predict_fields([image])[0]
+    x = stack_prepared([prepare_image(image, cal.long_side)])
+    with torch.no_grad():
+        ref = loaded(x.contiguous(memory_format=torch.channels_last)).permute(0, 2, 3, 1)[0].numpy()
+    np.testing.assert_allclose(field, ref[: field.shape[0], : field.shape[1]], atol=1e-5)
+    trained = IncidenceNet(pretrained=False)
+    assert Calibrator(network=trained).network is trained  # a network being trained is used as it is
+
+
 def test_training_step_runs() -> None:
     net = IncidenceNet(pretrained=False, stride=8, drop_path=0.1).train()
     x = torch.randn(2, 3, 64, 96)

@@ -40,6 +40,7 @@ from .cues.vanishing import VanishingPointResult, estimate_from_vanishing_points
 from .exif import exif_describes_frame, focal_from_exif
 from .fusion import FocalEvidence, FusedFocal, FusionSettings, exif_evidence, fuse_focal
 from .io import ImageLoadError, LoadedImage, load_image
+from .model.inference import fold_batchnorm
 from .model.network import IncidenceNet
 from .model.preprocess import (
     ImageLayout,
@@ -260,7 +261,9 @@ class Calibrator:
         device: ``"cpu"``, ``"cuda"`` or a ``torch.device``.
         long_side: network input long side in pixels; None uses the model's trained default.
         network: an already built :class:`IncidenceNet` (e.g. during training); overrides
-            ``weights``.
+            ``weights`` and is used as it is. Loaded weights get their batch norms folded into
+            the convolutions (:func:`~wildcam.model.inference.fold_batchnorm`: the same field,
+            about a quarter less network time).
     """
 
     def __init__(
@@ -274,7 +277,8 @@ class Calibrator:
         self.device = torch.device(device)
         meta: dict[str, Any] = {}
         if network is None:
-            network, meta = load_network(weights, device=self.device)
+            loaded, meta = load_network(weights, device=self.device)
+            network = fold_batchnorm(loaded)
         self.network = network
         self.meta = meta
         fusion = dict(meta.get("fusion", {}))

@@ -9,6 +9,7 @@ torch.Size([1, 3, 24, 32])
 """
 
 from .efficientnet_lite import EfficientNetLite0, imagenet_state_dict, load_imagenet_weights
+from .inference import fold_batchnorm
 from .network import IncidenceNet, default_conf, tangents_to_rays
 from .preprocess import (
     IMAGENET_MEAN,
@@ -29,6 +30,7 @@ __all__ = [
     "EfficientNetLite0",
     "imagenet_state_dict",
     "load_imagenet_weights",
+    "fold_batchnorm",
     "IncidenceNet",
     "default_conf",
     "tangents_to_rays",
