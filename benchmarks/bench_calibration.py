@@ -33,8 +33,8 @@ import io
 import itertools
 import json
 import math
-import os
 import pickle
+import resource
 import statistics
 import subprocess
 import sys
@@ -328,16 +328,32 @@ def timing(cal: Calibrator, repeats: int) -> dict[str, float]:
     return out
 
 
+#: run in the child of :func:`cli_peak_memory`: the CLI, then its own high-water mark to stderr
+_PEAK_PROBE = """
+import atexit, runpy, sys
+def report():
+    for line in open('/proc/self/status'):
+        if line.startswith('VmHWM:'):
+            sys.stderr.write('PEAK_KB ' + line.split()[1] + chr(10))
+atexit.register(report)
+sys.argv = ['wildcam'] + sys.argv[1:]
+runpy.run_module('wildcam.cli', run_name='__main__')
+"""
+
+
 def cli_peak_memory(weights: str | None) -> float:
-    """Peak resident memory (MB) of ``wildcam calibrate`` on the sample, in a fresh process."""
-    command = [sys.executable, "-m", "wildcam.cli", "calibrate", str(REPO / "assets" / "sample.jpg"), "--json"]
-    if weights:
-        command += ["--weights", weights]
-    # the child's own peak (os.wait4): RUSAGE_CHILDREN would report the largest child ever waited for
-    child = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    _, _, usage = os.wait4(child.pid, 0)
-    child.returncode = 0  # reaped here; keeps Popen from waiting again
-    return usage.ru_maxrss / 1024
+    """Peak resident memory (MB) of ``wildcam calibrate`` on the sample, in a fresh process: its
+    own ``VmHWM`` (Linux). The rusage peak of a child counts the pages it shared with this large
+    process right after the fork (this script's 595 MB where the CLI alone peaks at 334), so it
+    is only the fallback where ``/proc`` is missing."""
+    args = ["calibrate", str(REPO / "assets" / "sample.jpg"), "--json"] + (["--weights", weights] if weights else [])
+    child = subprocess.Popen([sys.executable, "-c", _PEAK_PROBE, *args], stdout=subprocess.DEVNULL,
+                             stderr=subprocess.PIPE, text=True)
+    _, err = child.communicate()
+    peaks = [line.split()[1] for line in err.splitlines() if line.startswith("PEAK_KB ")]
+    if peaks:
+        return int(peaks[-1]) / 1024
+    return resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
 
 
 def main() -> None:
