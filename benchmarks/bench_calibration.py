@@ -59,7 +59,7 @@ from wildcam.calibrator import (
     undone_copy,
 )
 from wildcam.camera import Intrinsics
-from wildcam.cues.crop_position import CropLines, crop_segments, crop_vanishing_points
+from wildcam.cues.crop_position import crop_lines
 from wildcam.cues.resampling import detect_resampling
 from wildcam.cues.vanishing import estimate_from_vanishing_points
 from wildcam.data.augment import random_resize_crop
@@ -172,7 +172,7 @@ def variant(rec: dict, name: str, params: dict, place: bool = True) -> tuple[Int
         k = inner.transformed(rec["to_photo"], w, h)
         if TRACED[name] == "simple":
             return simple_camera_of(k), failed
-        if place and rec.get("crop") is not None:
+        if place and rec.get("crop_lines") is not None:
             assert UNDONE_VARIANT[camera] == "f-simple"  # both axes undone: the copy is a simple camera
             sigma = fused_with_sigma(rec["undone"], "simple", {**params, **params.get("undone", {})})[1]
             full = rec["undone"]["solves"][params["solver_threshold"]]["full"]
@@ -216,7 +216,7 @@ def placed(rec: dict, k: Intrinsics, field_centre: tuple[float, float] | None, f
     if key not in _PLACED:
         sigma = focal_sigma if math.isfinite(focal_sigma) and focal_sigma > 0 else None
         _PLACED[key] = crop_principal_point(
-            k, CropLines(rec["crop"], rec["crop_vp"]), rec["to_photo"], field_centre=field_centre, focal_sigma=sigma
+            k, rec["crop_lines"], rec["to_photo"], field_centre=field_centre, focal_sigma=sigma
         )[0]
     return _PLACED[key]
 
@@ -388,7 +388,7 @@ def main() -> None:
 
     weights_file = Path(args.weights) if args.weights else DEFAULT_WEIGHTS
     key = {"weights_sha256": sha256_of(weights_file), "max_per_source": args.max_per_source, "seed": args.seed,
-           "records": "exif, frame check, simple from full, trace v9 (threshold 12.8, EXIF frame rule), crop vp",
+           "records": "exif, frame check, simple from full, trace v9 (threshold 12.8, EXIF frame rule), crop lines",
            **({"long_side": args.long_side} if args.long_side else {}),
            **({"edit_interpolation": args.edit_interpolation} if args.edit_interpolation != "bilinear" else {}),
            **({"edit_jpeg_quality": args.edit_jpeg_quality} if args.edit_jpeg_quality else {}),
@@ -458,8 +458,7 @@ def traced(cal: Calibrator, item: LoadedImage, rec: dict, seed: int) -> dict:
         undone["exif_full_frame"] = exif_describes_frame(item.exif, *item.size)
         out["undone"] = undone
         out["to_photo"] = to_photo
-        out["crop"] = crop_segments(item.pixels, trace)
-        out["crop_vp"] = None if out["crop"] is None else crop_vanishing_points(out["crop"], seed=seed)
+        out["crop_lines"] = crop_lines(item.pixels, trace, seed=seed)
     return out
 
 
