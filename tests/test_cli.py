@@ -60,6 +60,13 @@ def test_text_output_and_save_field(capsys, tmp_path):
         assert im.size == (640, 480)
 
 
+def test_a_field_drawing_that_cannot_be_written_fails_before_any_work(capsys, tmp_path):
+    for target, message in ((tmp_path / "field.txt", "cannot write images with suffix '.txt'"),
+                            (tmp_path / "nowhere" / "field.png", "does not exist")):
+        code, records, err = run_cli(capsys, "calibrate", TUM, "--save-field", target, "--json")
+        assert code == 2 and records == [] and message in err and "Traceback" not in err, err
+
+
 def test_bad_files_each_get_one_error_line_and_the_good_one_is_still_done(capsys, tmp_path):
     empty = tmp_path / "empty.jpg"
     empty.write_bytes(b"")
@@ -91,6 +98,20 @@ def test_images_too_small_to_calibrate_fail_one_by_one(capsys, tmp_path):
         code, _, err = run_cli(capsys, *command, "--json")
         assert code == 2 and err.strip() == f"wildcam: error: {tiny}: the image is 1x1 px; calibration needs " \
                                             "at least 16 px on each side"
+
+
+def test_an_extreme_strip_is_calibrated_without_a_traceback(capsys, tmp_path):
+    # a 500:1 strip once shrank to a 0-row field ("field must be at least 2x2") and exited 2
+    strip = tmp_path / "strip.png"
+    rng = np.random.default_rng(0)
+    Image.fromarray(rng.integers(0, 255, (16, 8000, 3), dtype=np.uint8)).save(strip)
+    for method in ("fused", "field"):
+        code, records, err = run_cli(capsys, "calibrate", strip, "--method", method, "--json")
+        assert code == 0 and "Traceback" not in err, err
+        assert (records[0]["width"], records[0]["height"]) == (8000, 16)
+        assert all(np.isfinite(records[0][k]) and records[0][k] > 0 for k in ("fx", "fy"))
+    code, _, err = run_cli(capsys, "restore", strip, "--json")
+    assert code == 0 and "Traceback" not in err, err
 
 
 def test_exif_rotated_photo_reports_the_displayed_size(capsys, tmp_path):

@@ -28,7 +28,7 @@ from wildcam.model import (
     stack_prepared,
     valid_output_size,
 )
-from wildcam.model.preprocess import IMAGENET_MEAN, IMAGENET_STD
+from wildcam.model.preprocess import IMAGENET_MEAN, IMAGENET_STD, MIN_RESIZED_SIDE
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA_DIRS = [ROOT / "shared" / "data" / "calibrated", ROOT.parent / "shared" / "data" / "calibrated"]
@@ -218,6 +218,19 @@ def test_prepare_image_layout_and_content() -> None:
         prepare_image(image.astype(np.float32))
     with pytest.raises(ValueError, match="padded size"):
         stack_prepared([prep, portrait])
+
+
+def test_a_strip_keeps_a_short_side_the_network_can_see() -> None:
+    # A 500:1 strip would shrink to 1 px across; its short side stays at MIN_RESIZED_SIDE (or the
+    # photo's own side), with the per-axis scales recorded, so the output grid has cells on both axes.
+    strip = image_layout(8000, 40)
+    assert strip.resized_size == (320, MIN_RESIZED_SIDE) and strip.scale == (320 / 8000, MIN_RESIZED_SIDE / 40)
+    assert min(valid_output_size(strip, 4)) >= 2
+    assert image_layout(8000, 16).resized_size == (320, 16)
+    assert image_layout(1241, 376).resized_size == (320, 97)  # ordinary aspects are unchanged
+    cam = Intrinsics(9000.0, 9000.0, 3999.5, 19.5, 8000, 40)
+    back = intrinsics_to_original(strip, output_grid_intrinsics(strip, cam, 4), 4)
+    np.testing.assert_allclose(back.K, cam.K, rtol=0, atol=1e-9)
 
 
 layouts = st.builds(

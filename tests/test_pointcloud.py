@@ -151,6 +151,7 @@ def test_read_numpy(tmp_path):
         ("rgb.npy", lambda p: np.save(p, np.zeros((2, 2, 3))), "2-D"),
         ("obj.npy", lambda p: np.save(p, np.array([None, 1]), allow_pickle=True), "not a readable numpy file"),
         ("empty.npz", lambda p: np.savez(p), "holds no arrays"),
+        ("garbage.npz", lambda p: p.write_bytes(b"PK\x03\x04 not a zip"), "not a readable numpy file"),
         ("bool.npy", lambda p: np.save(p, np.zeros((2, 2), bool)), "numeric"),
         ("d.tiff", lambda p: p.write_bytes(b"x"), "unsupported depth format"),
         ("d.exr", lambda p: p.write_bytes(b"v/1\x01 not really"), "EXR"),

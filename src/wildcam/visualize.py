@@ -81,7 +81,10 @@ def save_image_atomic(path: str | Path, image: np.ndarray) -> Path:
     so an existing file is never left half-written."""
     path = Path(path)
     suffix = path.suffix or ".png"
-    ok, data = cv2.imencode(suffix, cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+    try:
+        ok, data = cv2.imencode(suffix, cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
+    except cv2.error:  # OpenCV raises, rather than returning False, for a suffix it has no encoder for
+        ok = False
     if not ok:
         raise ValueError(f"{path}: cannot encode an image with suffix {suffix!r}")
     write_bytes_atomic(path, data.tobytes())

@@ -15,6 +15,7 @@ lands where it belongs in the image without resampling the depth.
 
 from __future__ import annotations
 
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -70,7 +71,7 @@ def _read_png(path: Path, png_scale: float) -> np.ndarray:
 def _read_numpy(path: Path) -> np.ndarray:
     try:
         loaded = np.load(path, allow_pickle=False)
-    except (ValueError, OSError, EOFError) as exc:
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
         raise DepthReadError(f"{path}: not a readable numpy file ({exc})") from None
     if isinstance(loaded, np.lib.npyio.NpzFile):
         with loaded:

@@ -8,7 +8,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from .common import EXIT_OK, EXIT_SOME_FAILED, add_model_options, emit_json, fail, warn
+from .common import EXIT_OK, EXIT_SOME_FAILED, add_model_options, check_image_output, emit_json, fail, warn
 
 __all__ = ["add_parser"]
 
@@ -104,6 +104,10 @@ def run(args: argparse.Namespace) -> int:
 
     if args.long_side is not None and not 32 <= args.long_side <= 4096:
         return fail(f"--long-side must be within 32-4096, got {args.long_side}")
+    try:  # before any work: a drawing that cannot be written fails now, not after the network ran
+        check_image_output(args.save_field, "--save-field")
+    except ValueError as exc:
+        return fail(str(exc))
     try:
         calibrator = Calibrator(args.weights, device=args.device, long_side=args.long_side)
     except (WeightsError, RuntimeError, ValueError) as exc:

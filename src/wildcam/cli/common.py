@@ -13,6 +13,7 @@ __all__ = [
     "EXIT_SOME_FAILED",
     "EXIT_USAGE",
     "add_model_options",
+    "check_image_output",
     "fail",
     "warn",
     "emit_json",
@@ -75,3 +76,20 @@ def add_model_options(parser: Any, *, long_side: bool = True) -> None:
     if long_side:
         parser.add_argument("--long-side", type=int, help="network input long side in pixels (default: the model's)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the robust solvers")
+
+
+def check_image_output(path: Path | None, option: str) -> None:
+    """Raise ValueError unless ``path`` can be written as an image (folder exists, known suffix)."""
+    if path is None:
+        return
+    import cv2
+
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        raise ValueError(f"{option} {path}: the folder {folder} does not exist")
+    if path.is_dir():
+        raise ValueError(f"{option} {path}: is a directory")
+    if not cv2.haveImageWriter(str(path)):
+        raise ValueError(
+            f"{option} {path}: cannot write images with suffix {path.suffix or '(none)'!r} (use .png or .jpg)"
+        )

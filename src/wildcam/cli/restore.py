@@ -15,9 +15,18 @@ from pathlib import Path
 from typing import Any
 
 from ..apps.restore import ASPECT_TOL, CENTRE_TOL, SCALE_TOL, SHIFT_TOL
-from .common import EXIT_OK, EXIT_SOME_FAILED, EXIT_USAGE, add_model_options, emit_json, fail, parse_K
+from .common import (
+    EXIT_OK,
+    EXIT_SOME_FAILED,
+    EXIT_USAGE,
+    add_model_options,
+    check_image_output,
+    emit_json,
+    fail,
+    parse_K,
+)
 
-__all__ = ["add_parser", "calibrate_or_fail", "check_image_output", "parse_size"]
+__all__ = ["add_parser", "calibrate_or_fail", "parse_size"]
 
 
 def add_parser(subparsers: Any) -> None:
@@ -93,23 +102,6 @@ def parse_size(text: str, option: str) -> tuple[int, int]:
     if width <= 0 or height <= 0:
         raise ValueError(f"{option}: the size must be positive, got {text!r}")
     return width, height
-
-
-def check_image_output(path: Path | None, option: str) -> None:
-    """Raise ValueError unless ``path`` can be written as an image (folder exists, known suffix)."""
-    if path is None:
-        return
-    import cv2
-
-    folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        raise ValueError(f"{option} {path}: the folder {folder} does not exist")
-    if path.is_dir():
-        raise ValueError(f"{option} {path}: is a directory")
-    if not cv2.haveImageWriter(str(path)):
-        raise ValueError(
-            f"{option} {path}: cannot write images with suffix {path.suffix or '(none)'!r} (use .png or .jpg)"
-        )
 
 
 def _tolerances(args: argparse.Namespace, case: int) -> dict[str, float]:

@@ -2,7 +2,9 @@
 
 A photo of ``W x H`` pixels is resized to ``w_r x h_r = round(W s) x round(H s)`` with
 ``s = long_side / max(W, H)`` (aspect kept; the exact per-axis factors are ``w_r / W`` and
-``h_r / H``), ImageNet-normalised, and zero-padded at the bottom/right to ``Wp x Hp``, multiples
+``h_r / H``; a side that would come out under ``MIN_RESIZED_SIDE`` pixels, a strip of more than
+10:1, is stretched to it instead, so the network's output always has cells on both axes),
+ImageNet-normalised, and zero-padded at the bottom/right to ``Wp x Hp``, multiples
 of ``multiple``. A stride-``k`` network output of ``Wp / k x Hp / k`` cells is that canvas
 resized by ``1 / k``: cell ``(j, i)`` is centred on canvas pixel ``((j + 0.5) k - 0.5,
 (i + 0.5) k - 0.5)``. Each step is an edit from :mod:`wildcam.camera` (resize, pad, resize), so
@@ -36,6 +38,7 @@ from wildcam.camera import Intrinsics, resize_transform
 __all__ = [
     "IMAGENET_MEAN",
     "IMAGENET_STD",
+    "MIN_RESIZED_SIDE",
     "ImageLayout",
     "PreparedImage",
     "image_layout",
@@ -53,6 +56,10 @@ __all__ = [
 #: ImageNet RGB mean and standard deviation, for images scaled to [0, 1].
 IMAGENET_MEAN: tuple[float, float, float] = (0.485, 0.456, 0.406)
 IMAGENET_STD: tuple[float, float, float] = (0.229, 0.224, 0.225)
+
+#: The shorter side of the network input is at least this many pixels (at most the photo's own
+#: side): at the default long side of 320 only strips of more than 10:1 reach it.
+MIN_RESIZED_SIDE = 32
 
 
 @dataclass(frozen=True)
@@ -103,7 +110,7 @@ def image_layout(width: int, height: int, long_side: int = 320, multiple: int = 
     if long_side <= 0 or multiple <= 0:
         raise ValueError(f"long_side and multiple must be positive, got {long_side}, {multiple}")
     s = long_side / max(width, height)
-    wr, hr = max(1, round(width * s)), max(1, round(height * s))
+    wr, hr = (max(round(side * s), min(MIN_RESIZED_SIDE, side)) for side in (width, height))
     wp, hp = -(-wr // multiple) * multiple, -(-hr // multiple) * multiple
     return ImageLayout((int(width), int(height)), (wr, hr), (wp, hp))
 
