@@ -453,12 +453,12 @@ def traced(cal: Calibrator, item: LoadedImage, rec: dict, seed: int) -> dict:
     if trace.detected:
         copy, to_photo = undone_copy(item, trace)
         undone = collect(cal, copy, rec["truth"], seed)
-        undone["frame_size"] = item.size
+        undone["frame_size"] = None if trace.beyond_2x else item.size  # as finish_photo decides
         undone["exif"] = focal_from_exif(item.exif, *item.size)
         undone["exif_full_frame"] = exif_describes_frame(item.exif, *item.size)
         out["undone"] = undone
         out["to_photo"] = to_photo
-        out["crop_lines"] = crop_lines(item.pixels, trace, seed=seed)
+        out["crop_lines"] = None if trace.beyond_2x else crop_lines(item.pixels, trace, seed=seed)
     return out
 
 

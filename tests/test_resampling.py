@@ -57,6 +57,38 @@ def test_factors_on_jpeg_block_harmonics_are_measured(factor):
     assert not trace.y.detected
 
 
+def test_an_enlargement_by_more_than_two_is_told_from_its_alias():
+    # x enlarged by 5 and y by 1.25 leave their pattern at one frequency (5 / (5 - 1) = 1.25); only
+    # the band limit tells them apart: x holds no detail above 0.5 / 5 cycles per pixel
+    photo = _texture(0, 480, 360)
+    edited = np.ascontiguousarray(_enlarge(photo, 5.0, 1.25, 300, 20, cv2.INTER_CUBIC)[:, :1000])
+    raw = detect_resampling(edited, dealias=False)
+    assert raw.scale == pytest.approx((1.25, 1.25), rel=0.01) and not (raw.x.aliased or raw.y.aliased)
+    trace = detect_resampling(edited)
+    assert trace.scale == pytest.approx((5.0, 1.25), rel=0.02)
+    assert trace.x.aliased and not trace.y.aliased
+    assert trace.as_dict()["beyond_2x"] == [True, False]
+
+
+@pytest.mark.parametrize(
+    "interpolation, factors",
+    [
+        (cv2.INTER_CUBIC, ((1.2, False), (1.25, False), (1.3, False), (5.0, True), (6.0, True))),
+        # a linear kernel's stopband leaks: its enlargements by 5-6 score near the threshold, so
+        # only the side that must never fail is pinned here (a genuine reading stays as read)
+        (cv2.INTER_LINEAR, ((1.2, False), (1.25, False), (1.3, False))),
+    ],
+)
+def test_band_limit_score_separates_an_enlargement_from_its_alias(interpolation, factors):
+    lines = _texture(4, 480, 64)[..., 0].astype(np.float32)
+    for factor, alias in factors:
+        big = cv2.resize(lines, (round(480 * factor), 64), interpolation=interpolation)[:, :1200]
+        reading = factor if factor < 2 else factor / (factor - 1)
+        score = resampling.band_limit_score(big, reading)
+        assert (score < resampling.ALIAS_MAX_SCORE) == alias, (factor, score)
+    assert np.isnan(resampling.band_limit_score(lines, 1.05))  # no band above the reading's cut-off
+
+
 def test_a_genuine_photo_shows_no_trace():
     for seed in range(3):
         trace = detect_resampling(_texture(seed))
@@ -168,6 +200,25 @@ def test_calibrator_undoes_an_enlargement_and_maps_k_back():
     assert cal.calibrate(edited, "simple").camera_model == "simple"  # the user's 1-DoF request stands
 
 
+def test_a_photo_upscaled_by_five_is_calibrated_as_its_own_frame():
+    # past the paper's edits the copy is taken as a whole upscaled photo: its FoV prior is its own
+    # frame's (not a 1/25 crop of the photo's) and there is no crop to place
+    photo = _texture(7, 480, 360)
+    upscaled = cv2.resize(photo, (2400, 1800), interpolation=cv2.INTER_CUBIC)
+    genuine = Intrinsics(360.0, 360.0, 239.5, 179.5, 480, 360)  # 67 deg across
+    truth = genuine.scaled(5.0, 5.0)
+    cal = Calibrator(network=TwoSizePerfectNet([genuine, truth], 320), long_side=320)
+    result = cal.calibrate(upscaled, "auto")
+    trace = result.evidence["resampling"]
+    assert trace["scale"] == pytest.approx([5.0, 5.0], rel=0.01) and trace["beyond_2x"] == [True, True]
+    k = result.intrinsics
+    assert "principal_point" not in result.evidence
+    assert (k.cx, k.cy) == pytest.approx((truth.cx, truth.cy), abs=0.5 * 5)
+    # the fused focal lies between the exact field's and the prior's (60 deg across the copy)
+    prior = Intrinsics.from_fov(60.0, 480, 360).fx
+    assert min(prior, 360.0) <= k.fx / 5 * (1 + 1e-3) and k.fx / 5 <= max(prior, 360.0) * (1 + 1e-3)
+
+
 def test_second_axis_counts_from_a_lower_height_only_when_its_peak_is_clear():
     from wildcam.cues.resampling import AxisTrace, ResamplingTrace
 
@@ -188,10 +239,10 @@ def test_detect_resampling_promotes_a_clear_second_axis(monkeypatch):
     traces = {1: resampling.AxisTrace(1.5, 30.0, True, 5.0), 0: resampling.AxisTrace(1.2, 9.0, False, 3.0)}
     monkeypatch.setattr(resampling, "_lines", lambda grey, axis: axis)  # the "lines" name their axis
     monkeypatch.setattr(resampling, "_signal_trace", lambda axis, signal, min_strength, edges: traces[axis])
-    trace = resampling.detect_resampling(np.zeros((100, 100), np.uint8))
+    trace = resampling.detect_resampling(np.zeros((100, 100), np.uint8), dealias=False)
     assert trace.y.detected and trace.scale == (1.5, 1.2)
     traces[0] = resampling.AxisTrace(1.2, 9.0, False, 6.0)  # a runner-up too close: noise
-    assert resampling.detect_resampling(np.zeros((100, 100), np.uint8)).scale == (1.5, 1.0)
+    assert resampling.detect_resampling(np.zeros((100, 100), np.uint8), dealias=False).scale == (1.5, 1.0)
 
 
 def test_a_uniform_enlargement_is_undone_for_the_simple_camera_too():

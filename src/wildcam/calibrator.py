@@ -712,7 +712,8 @@ def stage_photo(
         found = trace_for_calibration(item, found, use_exif=use_exif)
     if found is not None and undoes_enlargement(found, camera):
         undone, to_photo = undone_copy(item, found)
-        lines = crop_lines(item.pixels, found, seed=seed) if camera != "simple" else None
+        whole = found.beyond_2x  # an upscaled whole photo (see finish_photo): no crop to place
+        lines = crop_lines(item.pixels, found, seed=seed) if camera != "simple" and not whole else None
         return PhotoWork(item.size, item.exif, undone.size, to_photo, found, lines), undone.pixels
     return PhotoWork(item.size, item.exif, item.size, None, found), item.pixels
 
@@ -757,9 +758,14 @@ def finish_photo(
         )
     else:
         assert work.trace is not None
+        # The paper's edit enlarges by up to 2 and crops back to the photo's size, so the copy is a
+        # crop of a genuine frame of the photo's size. An enlargement by more than 2 (4.3-9, see
+        # ALIAS_READINGS) cropped back would show a 1/19-1/81 of that frame; an upscaled whole
+        # photo is the likelier origin, so the copy is its own frame.
+        frame = None if work.trace.beyond_2x else work.size
         result = calibrate_from_field(
             settings, work.work_size, work.exif, field, cell_to_pixel, undone_camera(work.trace, camera),
-            method=method, use_exif=use_exif, seed=seed, frame_size=work.size, fusion=settings.fusion_undone,
+            method=method, use_exif=use_exif, seed=seed, frame_size=frame, fusion=settings.fusion_undone,
             vanishing_points=vanishing_points,
         )
         result = mapped_calibration(result, work.to_photo, work.size, camera)

@@ -14,8 +14,13 @@ pattern, not its frequency, so the factor survives the paper's edit (resize each
 What it can and cannot see:
 
 * it measures enlargements by ``1.03 < s < 1.96`` per axis. ``s`` and ``s / (s - 1)`` alias to
-  the same frequency, so an enlargement by more than 2 reads as ``s / (s - 1)``; smaller
-  factors are indistinguishable from a genuine photo;
+  the same frequency, and the periodic pattern cannot tell them apart; the photo's band limit
+  can (an enlargement by ``s`` leaves no detail above ``0.5 / s`` cycles per pixel), so a reading
+  of 1.125-1.3 is taken as its alias, an enlargement by 4.33-9, when the photo holds no detail
+  between the two cut-offs (:func:`band_limit_score`, :data:`ALIAS_READINGS`). Enlargements by
+  2-4.33 still read as ``s / (s - 1)``, and the alias's detection is only as good as the photo
+  is sharp (a soft video frame never shows a band limit); factors under 1.03 are
+  indistinguishable from a genuine photo;
 * how clearly it shows depends on the interpolation. Measured on the paper's edits of the photos
   of ``shared/data`` at a long side of 640 (``bench_resampling.py --interpolations``; photos
   found / found axes with a factor within 2 %): bilinear (OpenCV, PIL) and OpenCV's area
@@ -81,6 +86,7 @@ __all__ = [
     "ColumnSignal",
     "ResamplingTrace",
     "axis_trace",
+    "band_limit_score",
     "detect_resampling",
     "predictor_signal",
     "repeat_signal",
@@ -158,6 +164,25 @@ UNIFORM_TOLERANCE = 0.02
 #: at most this many evenly spaced rows (columns) are averaged for the x (y) axis: plenty for the
 #: pattern, and a 12-megapixel photo costs what a 2-megapixel one does
 MAX_LINES = 1024
+#: an enlargement by ``s > 2`` shows its pattern at the frequency of ``s / (s - 1)``. A reading
+#: ``r`` within ``ALIAS_READINGS`` (an alias of 4.33-9) is taken as its alias ``r / (r - 1)``
+#: when the photo's spectrum along the axis is band-limited at the alias's cut-off: its
+#: :func:`band_limit_score` is under ``ALIAS_MAX_SCORE``. Measured with
+#: ``scripts/fit_alias_rule.py`` (the photos of ``shared/data`` at 640 px, enlarged per axis by
+#: U(1.05, 2) or U(2.2, 6) with five kernels, JPEG of quality 80-95 or none;
+#: ``benchmarks/results/fit_alias_rule.txt``): on three folders no benchmark uses (cubefaces,
+#: chessboard_opencv, tum_fr2_desk) 230 instead of 202 of 539 found axes get the right factor,
+#: none lose it; on the seven benchmark folders 582 instead of 476 of 985, none lose it. The
+#: first choice, readings up to 1.35 and -0.5 (249 and 636 right), took two HoloLens frames of
+#: ``bench_resampling.py``'s paper edits (readings 1.32 and 1.34, scores -0.64 and -0.51: soft
+#: 540 x 360 video frames) for enlargements by 4.1 and 3.9. Readings over 1.3 stay as read:
+#: there the two cut-offs are too close for a soft genuine photo not to look band-limited.
+ALIAS_READINGS = (1.125, 1.3)
+ALIAS_MAX_SCORE = -0.7
+#: rows (columns) of an axis the band-limit score averages, evenly spaced
+_BAND_LIMIT_LINES = 256
+#: the cap on :func:`band_limit_score`'s second term (log10 units)
+_HIGH_BAND_CAP = 0.75
 
 
 @dataclass(frozen=True)
@@ -171,7 +196,8 @@ class AxisTrace:
     ``content``: the whitened height, at the same frequency, of the photo's own edge density
     (the column mean of ``|d1|`` after a slight blur) over ``strength``: above
     :data:`CONTENT_RATIO` the peak is the content's own period (text lines, tiles), not an
-    enlargement's, and does not count (0 when it was not needed).
+    enlargement's, and does not count (0 when it was not needed); ``aliased``: ``factor`` is
+    over 2, the alias ``r / (r - 1)`` of the peak's reading ``r`` (see :func:`band_limit_score`).
     """
 
     factor: float
@@ -180,6 +206,7 @@ class AxisTrace:
     runner_up: float = 0.0
     signal: str = "smoothness"
     content: float = 0.0
+    aliased: bool = False
 
     @property
     def margin(self) -> float:
@@ -214,6 +241,13 @@ class ResamplingTrace:
                                reason)
 
     @property
+    def beyond_2x(self) -> bool:
+        """Whether an axis reads as enlarged by more than 2 (its reading's alias, see
+        :data:`ALIAS_READINGS`): past the paper's edits (enlarge by up to 2, crop back), most
+        likely a whole photo upscaled, not a crop of one."""
+        return self.x.aliased or self.y.aliased
+
+    @property
     def uniform(self) -> bool:
         """Whether both axes show one enlargement (``|log(sx / sy)| <= UNIFORM_TOLERANCE``): a
         digital zoom, which keeps square pixels."""
@@ -232,6 +266,8 @@ class ResamplingTrace:
             "strength": [round(self.x.strength, 2), round(self.y.strength, 2)],
             "signal": [self.x.signal, self.y.signal],
         }
+        if self.x.aliased or self.y.aliased:
+            out["beyond_2x"] = [self.x.aliased, self.y.aliased]
         if self.set_aside_because:
             out["set_aside"] = self.set_aside_because
         return out
@@ -404,8 +440,12 @@ def _height_near(whitened: np.ndarray, index: int, bins: int) -> float:
     return float(whitened[max(j - 1, 0) : j + 2].max())
 
 
-def detect_resampling(image: np.ndarray, min_strength: float = DEFAULT_MIN_STRENGTH) -> ResamplingTrace:
+def detect_resampling(
+    image: np.ndarray, min_strength: float = DEFAULT_MIN_STRENGTH, *, dealias: bool = True
+) -> ResamplingTrace:
     """Per-axis enlargement of an ``(H, W)`` / ``(H, W, 3)`` image (uint8, or float in [0, 1]).
+    ``dealias``: read an axis as enlarged by more than 2 where its band limit says so (see
+    :data:`ALIAS_READINGS`); False gives the raw readings, all in ``(1, 2)``.
 
     >>> import numpy as np, cv2
     >>> rng = np.random.default_rng(0)
@@ -418,13 +458,58 @@ def detect_resampling(image: np.ndarray, min_strength: float = DEFAULT_MIN_STREN
     False
     """
     grey = to_grey(image)
-    per_axis = {}
+    per_axis, lines = {}, {}
     for axis in (1, 0):  # each axis's lines and edge spectrum are prepared once for all signals
-        g = _lines(grey, axis)
+        g = lines[axis] = _lines(grey, axis)
         edges = functools.cache(lambda g=g: _edge_spectrum(g))
         per_axis[axis] = {signal: _signal_trace(g, signal, min_strength, edges) for signal in SIGNALS}
     found = [_promoted(per_axis[1][signal], per_axis[0][signal]) for signal in SIGNALS]
-    return ResamplingTrace(x=_strongest([t.x for t in found]), y=_strongest([t.y for t in found]))
+    x, y = _strongest([t.x for t in found]), _strongest([t.y for t in found])
+    if dealias:
+        x, y = _dealiased(x, lines[1]), _dealiased(y, lines[0])
+    return ResamplingTrace(x=x, y=y)
+
+
+def band_limit_score(lines: np.ndarray, reading: float) -> float:
+    """How much detail ``lines`` (``(rows, n)`` grey levels along one axis) hold between the
+    cut-offs of the two enlargements a trace's reading ``r`` (in ``(1, 2)``) can mean: ``r``
+    itself or its alias ``a = r / (r - 1)``.
+
+    An enlargement by ``s`` leaves almost nothing above ``0.5 / s`` cycles per pixel but the
+    interpolation's weak images. With ``P`` the mean power spectrum of the lines' first
+    difference (roughly flat for a natural photo), the score is
+    ``log10(P_mid / P_low) + min(log10(P_mid / P_high), 0.75)``: ``mid`` the band between the
+    cut-offs ``0.5 / a`` and ``0.5 / r``, ``low`` the band under ``0.5 / a``, ``high`` the band
+    above ``0.5 / r``. Enlarged by ``r``, ``mid`` holds the photo's detail (the score is high);
+    by ``a``, ``mid`` is nearly as empty as ``high`` and far under ``low`` (low). The second
+    term is capped because a clean stopband (a cubic kernel, no JPEG) can be far emptier still
+    than the kernel's weak images in ``mid``. NaN when a band is too narrow to measure."""
+    g = np.asarray(lines, dtype=np.float64)
+    g = g[:: max(1, math.ceil(g.shape[0] / _BAND_LIMIT_LINES))]
+    d = np.diff(g, axis=1)
+    n = d.shape[1]
+    power = (np.abs(np.fft.rfft(d * np.hanning(n), axis=1)) ** 2).mean(axis=0)
+    freqs = np.fft.rfftfreq(n)
+    alias_cut, reading_cut = 0.5 * (reading - 1.0) / reading, 0.5 / reading
+    bands = (
+        (freqs > 0.5 * alias_cut) & (freqs < 0.9 * alias_cut),
+        (freqs > 1.15 * alias_cut) & (freqs < 0.92 * reading_cut),
+        (freqs > 1.1 * reading_cut) & (freqs < 0.49),
+    )
+    if min(int(b.sum()) for b in bands) < 3:
+        return math.nan
+    low, mid, high = (float(power[b].mean()) + 1e-12 for b in bands)
+    return math.log10(mid / low) + min(math.log10(mid / high), _HIGH_BAND_CAP)
+
+
+def _dealiased(trace: AxisTrace, lines: np.ndarray) -> AxisTrace:
+    """``trace`` with its factor replaced by the alias ``r / (r - 1)`` of its reading ``r`` when
+    the photo is band-limited at the alias's cut-off (:func:`band_limit_score`)."""
+    r = trace.factor
+    low, high = ALIAS_READINGS
+    if not (trace.detected and low <= r <= high and band_limit_score(lines, r) < ALIAS_MAX_SCORE):
+        return trace
+    return dataclasses.replace(trace, factor=r / (r - 1.0), aliased=True)
 
 
 def _promoted(x: AxisTrace, y: AxisTrace) -> ResamplingTrace:
