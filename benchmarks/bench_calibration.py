@@ -57,6 +57,7 @@ from wildcam.calibrator import (
     undoes_enlargement,
     undone_camera,
     undone_copy,
+    undone_frame_size,
 )
 from wildcam.camera import Intrinsics
 from wildcam.cues.crop_position import crop_lines
@@ -453,7 +454,7 @@ def traced(cal: Calibrator, item: LoadedImage, rec: dict, seed: int) -> dict:
     if trace.detected:
         copy, to_photo = undone_copy(item, trace)
         undone = collect(cal, copy, rec["truth"], seed)
-        undone["frame_size"] = None if trace.beyond_2x else item.size  # as finish_photo decides
+        undone["frame_size"] = undone_frame_size(trace, item.size)
         undone["exif"] = focal_from_exif(item.exif, *item.size)
         undone["exif_full_frame"] = exif_describes_frame(item.exif, *item.size)
         out["undone"] = undone

@@ -72,6 +72,7 @@ __all__ = [
     "undoes_enlargement",
     "undone_camera",
     "undone_copy",
+    "undone_frame_size",
 ]
 
 CAMERA_MODELS = ("auto", "simple", "full")
@@ -758,14 +759,10 @@ def finish_photo(
         )
     else:
         assert work.trace is not None
-        # The paper's edit enlarges by up to 2 and crops back to the photo's size, so the copy is a
-        # crop of a genuine frame of the photo's size. An enlargement by more than 2 (4.3-9, see
-        # ALIAS_READINGS) cropped back would show a 1/19-1/81 of that frame; an upscaled whole
-        # photo is the likelier origin, so the copy is its own frame.
-        frame = None if work.trace.beyond_2x else work.size
         result = calibrate_from_field(
             settings, work.work_size, work.exif, field, cell_to_pixel, undone_camera(work.trace, camera),
-            method=method, use_exif=use_exif, seed=seed, frame_size=frame, fusion=settings.fusion_undone,
+            method=method, use_exif=use_exif, seed=seed, frame_size=undone_frame_size(work.trace, work.size),
+            fusion=settings.fusion_undone,
             vanishing_points=vanishing_points,
         )
         result = mapped_calibration(result, work.to_photo, work.size, camera)
@@ -851,6 +848,17 @@ def undone_copy(item: LoadedImage, trace: ResamplingTrace) -> tuple[LoadedImage,
     from the copy's pixels to the photo's (``K_photo = to_photo @ K_copy``)."""
     pixels, to_undone = undo_enlargement(item.pixels, trace.scale)
     return dataclasses.replace(item, pixels=pixels), np.linalg.inv(to_undone)
+
+
+def undone_frame_size(trace: ResamplingTrace, photo_size: tuple[int, int]) -> tuple[int, int] | None:
+    """The genuine frame (``(width, height)`` in the copy's pixels) that the FoV prior and the
+    EXIF focal of a photo shrunk back by ``trace`` refer to; None: the copy's own.
+
+    The paper's edit enlarges by up to 2 and crops back to the photo's size, so the copy is a
+    crop of a genuine frame of ``photo_size``. An enlargement by more than 2 (4.3-9, see
+    :data:`~wildcam.cues.resampling.ALIAS_READINGS`) cropped back would show 1/19-1/81 of that
+    frame; an upscaled whole photo is the likelier origin, so the copy is its own frame."""
+    return None if trace.beyond_2x else photo_size
 
 
 def undone_camera(trace: ResamplingTrace, requested: str) -> str:

@@ -266,7 +266,7 @@ class ResamplingTrace:
             "strength": [round(self.x.strength, 2), round(self.y.strength, 2)],
             "signal": [self.x.signal, self.y.signal],
         }
-        if self.x.aliased or self.y.aliased:
+        if self.beyond_2x:
             out["beyond_2x"] = [self.x.aliased, self.y.aliased]
         if self.set_aside_because:
             out["set_aside"] = self.set_aside_because
