@@ -215,9 +215,8 @@ def placed(rec: dict, k: Intrinsics, field_centre: tuple[float, float] | None, f
     focal refitted within the fusion's ``focal_sigma``."""
     key = (id(rec), k.fx, k.fy, field_centre, focal_sigma)
     if key not in _PLACED:
-        sigma = focal_sigma if math.isfinite(focal_sigma) and focal_sigma > 0 else None
         _PLACED[key] = crop_principal_point(
-            k, rec["crop_lines"], rec["to_photo"], field_centre=field_centre, focal_sigma=sigma
+            k, rec["crop_lines"], rec["to_photo"], field_centre=field_centre, focal_sigma=focal_sigma
         )[0]
     return _PLACED[key]
 

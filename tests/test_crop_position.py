@@ -5,6 +5,7 @@ posterior mean inside it, and the vanishing points' measurement (``wildcam.cues.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import cv2
 import numpy as np
@@ -128,6 +129,11 @@ def test_the_vanishing_points_place_an_off_centre_crop():
     wider = crop_principal_point(dataclasses.replace(centred, fx=0.8 * truth.fx, fy=0.8 * truth.fy), lines,
                                  np.linalg.inv(to_copy))[0]
     assert (wider.cx, wider.cy) != (placed.cx, placed.cy)
+    # a calibration without a focal sigma (NaN) or with a degenerate one keeps the focal fixed
+    for sigma in (math.nan, 0.0, -1.0, math.inf):
+        assert crop_principal_point(centred, lines, np.linalg.inv(to_copy), focal_sigma=sigma)[0] == placed
+    refitted = crop_principal_point(centred, lines, np.linalg.inv(to_copy), focal_sigma=0.2)[0]
+    assert math.isfinite(refitted.cx) and math.isfinite(refitted.cy)
 
 
 def test_staging_finds_the_crop_lines_once_for_a_free_principal_point():

@@ -520,3 +520,21 @@ def test_case1_locates_an_off_centre_crop_from_its_vanishing_points():
     assert locate_crop_principal_point(edited, original, _trace(sx, None)) is None  # one axis: no copy
     assert locate_crop_principal_point(np.zeros((2, 2, 3), np.uint8), original, trace) is None  # nothing left
     assert locate_crop_principal_point(np.zeros((480, 640), np.uint8), original, trace) is None  # no lines
+
+
+def test_a_whole_upscaled_photo_has_no_crop_to_place(monkeypatch):
+    """Case 1 with the original's size known: a photo that is the whole original enlarged by 5
+    (a trace read beyond 2x) leaves the crop no room, so no line detection runs and the box is
+    the whole frame; the same factor cropped back to the original's size still gets placed."""
+    import wildcam.apps.restore as restore_module
+
+    original = Intrinsics(52.0, 52.0, 31.5, 23.5, 64, 48)
+    trace = _trace(5.0, 5.0)
+    calls = []
+    monkeypatch.setattr(restore_module, "crop_lines", lambda *a, **k: calls.append(1))
+    whole = np.zeros((240, 320, 3), np.uint8)
+    assert locate_crop_principal_point(whole, original, trace) is None and not calls
+    upscaled = original.transformed(resize_transform(5.0, 5.0), 320, 240)
+    result = restore_known(upscaled, original, trace=trace)
+    assert result.edited and np.allclose(result.box, (-0.5, -0.5, 63.5, 47.5))
+    assert locate_crop_principal_point(np.zeros((48, 64, 3), np.uint8), original, trace) is None and calls

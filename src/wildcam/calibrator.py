@@ -793,9 +793,8 @@ def placed_principal_point(result: Calibration, lines: CropLines, to_photo: np.n
             full = None
     result = dataclasses.replace(result, full=full, crop_lines=lines)
     field_centre = result.field_principal_point
-    sigma = result.focal_sigma if math.isfinite(result.focal_sigma) and result.focal_sigma > 0 else None
     intrinsics, note = crop_principal_point(result.intrinsics, lines, to_photo, field_centre=field_centre,
-                                            focal_sigma=sigma)
+                                            focal_sigma=result.focal_sigma)
     evidence = {**(result.evidence or {}), "principal_point": note}
     return dataclasses.replace(result, intrinsics=intrinsics, evidence=evidence)
 
@@ -812,8 +811,9 @@ def crop_principal_point(
     the interval's middle, the photo's centre. ``field_centre``: the learned field's principal
     point (its 4-DoF solve, the photo's pixels), a second measurement
     (:func:`~wildcam.cues.crop_position.with_field_centre`). ``lines``:
-    :func:`~wildcam.cues.crop_position.crop_lines` of the photo. ``focal_sigma``: None when
-    ``intrinsics``' focal is known (restore Case 1, the original's); else its log-space sigma,
+    :func:`~wildcam.cues.crop_position.crop_lines` of the photo. ``focal_sigma``: None (or not
+    a finite positive number, as a calibration without one reports) when ``intrinsics``' focal
+    is known (restore Case 1, the original's); else its log-space sigma,
     and the vanishing points fit the focal too, with that prior, instead of bending the
     principal point to a wrong focal (:func:`~wildcam.cues.vanishing.principal_point_given_focal`).
     Measured with the calibration's own ``focal_sigma`` against a fixed focal, on the placed
@@ -827,6 +827,8 @@ def crop_principal_point(
     segments 25 ms, their Manhattan frame 24 ms, the fit 69 ms).
     """
     k = intrinsics
+    if focal_sigma is not None and not (math.isfinite(focal_sigma) and focal_sigma > 0):
+        focal_sigma = None
     sx, sy = float(to_photo[0, 0]), float(to_photo[1, 1])
     focal = math.sqrt(k.fx / sx * k.fy / sy)  # the copy's: square pixels
     located = locate_principal_point(lines, focal, focal_sigma)

@@ -48,6 +48,7 @@ from ..camera import Intrinsics, pad_transform, resize_transform
 from ..cues.crop_position import (
     CropLines,
     LocatedPrincipalPoint,
+    crop_interval,
     crop_lines,
     locate_principal_point,
     place_principal_point,
@@ -296,16 +297,23 @@ def locate_crop_principal_point(pixels: np.ndarray, original: Intrinsics, trace:
 
     None when an axis shows no enlargement (placing such photos too, with that axis's factor 1,
     measured worse: 12 photos of ``bench_restore.py --max-per-source 30``, mean IoU 0.659 ->
-    0.615), or when the scene has no usable Manhattan frame and no ``field_centre`` is given.
+    0.615), when the crop has no room to move (the photo is the whole enlarged original, e.g. an
+    upscale by 5 read as such: the known original's size decides what a trace beyond 2x means),
+    or when the scene has no usable Manhattan frame and no ``field_centre`` is given.
     """
     if not (trace.x.detected and trace.y.detected):
+        return None
+    size = (pixels.shape[1], pixels.shape[0])
+    intervals = [crop_interval(s, side, side0, c0) for s, side, side0, c0 in
+                 zip(trace.scale, size, original.size, (original.cx, original.cy), strict=True)]
+    if all(high - low < 1.0 for low, high in intervals):
         return None
     if lines is None:
         lines = crop_lines(pixels, trace, seed=seed)
     if lines is None:
         return None
     located = locate_principal_point(lines, math.sqrt(original.fx * original.fy))
-    return with_field_centre(located, field_centre, (pixels.shape[1], pixels.shape[0]))
+    return with_field_centre(located, field_centre, size)
 
 
 def restore_known(estimate: Intrinsics, original: Intrinsics, *, scale_tol: float = SCALE_TOL,
