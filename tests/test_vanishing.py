@@ -16,6 +16,7 @@ from wildcam import Intrinsics
 from wildcam.cues.lines import detect_line_segments, segment_lengths
 from wildcam.cues.vanishing import (
     VanishingPointOptions,
+    camera_roll,
     detect_vanishing_points,
     estimate_from_segments,
     estimate_from_vanishing_points,
@@ -414,6 +415,46 @@ def test_principal_point_with_an_uncertain_focal_corrects_the_focal():
     assert pinned is not None and (pinned.cx, pinned.cy) == pytest.approx((fixed.cx, fixed.cy), abs=0.05)
     with pytest.raises(ValueError, match="focal_sigma"):
         principal_point_given_focal(res, f, focal_sigma=0.0)
+
+
+def test_camera_roll_of_a_rotation():
+    """The roll is the image-plane lean of the most vertical Manhattan direction, whatever the
+    yaw and pitch, and the same for either sign or order of the frame's columns."""
+    for yaw, pitch, roll in ((0.0, 0.0, 0.0), (0.7, -0.45, 0.0), (0.3, 0.4, 0.08), (-1.2, -0.2, -0.15)):
+        R = rotation(yaw, pitch, roll)
+        assert camera_roll(R) == pytest.approx(-roll, abs=1e-9)
+        assert camera_roll(-R[:, [2, 0, 1]]) == pytest.approx(-roll, abs=1e-9)
+
+
+def _two_direction_scene(seed: int, noise: float) -> tuple[np.ndarray, float, float, float]:
+    """``(segments, f, cx, cy)``: a level camera pitched by 0.45 rad seeing only the vertical
+    and one horizontal direction of its boxes (the other one's edges dropped), an off-centre
+    principal point."""
+    rng = np.random.default_rng(40 + seed)
+    f, cx, cy = 480.0, 319.5 + rng.uniform(-120, 120), 239.5 + rng.uniform(-90, 90)
+    K, R = camera(f, cx, cy), rotation(0.05 * seed, -0.45, 0.0)
+    segs = box_scene_segments(K, R, rng, n_boxes=10, noise=noise)
+    nearest = np.argmin(segment_vp_residuals(segs, (K @ R).T), axis=1)
+    return segs[nearest != 0], f, cx, cy
+
+
+def test_a_roll_prior_places_the_principal_point_of_a_two_direction_scene():
+    """With two Manhattan directions the known focal leaves the principal point on a curve; a
+    level camera's vertical vanishing point lies straight below (or above) it, so the roll
+    prior fixes it: the mean error falls from ~70 px to ~12 px on these scenes (8 seeds). The
+    unconstrained third direction no longer breaks the sigma (a singular matrix before)."""
+    plain, level = [], []
+    for seed in range(8):
+        segs, f, cx, cy = _two_direction_scene(seed, 0.5)
+        res = estimate_from_segments(segs, W, H, seed=0)
+        a = principal_point_given_focal(res, f)
+        b = principal_point_given_focal(res, f, roll_sigma=math.radians(2.0))
+        assert a is not None and b is not None and math.isfinite(a.sigma_x) and math.isfinite(b.sigma_y)
+        plain.append(math.hypot(a.cx - cx, a.cy - cy))
+        level.append(math.hypot(b.cx - cx, b.cy - cy))
+    assert np.mean(level) < 20.0 and np.mean(level) < np.mean(plain) / 3
+    with pytest.raises(ValueError, match="roll_sigma"):
+        principal_point_given_focal(res, f, roll_sigma=0.0)
 
 
 def test_principal_point_prior_and_declines():

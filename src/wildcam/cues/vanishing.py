@@ -64,6 +64,7 @@ __all__ = [
     "orthocentre_and_focal",
     "PrincipalPointEstimate",
     "principal_point_given_focal",
+    "camera_roll",
 ]
 
 
@@ -896,6 +897,7 @@ def principal_point_given_focal(
     prior_sigma: float = 0.3,
     iterations: int = 8,
     focal_sigma: float | None = None,
+    roll_sigma: float | None = None,
 ) -> PrincipalPointEstimate | None:
     """The principal point that makes a photo's Manhattan directions orthogonal at a known focal.
 
@@ -925,6 +927,15 @@ def principal_point_given_focal(
             log-normal prior of this log-space standard deviation about ``focal`` (an estimated
             focal: three well-placed vanishing points then correct it rather than bend the
             principal point to it, and the answer's sigma includes its uncertainty).
+        roll_sigma: None (default): no prior on the rotation. Else a Gaussian prior, this
+            standard deviation in radians, on the camera's roll: the angle in the image plane
+            between the most vertical Manhattan direction and the image's y axis
+            (:func:`camera_roll`). Photos are mostly taken level, and for a tilted camera a
+            level one puts the vertical vanishing point straight above or below the principal
+            point, which fixes ``cx``. Not used by the crop placement: measured at 3 degrees
+            (rolls of real photos in ``shared/data``: mostly within 3, some 10-20), restore Case 1
+            mIoU moved +0.008 / -0.001 / +0.004 over three draws of 30 per folder, and edited
+            ``--camera full`` e_b 0.275 -> 0.277 (MODEL.md, "Session 15").
 
     Returns:
         The estimate, or None when ``result`` has no Manhattan frame or fewer than 8 segments
@@ -936,6 +947,8 @@ def principal_point_given_focal(
         raise ValueError(f"prior_sigma must be positive and finite, got {prior_sigma}")
     if focal_sigma is not None and not (math.isfinite(focal_sigma) and focal_sigma > 0):
         raise ValueError(f"focal_sigma must be positive and finite, got {focal_sigma}")
+    if roll_sigma is not None and not (math.isfinite(roll_sigma) and roll_sigma > 0):
+        raise ValueError(f"roll_sigma must be positive and finite, got {roll_sigma}")
     if result.rotation is None or result.intrinsics is None or len(result.segments) < 8:
         return None
     width, height = result.intrinsics.size
@@ -945,14 +958,15 @@ def principal_point_given_focal(
     f = focal / norm.scale
     mean = np.zeros(2) if prior is None else (np.asarray(prior, dtype=np.float64) - norm.centre) / norm.scale
     fits = [_fit_principal_point(s, f, np.array(result.rotation, dtype=np.float64), mean + start * prior_sigma, mean,
-                                 prior_sigma, tau, iterations, focal_sigma) for start in _PP_STARTS]
+                                 prior_sigma, tau, iterations, focal_sigma, roll_sigma) for start in _PP_STARTS]
     found = [fit for fit in fits if fit is not None]
     if not found:
         return None
     # one noise scale for all: each start's own would favour a fit of fewer, tighter segments
     noise2 = found[0].noise2
     best = min(found, key=lambda fit: _pp_objective(s, fit.f, fit.R, fit.c, mean, prior_sigma, tau, noise2)
-               + (0.0 if focal_sigma is None else 0.5 * (math.log(fit.f / f) / focal_sigma) ** 2))
+               + (0.0 if focal_sigma is None else 0.5 * (math.log(fit.f / f) / focal_sigma) ** 2)
+               + (0.0 if roll_sigma is None else 0.5 * (camera_roll(fit.R) / roll_sigma) ** 2))
     sd = best.sd * norm.scale
     c_px = norm.centre + best.c * norm.scale
     return PrincipalPointEstimate(float(c_px[0]), float(c_px[1]), float(sd[0]), float(sd[1]), best.n_inliers,
@@ -971,9 +985,11 @@ class _PointFit(NamedTuple):
 
 
 def _fit_principal_point(s: _Segments, f: float, R: np.ndarray, c: np.ndarray, mean: np.ndarray, prior_sigma: float,
-                         tau: float, iterations: int, focal_sigma: float | None = None) -> _PointFit | None:
+                         tau: float, iterations: int, focal_sigma: float | None = None,
+                         roll_sigma: float | None = None) -> _PointFit | None:
     """One start of :func:`principal_point_given_focal` from ``c``, or None with under 8 inliers;
-    with ``focal_sigma`` the focal is fitted too, with a log-normal prior about ``f``."""
+    with ``focal_sigma`` the focal is fitted too, with a log-normal prior about ``f``; with
+    ``roll_sigma`` the camera's roll has a zero-mean prior (:func:`_roll_jacobian`)."""
     H, n, noise2 = None, 0, 1.0
     f0, free = f, focal_sigma is not None
     for scale in _PP_ANNEALING:  # a wide inlier band first: the centred frame's labels are off
@@ -997,6 +1013,10 @@ def _fit_principal_point(s: _Segments, f: float, R: np.ndarray, c: np.ndarray, m
             if free:
                 H[0, 0] += 1.0 / focal_sigma**2
                 g[0] += math.log(f / f0) / focal_sigma**2
+            if roll_sigma is not None:
+                roll, J_roll = _roll_jacobian(R)
+                H[-5:-2, -5:-2] += np.outer(J_roll, J_roll) / roll_sigma**2
+                g[-5:-2] += J_roll * roll / roll_sigma**2
             step = -np.linalg.solve(H + 1e-9 * np.trace(H) * np.eye(len(g)), g)
             if free:
                 f *= math.exp(float(np.clip(step[0], -0.3, 0.3)))
@@ -1005,8 +1025,39 @@ def _fit_principal_point(s: _Segments, f: float, R: np.ndarray, c: np.ndarray, m
             if np.abs(step).max() < 1e-6:
                 break
     assert H is not None
-    sd = np.sqrt(np.clip(np.diag(np.linalg.inv(H))[-2:], 0.0, None))
+    # regularised as the steps are: a direction without segments leaves a rotation unconstrained
+    sd = np.sqrt(np.clip(np.diag(np.linalg.inv(H + 1e-9 * np.trace(H) * np.eye(len(H))))[-2:], 0.0, None))
     return _PointFit(c, sd, n, noise2, R, f)
+
+
+def camera_roll(R: np.ndarray) -> float:
+    """The roll of a camera in a Manhattan world, radians: the angle in the image plane between
+    the image's y axis and the most vertical Manhattan direction (the column of the
+    camera-from-Manhattan rotation ``R``, ``(3, 3)``, with the largest ``|y|``), signed so that
+    it is small for a level camera whatever its pitch; ``atan2(d_x, d_y)`` with ``d_y > 0``.
+
+    >>> round(math.degrees(camera_roll(np.eye(3))), 6)
+    0.0
+    >>> tilted = np.array([[1.0, 0.1, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    >>> round(math.degrees(camera_roll(tilted)), 3)  # the y column leans by atan(0.1)
+    5.711
+    """
+    return _roll_jacobian(R)[0]
+
+
+def _roll_jacobian(R: np.ndarray) -> tuple[float, np.ndarray]:
+    """``(roll, d roll / d w)``: :func:`camera_roll` and its derivative ``(3,)`` with respect
+    to the rotation increment ``w`` of ``R <- R exp([w]x)``."""
+    k = int(np.argmax(np.abs(R[1])))
+    sign = 1.0 if R[1, k] >= 0 else -1.0
+    d = sign * R[:, k]
+    norm2 = max(d[0] ** 2 + d[1] ** 2, 1e-12)
+    droll_dd = np.array([d[1], -d[0], 0.0]) / norm2
+    e = np.zeros(3)
+    e[k] = 1.0
+    cross = np.array([[0.0, -e[2], e[1]], [e[2], 0.0, -e[0]], [-e[1], e[0], 0.0]])
+    # d/dw of R exp([w]x) e_k at w = 0 is R (w x e_k) = -R [e_k]x w
+    return math.atan2(d[0], d[1]), droll_dd @ (-sign * R @ cross)
 
 
 def _pp_objective(s: _Segments, f: float, R: np.ndarray, c: np.ndarray, mean: np.ndarray, prior_sigma: float,
