@@ -78,6 +78,26 @@ def test_batch_equals_single_calls():
     assert all(r.intrinsics == single.intrinsics for r in batch)
 
 
+def test_the_network_predicts_in_eval_mode_and_keeps_its_own():
+    """A network left in training mode (fine-tuning) predicts in eval mode and is handed back in
+    training mode; one in eval mode is not toggled."""
+    seen = []
+
+    class Recording(PerfectNet):
+        def forward(self, batch: torch.Tensor) -> torch.Tensor:
+            seen.append(self.training)
+            return super().forward(batch)
+
+    intr = Intrinsics.from_fov(60.0, 64, 48)
+    cal = Calibrator(network=Recording(intr, 64), long_side=64)
+    cal.network.train()
+    cal.calibrate(np.zeros((48, 64, 3), np.uint8), "full", method="field")
+    assert seen == [False] and cal.network.training
+    cal.network.eval()
+    cal.calibrate(np.zeros((48, 64, 3), np.uint8), "full", method="field")
+    assert seen == [False, False] and not cal.network.training
+
+
 def test_unknown_options_are_rejected():
     cal = Calibrator(network=PerfectNet(Intrinsics.from_fov(60.0, 64, 48), 64))
     with pytest.raises(ValueError, match="camera"):

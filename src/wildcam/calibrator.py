@@ -316,7 +316,8 @@ class Calibrator:
         for index, prep in enumerate(prepared):
             groups.setdefault(prep.padded_size, []).append(index)
         was_training = self.network.training
-        self.network.eval()
+        if was_training:  # eval() walks every module: ~4 ms a call, so only when needed
+            self.network.eval()
         try:
             for indices in groups.values():
                 batch = stack_prepared([prepared[i] for i in indices]).to(self.device)
@@ -325,7 +326,8 @@ class Calibrator:
                 for row, index in enumerate(indices):
                     out[index] = self._crop_valid(rays[row], prepared[index].layout)
         finally:
-            self.network.train(was_training)
+            if was_training:
+                self.network.train()
         return out  # type: ignore[return-value]
 
     def _crop_valid(self, rays: np.ndarray, layout: ImageLayout) -> tuple[np.ndarray, np.ndarray]:
