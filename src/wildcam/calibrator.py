@@ -316,7 +316,7 @@ class Calibrator:
         for index, prep in enumerate(prepared):
             groups.setdefault(prep.padded_size, []).append(index)
         was_training = self.network.training
-        if was_training:  # eval() walks every module: ~4 ms a call, so only when needed
+        if was_training:  # eval() and train() walk every module: about 2 ms a photo together
             self.network.eval()
         try:
             for indices in groups.values():
