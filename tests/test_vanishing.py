@@ -103,10 +103,24 @@ def test_focal_from_two_orthogonal_vps_is_exact(f, angles, c):
     R = rotation(*angles)
     v = (K @ R).T  # rows: the VPs of the three world axes
     for i, j in ((0, 1), (0, 2), (1, 2)):
-        if min(abs(v[i, 2]), abs(v[j, 2])) < 1e-3:  # a VP (nearly) at infinity: f undetermined
-            continue
+        # both VPs (nearly) at infinity relative to their size: f is undetermined, and the
+        # function says so (NaN) below 1e-12; a margin above that, it must be exact
+        conditioning = abs(v[i, 2] * v[j, 2]) / (np.linalg.norm(v[i]) * np.linalg.norm(v[j]))
         got = focal_from_orthogonal_vps(v[i] * 3.7, -v[j], K[:2, 2])  # any homogeneous scale
-        assert got == pytest.approx(f, rel=1e-6)
+        if conditioning <= 1e-12:
+            assert math.isnan(got)
+        elif conditioning > 1e-9:
+            assert got == pytest.approx(f, rel=1e-6)
+
+
+def test_focal_from_two_vps_far_away_is_declined():
+    """Hypothesis found this: a camera turned by 0.001 and 0.004 rad puts the x and y axes' VPs
+    ~2e6 and ~5e5 px away; the pair's focal is then undetermined and reported as NaN (the test's
+    old absolute threshold on the VPs' third coordinate called it well conditioned)."""
+    K = camera(2003.0, 320.0, 240.0)
+    v = (K @ rotation(0.0010267319771566363, 0.00390625, 0.0)).T
+    assert math.isnan(focal_from_orthogonal_vps(v[0] * 3.7, -v[1], K[:2, 2]))
+    assert focal_from_orthogonal_vps(v[0], v[2], K[:2, 2]) == pytest.approx(2003.0, rel=1e-9)
 
 
 def test_focal_from_vps_at_infinity_or_obtuse_is_nan():
