@@ -48,7 +48,6 @@ from ..camera import Intrinsics, pad_transform, resize_transform
 from ..cues.crop_position import (
     CropLines,
     LocatedPrincipalPoint,
-    crop_interval,
     crop_lines,
     locate_principal_point,
     place_principal_point,
@@ -304,8 +303,7 @@ def locate_crop_principal_point(pixels: np.ndarray, original: Intrinsics, trace:
     if not (trace.x.detected and trace.y.detected):
         return None
     size = (pixels.shape[1], pixels.shape[0])
-    intervals = [crop_interval(s, side, side0, c0) for s, side, side0, c0 in
-                 zip(trace.scale, size, original.size, (original.cx, original.cy), strict=True)]
+    _, intervals = place_principal_point(None, trace.scale, size, original.size, (original.cx, original.cy))
     if all(high - low < 1.0 for low, high in intervals):
         return None
     if lines is None:

@@ -1017,7 +1017,8 @@ def _fit_principal_point(s: _Segments, f: float, R: np.ndarray, c: np.ndarray, m
                 roll, J_roll = _roll_jacobian(R)
                 H[-5:-2, -5:-2] += np.outer(J_roll, J_roll) / roll_sigma**2
                 g[-5:-2] += J_roll * roll / roll_sigma**2
-            step = -np.linalg.solve(H + 1e-9 * np.trace(H) * np.eye(len(g)), g)
+            H += 1e-9 * np.trace(H) * np.eye(len(g))  # a direction without segments leaves a rotation free
+            step = -np.linalg.solve(H, g)
             if free:
                 f *= math.exp(float(np.clip(step[0], -0.3, 0.3)))
             R = R @ _rodrigues(step[-5:-2])
@@ -1025,8 +1026,7 @@ def _fit_principal_point(s: _Segments, f: float, R: np.ndarray, c: np.ndarray, m
             if np.abs(step).max() < 1e-6:
                 break
     assert H is not None
-    # regularised as the steps are: a direction without segments leaves a rotation unconstrained
-    sd = np.sqrt(np.clip(np.diag(np.linalg.inv(H + 1e-9 * np.trace(H) * np.eye(len(H))))[-2:], 0.0, None))
+    sd = np.sqrt(np.clip(np.diag(np.linalg.inv(H))[-2:], 0.0, None))  # the last step's regularised H
     return _PointFit(c, sd, n, noise2, R, f)
 
 
