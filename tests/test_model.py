@@ -28,6 +28,7 @@ from wildcam.model import (
     stack_prepared,
     valid_output_size,
 )
+from wildcam.model.efficientnet_lite import zero_pad
 from wildcam.model.preprocess import IMAGENET_MEAN, IMAGENET_STD, MIN_RESIZED_SIDE
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -127,6 +128,25 @@ def test_channels_last_matches_contiguous(nets: dict[int, IncidenceNet]) -> None
         net_cl = net_cl.to(memory_format=torch.channels_last)
         out = net_cl(x.contiguous(memory_format=torch.channels_last))
     assert torch.allclose(out, ref, atol=1e-5)
+
+
+@pytest.mark.parametrize("channels_last", [False, True])
+@pytest.mark.parametrize("pads", [(0, 1, 0, 1), (1, 2, 1, 2), (2, 0, 0, 3), (0, 0, 0, 0)])
+def test_zero_pad_is_f_pad_in_the_inputs_memory_format(channels_last: bool, pads: tuple[int, int, int, int]) -> None:
+    """The encoder's border-only zero padding gives F.pad's values and gradients, and keeps the
+    input's memory format (a channels_last activation stays channels_last)."""
+    gen = torch.Generator().manual_seed(3)
+    x = torch.randn(2, 5, 7, 6, generator=gen)
+    if channels_last:
+        x = x.contiguous(memory_format=torch.channels_last)
+    a, b = x.clone().requires_grad_(True), x.clone().requires_grad_(True)
+    ours, ref = zero_pad(a, *pads), torch.nn.functional.pad(b, pads)
+    assert torch.equal(ours, ref)
+    assert ours.is_contiguous(memory_format=torch.channels_last) == channels_last
+    weight = torch.randn(ref.shape, generator=gen)
+    (ours * weight).sum().backward()
+    (ref * weight).sum().backward()
+    assert torch.equal(a.grad, b.grad)
 
 
 @pytest.mark.parametrize("stride", [4, 8])

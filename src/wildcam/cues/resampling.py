@@ -330,7 +330,8 @@ def predictor_signal(g: np.ndarray) -> np.ndarray:
     for w, o in zip(weights, _PREDICTOR_OFFSETS, strict=True):
         kernel[0, 2 + o] = -w
     residual = np.abs(cv2.filter2D(g, cv2.CV_32F, kernel)[:, 2 : n - 2])
-    return np.log1p(residual, out=residual).mean(axis=0, dtype=np.float64)
+    residual += 1.0  # log(1 + |e|): numpy's float32 log1p measured 5x slower than its log
+    return np.log(residual, out=residual).mean(axis=0, dtype=np.float64)
 
 
 def repeat_signal(g: np.ndarray) -> np.ndarray:

@@ -42,6 +42,7 @@ from torch import nn
 __all__ = [
     "STAGES",
     "SameConv2d",
+    "zero_pad",
     "MBConvBlock",
     "EfficientNetLite0",
     "imagenet_weights_path",
@@ -89,8 +90,24 @@ class SameConv2d(nn.Conv2d):
         top, bottom = self._pad(x.shape[-2], k, s)
         left, right = self._pad(x.shape[-1], k, s)
         if top or bottom or left or right:
-            x = F.pad(x, (left, right, top, bottom))
+            x = zero_pad(x, left, right, top, bottom)
         return super().forward(x)
+
+
+def zero_pad(x: torch.Tensor, left: int, right: int, top: int, bottom: int) -> torch.Tensor:
+    """``F.pad(x, (left, right, top, bottom))`` of a ``(B, C, H, W)`` tensor, in ``x``'s memory
+    format. Only the border is zeroed: on a ``channels_last`` activation ``F.pad`` zero-fills the
+    whole new tensor first, which measured ~4 ms of a 50 ms forward pass at 320 x 256."""
+    b, c, h, w = x.shape
+    channels_last = x.dim() == 4 and x.is_contiguous(memory_format=torch.channels_last) and not x.is_contiguous()
+    fmt = torch.channels_last if channels_last else torch.contiguous_format
+    out = torch.empty((b, c, top + h + bottom, left + w + right), dtype=x.dtype, device=x.device, memory_format=fmt)
+    out[:, :, :top].zero_()
+    out[:, :, top + h :].zero_()
+    out[:, :, top : top + h, :left].zero_()
+    out[:, :, top : top + h, left + w :].zero_()
+    out[:, :, top : top + h, left : left + w] = x
+    return out
 
 
 def _conv(in_ch: int, out_ch: int, kernel: int, stride: int, groups: int, padding: Padding) -> nn.Conv2d:
@@ -130,8 +147,8 @@ class MBConvBlock(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         y = x
         if hasattr(self, "_expand_conv"):
-            y = F.relu6(self._bn0(self._expand_conv(y)))
-        y = F.relu6(self._bn1(self._depthwise_conv(y)))
+            y = F.relu6(self._bn0(self._expand_conv(y)), inplace=True)
+        y = F.relu6(self._bn1(self._depthwise_conv(y)), inplace=True)
         y = self._bn2(self._project_conv(y))
         if not self.has_skip:
             return y
@@ -188,14 +205,14 @@ class EfficientNetLite0(nn.Module):
         self.strides: tuple[int, ...] = FEATURE_STRIDES
 
     def forward(self, x: torch.Tensor) -> list[torch.Tensor]:
-        x = F.relu6(self._bn0(self._conv_stem(x)))
+        x = F.relu6(self._bn0(self._conv_stem(x)), inplace=True)
         features: list[torch.Tensor] = []
         for i, block in enumerate(self._blocks):
             x = block(x)
             if i in FEATURE_BLOCKS:
                 features.append(x)
         if self.has_head:
-            features[-1] = F.relu6(self._bn1(self._conv_head(features[-1])))
+            features[-1] = F.relu6(self._bn1(self._conv_head(features[-1])), inplace=True)
         return features
 
     def classify(self, x: torch.Tensor) -> torch.Tensor:
