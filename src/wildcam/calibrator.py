@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from .borders import Borders, find_uniform_borders, symmetric_trim
 from .camera import Intrinsics
 from .cues.crop_position import (
     CropLines,
@@ -411,13 +412,14 @@ class Calibrator:
         seed: int = 0,
         undo_resampling: bool = True,
         trace: ResamplingTrace | None = None,
+        trim_borders: bool = True,
     ) -> Calibration:
         """Calibrate one image: a path, a :class:`~wildcam.io.LoadedImage` or an ``(H, W, 3)``
         uint8 RGB array. ``trace``: its resampling trace when already detected (not detected
         again). See :meth:`calibrate_batch`."""
         return self.calibrate_batch(
             [image], camera, method=method, use_exif=use_exif, seed=seed, undo_resampling=undo_resampling,
-            traces=None if trace is None else [trace],
+            traces=None if trace is None else [trace], trim_borders=trim_borders,
         )[0]
 
     def calibrate_batch(
@@ -430,6 +432,7 @@ class Calibrator:
         seed: int = 0,
         undo_resampling: bool = True,
         traces: Sequence[ResamplingTrace] | None = None,
+        trim_borders: bool = True,
     ) -> list[Calibration]:
         """Calibrate several images (network batched where sizes allow).
 
@@ -460,6 +463,10 @@ class Calibrator:
             traces: the images' traces when the caller already detected them
                 (:func:`~wildcam.cues.resampling.detect_resampling`; one per image), so they are
                 not detected twice; used only where ``undo_resampling`` applies.
+            trim_borders: calibrate a letterboxed or pillarboxed photo (uniform bars of one
+                colour on two opposite edges, :mod:`wildcam.borders`) from its content, and move
+                K by the bars' widths (default; ``evidence["borders"]`` reports them). Never for
+                a photo whose EXIF describes its frame.
 
         Raises:
             CalibrationError: ``method="field"`` and the field gives no consistent camera.
@@ -476,7 +483,7 @@ class Calibrator:
         given = list(traces) if traces is not None else [None] * len(loaded)
         staged = [
             stage_photo(item, camera, method=method, undo_resampling=undo_resampling, trace=trace, use_exif=use_exif,
-                        seed=seed)
+                        seed=seed, trim_borders=trim_borders)
             for item, trace in zip(loaded, given, strict=True)
         ]
         no_field: list[tuple[Any, Any]] = [(None, None)] * len(staged)
@@ -682,6 +689,9 @@ class PhotoWork:
             (:func:`~wildcam.cues.crop_position.crop_lines`), to place the crop's principal
             point (:func:`placed_principal_point`); None unless both axes were undone and the
             answer may have a free principal point.
+        bars: the uniform bars trimmed off the photo as given (:func:`photo_bars`); then
+            ``size`` and everything above are the trimmed photo's, and ``framed_size`` is the
+            ``(width, height)`` of the photo as given. None when nothing was trimmed.
     """
 
     size: tuple[int, int]
@@ -690,6 +700,8 @@ class PhotoWork:
     to_photo: np.ndarray | None
     trace: ResamplingTrace | None
     crop_lines: CropLines | None = None
+    bars: Borders | None = None
+    framed_size: tuple[int, int] | None = None
 
 
 def stage_photo(
@@ -701,14 +713,23 @@ def stage_photo(
     trace: ResamplingTrace | None = None,
     use_exif: bool = True,
     seed: int = 0,
+    trim_borders: bool = True,
 ) -> tuple[PhotoWork, np.ndarray]:
-    """``(work, pixels)``: the first, network-free step of calibrating one photo. With the fused
+    """``(work, pixels)``: the first, network-free step of calibrating one photo. With
+    ``trim_borders``, uniform bars on two opposite edges (:func:`photo_bars`) are trimmed first
+    and everything below is done on the content (``work.bars``). With the fused
     method (and ``undo_resampling``) its resampling trace is detected (unless given as
     ``trace``, and judged by :func:`trace_for_calibration`); an enlargement it shows is undone
     (:func:`undone_copy`); when both axes were and ``camera`` is not ``"simple"``, the photo's
     line segments on the copy and their Manhattan frame (found at ``seed``) are kept
     (``work.crop_lines``) to place the crop's principal point. ``pixels`` (``(H, W, 3)`` uint8)
     is what the network and the vanishing points then see."""
+    bars = photo_bars(item, use_exif=use_exif) if trim_borders else None
+    if bars is not None:
+        framed_size = item.size
+        work, pixels = stage_photo(trimmed_photo(item, bars), camera, method=method, undo_resampling=undo_resampling,
+                                   trace=trace, use_exif=use_exif, seed=seed, trim_borders=False)
+        return dataclasses.replace(work, bars=bars, framed_size=framed_size), pixels
     look = undo_resampling and method == "fused"
     found = (trace if trace is not None else detect_resampling(item.pixels)) if look else None
     if found is not None:
@@ -719,6 +740,49 @@ def stage_photo(
         lines = crop_lines(item.pixels, found, seed=seed) if camera != "simple" and not whole else None
         return PhotoWork(item.size, item.exif, undone.size, to_photo, found, lines), undone.pixels
     return PhotoWork(item.size, item.exif, item.size, None, found), item.pixels
+
+
+def photo_bars(item: LoadedImage, *, use_exif: bool = True) -> Borders | None:
+    """The uniform bars to trim off a photo before calibrating it (a letterbox or pillarbox:
+    :func:`~wildcam.borders.symmetric_trim`), or None when there are none. A photo whose EXIF
+    (with ``use_exif``) describes its frame is the camera's frame as shot
+    (:func:`~wildcam.exif.exif_describes_frame`) and is never trimmed."""
+    width, height = item.size
+    if use_exif and exif_describes_frame(item.exif, width, height):
+        return None
+    bars = symmetric_trim(find_uniform_borders(item.pixels), width, height)
+    content = (width - bars.left - bars.right, height - bars.top - bars.bottom)
+    return bars if bars.any and min(content) >= MIN_IMAGE_SIDE else None
+
+
+def trimmed_photo(item: LoadedImage, bars: Borders) -> LoadedImage:
+    """``item`` without its ``bars`` (pixels copied, so the content is contiguous)."""
+    width, height = item.size
+    pixels = item.pixels[bars.top : height - bars.bottom, bars.left : width - bars.right]
+    return dataclasses.replace(item, pixels=np.ascontiguousarray(pixels))
+
+
+def framed_calibration(result: Calibration, bars: Borders, size: tuple[int, int]) -> Calibration:
+    """``result`` (of a photo's content, its ``bars`` trimmed) for the photo of ``size`` as given:
+    K, the solves and the field's cell-to-pixel map move by the bars' widths (focal lengths and
+    the camera model unchanged: the bars are symmetric). ``evidence["borders"]`` records them;
+    ``crop_lines`` (in the content's pixels) are dropped."""
+    width, height = size
+    shift = np.array([[1.0, 0.0, bars.left], [0.0, 1.0, bars.top], [0.0, 0.0, 1.0]])
+
+    def moved(s: SolverResult | None) -> SolverResult | None:
+        return None if s is None else dataclasses.replace(s, intrinsics=s.intrinsics.transformed(shift, width, height))
+
+    evidence = {**(result.evidence or {}), "borders": {**bars.as_dict(), "trimmed": True}}
+    return dataclasses.replace(
+        result,
+        intrinsics=result.intrinsics.transformed(shift, width, height),
+        cell_to_pixel=None if result.cell_to_pixel is None else shift @ result.cell_to_pixel,
+        full=moved(result.full),
+        simple=moved(result.simple),
+        evidence=evidence,
+        crop_lines=None,
+    )
 
 
 def trace_for_calibration(item: LoadedImage, trace: ResamplingTrace, *, use_exif: bool = True) -> ResamplingTrace:
@@ -774,6 +838,9 @@ def finish_photo(
     if work.trace is not None:
         evidence = {**(result.evidence or {}), "resampling": work.trace.as_dict()}
         result = dataclasses.replace(result, evidence=evidence)
+    if work.bars is not None:
+        assert work.framed_size is not None
+        result = framed_calibration(result, work.bars, work.framed_size)
     return result
 
 

@@ -89,6 +89,7 @@ class _Options:
     seed: int
     undo_resampling: bool
     long_side: int
+    trim_borders: bool = True
 
 
 @dataclass(frozen=True)
@@ -130,7 +131,7 @@ def _stage(image: Any, options: _Options) -> _Staged | _Failed:
     except ValueError as exc:  # ImageLoadError included: unreadable file, or not an RGB array
         return _Failed(path, 1, _message(path, exc))
     work, pixels = stage_photo(item, options.camera, method=options.method, undo_resampling=options.undo_resampling,
-                               use_exif=options.use_exif, seed=options.seed)
+                               use_exif=options.use_exif, seed=options.seed, trim_borders=options.trim_borders)
     layout, resized = resize_for_network(pixels, options.long_side) if options.method != "vp" else (None, None)
     vp = estimate_from_vanishing_points(pixels, seed=options.seed) if options.method != "field" else None
     return _Staged(work, layout, resized, vp, path, item.orientation)
@@ -175,6 +176,7 @@ def calibrate_many(
     use_exif: bool = True,
     seed: int = 0,
     undo_resampling: bool = True,
+    trim_borders: bool = True,
     batch_size: int = 16,
     workers: int = 0,
 ) -> Iterator[PhotoOutcome]:
@@ -185,7 +187,8 @@ def calibrate_many(
         images: paths, :class:`~wildcam.io.LoadedImage` or ``(H, W, 3)`` uint8 RGB arrays; read
             lazily, so a generator of any length works.
         calibrator: gives the network (on its device) and the settings.
-        camera, method, use_exif, seed, undo_resampling: as in :meth:`Calibrator.calibrate`.
+        camera, method, use_exif, seed, undo_resampling, trim_borders: as in
+            :meth:`Calibrator.calibrate`.
         batch_size: photos per network batch (photos of one padded input size share a pass).
         workers: worker processes for the steps besides the network; 0 runs them here.
 
@@ -198,7 +201,8 @@ def calibrate_many(
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     if batch_size < 1 or workers < 0:
         raise ValueError(f"batch_size must be >= 1 and workers >= 0, got {batch_size} and {workers}")
-    options = _Options(calibrator.settings(), camera, method, use_exif, seed, undo_resampling, calibrator.long_side)
+    options = _Options(calibrator.settings(), camera, method, use_exif, seed, undo_resampling, calibrator.long_side,
+                       trim_borders)
     if workers == 0:
         yield from _run(images, calibrator, options, _InProcess(), batch_size, in_flight=batch_size)
         return

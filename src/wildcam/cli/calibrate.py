@@ -49,6 +49,14 @@ def add_parser(subparsers: Any) -> None:
         "shrunk-back photo and map K back (fused method, camera auto/full; default; --no-resampling ignores it)",
     )
     p.add_argument(
+        "--trim-borders",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="calibrate a letterboxed or pillarboxed photo (uniform bars of one colour on two opposite edges) "
+        "from its content and shift K by the bars (default; never for a photo whose EXIF describes its frame; "
+        "--no-trim-borders calibrates the whole image)",
+    )
+    p.add_argument(
         "--shared",
         action="store_true",
         help="the images are frames of one camera: calibrate them jointly (pooled field)",
@@ -125,7 +133,8 @@ def run(args: argparse.Namespace) -> int:
     many = len(args.images) > 1
     outcomes = calibrate_many(
         args.images, calibrator, args.camera, method=args.method, use_exif=args.exif, seed=args.seed,
-        undo_resampling=args.resampling, batch_size=args.batch_size, workers=args.workers,
+        undo_resampling=args.resampling, trim_borders=args.trim_borders, batch_size=args.batch_size,
+        workers=args.workers,
     )
     for outcome in outcomes:
         path = Path(args.images[outcome.index])

@@ -10,6 +10,7 @@ Arguments and inputs are checked before the network is loaded.
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 from pathlib import Path
 from typing import Any
@@ -188,8 +189,9 @@ def run(args: argparse.Namespace) -> int:
     if isinstance(calibrator, int):
         return calibrator
     try:
-        restored = restore_photo(loaded, calibrator.calibrate, original, camera=args.camera, seed=args.seed,
-                                 **tolerances)
+        # the whole photo: bars around it are part of the edit that restore measures
+        calibrate = functools.partial(calibrator.calibrate, trim_borders=False)
+        restored = restore_photo(loaded, calibrate, original, camera=args.camera, seed=args.seed, **tolerances)
     except CalibrationError as exc:
         return fail(f"{loaded.path}: {exc}", code=EXIT_SOME_FAILED)
     result, calibration, trace = restored.result, restored.calibration, restored.trace
