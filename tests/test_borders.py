@@ -169,3 +169,30 @@ def test_cli_reports_the_bars_and_can_keep_them(tmp_path: Path, capsys) -> None:
     assert record["width"] == real.shape[1] + 180
     assert main(["calibrate", str(path), "--json", "--no-trim-borders"]) == 0
     assert "borders" not in json.loads(capsys.readouterr().out)["evidence"]
+
+
+def test_shared_frames_trim_the_bars_every_frame_has(calibrator) -> None:
+    """Frames of a letterboxed video: the pooled calibration is the content's, moved by the trim,
+    which is the narrowest frame's (a dark frame's bars reach into its content)."""
+    real = np.asarray(Image.open(DATA / "tum_office.jpg").convert("RGB"))
+    frames = [_boxed(real, 0, 40), _boxed(np.roll(real, 9, axis=1), 0, 40)]
+    dark = frames[1].copy()
+    dark[40:60] = 0  # its top bar looks 20 px deeper
+    result = calibrator.calibrate_shared([frames[0], dark])
+    cut = 40 + TRIM_MARGIN
+    assert result.evidence["borders"]["top"] == cut
+    inner = calibrator.calibrate_shared([np.ascontiguousarray(f[cut:-cut]) for f in (frames[0], dark)])
+    assert result.intrinsics.fx == pytest.approx(inner.intrinsics.fx, rel=1e-12)
+    assert result.intrinsics.cy == pytest.approx(inner.intrinsics.cy + cut, abs=1e-9)
+    kept = calibrator.calibrate_shared([frames[0], dark], trim_borders=False)
+    assert "borders" not in kept.evidence
+
+
+def test_shared_bars_need_every_frame_boxed() -> None:
+    from wildcam.calibrator import shared_bars
+
+    content = _content(120, 160)
+    boxed = LoadedImage(pixels=_boxed(content, 0, 30), path=Path("a.png"))
+    bare = LoadedImage(pixels=_content(180, 160, seed=5), path=Path("b.png"))
+    assert shared_bars([boxed, boxed]) == Borders(0, 30 + TRIM_MARGIN, 0, 30 + TRIM_MARGIN)
+    assert shared_bars([boxed, bare]) is None

@@ -498,7 +498,8 @@ class Calibrator:
         ]
 
     def calibrate_shared(
-        self, images: Sequence[Any], camera: str = "auto", *, method: str = "fused", seed: int = 0
+        self, images: Sequence[Any], camera: str = "auto", *, method: str = "fused", seed: int = 0,
+        trim_borders: bool = True,
     ) -> Calibration:
         """One camera for all ``images`` (frames of a video, a photo series at one size).
 
@@ -507,7 +508,9 @@ class Calibrator:
         estimate (each an independent measurement of the one focal length, so their noise
         averages out) and the FoV prior, as in :meth:`calibrate`; ``"field"`` returns the pooled
         solve alone, ``"vp"`` the vanishing points and the prior without the network. The frames
-        must share one size.
+        must share one size. With ``trim_borders``, bars that every frame has (a letterboxed
+        video) are trimmed from all of them, the narrowest frame's on each edge
+        (:func:`shared_bars`), as in :meth:`calibrate_batch`.
 
         Raises:
             ValueError: the images differ in size, or an unknown method.
@@ -521,6 +524,14 @@ class Calibrator:
         sizes = {item.size for item in loaded}
         if len(sizes) != 1:
             raise ValueError(f"shared-camera images must have one size, got {sorted(sizes)}")
+        bars = shared_bars(loaded) if trim_borders else None
+        if bars is None:
+            return self._calibrate_shared_frames(loaded, camera, method, seed)
+        result = self._calibrate_shared_frames([trimmed_photo(item, bars) for item in loaded], camera, method, seed)
+        return framed_calibration(result, bars, loaded[0].size)
+
+    def _calibrate_shared_frames(self, loaded: list[LoadedImage], camera: str, method: str, seed: int) -> Calibration:
+        """:meth:`calibrate_shared` of loaded frames of one size, as they are."""
         size = loaded[0].size
         chosen, full, simple, field_error = "simple", None, None, None
         fields: list[tuple[np.ndarray | None, np.ndarray | None]] = [(None, None)]
@@ -753,6 +764,18 @@ def photo_bars(item: LoadedImage, *, use_exif: bool = True) -> Borders | None:
     bars = symmetric_trim(find_uniform_borders(item.pixels), width, height)
     content = (width - bars.left - bars.right, height - bars.top - bars.bottom)
     return bars if bars.any and min(content) >= MIN_IMAGE_SIDE else None
+
+
+def shared_bars(frames: Sequence[LoadedImage], *, use_exif: bool = True) -> Borders | None:
+    """The bars to trim off every one of ``frames`` (one size): on each edge the narrowest of
+    their :func:`photo_bars` (a dark frame's bars reach into its content; the video's do not), or
+    None when a frame has none."""
+    found = [photo_bars(item, use_exif=use_exif) for item in frames]
+    if not found or any(b is None for b in found):
+        return None
+    sides = ("left", "top", "right", "bottom")
+    bars = Borders(**{side: min(getattr(b, side) for b in found if b is not None) for side in sides})
+    return bars if bars.any else None
 
 
 def trimmed_photo(item: LoadedImage, bars: Borders) -> LoadedImage:

@@ -208,7 +208,8 @@ def _run_shared(args: argparse.Namespace, calibrator: Any) -> int:
     if not loaded:
         return fail("no readable image to calibrate", code=EXIT_SOME_FAILED)
     try:
-        result = calibrator.calibrate_shared(loaded, args.camera, method=args.method, seed=args.seed)
+        result = calibrator.calibrate_shared(loaded, args.camera, method=args.method, seed=args.seed,
+                                             trim_borders=args.trim_borders)
     except (ValueError, CalibrationError) as exc:
         return fail(f"shared calibration failed: {exc}", code=EXIT_SOME_FAILED)
     record = {
