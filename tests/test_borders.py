@@ -169,6 +169,8 @@ def test_cli_reports_the_bars_and_can_keep_them(tmp_path: Path, capsys) -> None:
     assert record["width"] == real.shape[1] + 180
     assert main(["calibrate", str(path), "--json", "--no-trim-borders"]) == 0
     assert "borders" not in json.loads(capsys.readouterr().out)["evidence"]
+    assert main(["calibrate", str(path)]) == 0
+    assert f"bars of {90 + TRIM_MARGIN}/0 px trimmed" in capsys.readouterr().out
 
 
 def test_shared_frames_trim_the_bars_every_frame_has(calibrator) -> None:

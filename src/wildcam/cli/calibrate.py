@@ -96,10 +96,12 @@ def field_path(template: Path, image: Path, many: bool) -> Path:
 
 
 def _describe(record: dict[str, Any]) -> str:
+    bars = record.get("evidence", {}).get("borders")
+    trimmed = f", bars of {bars['left']}/{bars['top']} px trimmed" if bars else ""
     return (
         f"{record['image']}: fx={record['fx']:.2f} fy={record['fy']:.2f} cx={record['cx']:.2f} cy={record['cy']:.2f} "
         f"({record['width']}x{record['height']}, {record['camera']} camera, FoV {record['fov_x']:.1f}x"
-        f"{record['fov_y']:.1f} deg, inliers {record['inlier_ratio']:.2f})"
+        f"{record['fov_y']:.1f} deg, inliers {record['inlier_ratio']:.2f}{trimmed})"
     )
 
 
