@@ -17,7 +17,10 @@ and the trace enters both cases: ``--no-trace`` leaves it out), then
   photo's crop is placed by its vanishing points at the known focal and the field's principal
   point, as ``wildcam restore`` does (``--no-locate``: centred in the enlarged frame;
   ``--no-field-centre``: the vanishing points alone);
-* **Case 2** (K unknown): accuracy of "edited" vs "genuine" over all images.
+* **Case 2** (K unknown): accuracy of "edited" vs "genuine" over all images;
+* column ``acc1``: Case 1's accuracy of "edited" vs "genuine" over all images, at
+  ``--case1-tolerances``. Case 1's estimate of a photo without an enlargement's trace is the
+  fused simple camera, as ``wildcam restore`` calibrates it (``--case1-estimate``).
 
 Next to it: the baseline that always answers "genuine, full frame" (mIoU of the whole frame
 against the true box; accuracy = the genuine share), Case 1 with our scale but the true
@@ -50,6 +53,8 @@ import numpy as np
 import torch
 
 from wildcam.apps.restore import (
+    SCALE_TOL,
+    SHIFT_TOL,
     box_iou,
     edit_box,
     frame_box,
@@ -85,7 +90,7 @@ def evaluate_source(name: str, records: list[ImageRecord], calibrator: Calibrato
     chosen = sorted(rng.choice(len(records), size=n, replace=False).tolist())
     edited_flags = rng.permutation(n) < (n + 1) // 2
     rows = {"iou": [], "iou_base": [], "iou_true_pp": [], "iou_oracle": [], "correct": [], "correct_base": [],
-            "correct_oracle": [], "fail": 0, "case2": []}
+            "correct_oracle": [], "correct1": [], "fail": 0, "case2": []}
     for i, (index, edited) in enumerate(zip(chosen, edited_flags, strict=True)):
         record = records[index]
         image, intr, _ = resize_long_side(load_image(record.path), record.intr, min(args.long_side,
@@ -105,6 +110,10 @@ def evaluate_source(name: str, records: list[ImageRecord], calibrator: Calibrato
             estimate, full, lines = None, None, None
             rows["fail"] += 1
         true_box = edit_box(T, truth.size)
+        case1_estimate = estimate
+        if estimate is not None and not undo and args.case1_estimate != "field":
+            camera = "simple" if args.case1_estimate == "fused-simple" else "auto"
+            case1_estimate = calibrator.calibrate(image, camera, seed=args.seed, trace=trace).intrinsics
         if edited:
             field = None if full is None or not args.field_centre else (full.cx, full.cy)
             located = (None if trace is None or not args.locate
@@ -113,13 +122,24 @@ def evaluate_source(name: str, records: list[ImageRecord], calibrator: Calibrato
             if estimate is None:
                 box = true_pp_box = frame_box(*intr.size)
             else:
-                ours = restore_known(estimate, intr, trace=trace, principal_point=located)
+                ours = restore_known(case1_estimate, intr, trace=trace, principal_point=located)
                 box = ours.box
                 true_pp_box = restore_known(dataclasses.replace(ours.estimate, cx=truth.cx, cy=truth.cy), intr).box
             rows["iou"].append(box_iou(box, true_box))
             rows["iou_true_pp"].append(box_iou(true_pp_box, true_box))
             rows["iou_base"].append(box_iou(frame_box(*intr.size), true_box))
             rows["iou_oracle"].append(box_iou(restore_known(truth, intr).box, true_box))
+        if case1_estimate is not None:
+            located1 = located if edited else (
+                None if trace is None or not args.locate
+                else locate_crop_principal_point(image, intr, trace, seed=args.seed, lines=lines,
+                                                 field_centre=None if full is None or not args.field_centre
+                                                 else (full.cx, full.cy)))
+            rows["correct1"].append(restore_known(case1_estimate, intr, trace=trace, principal_point=located1,
+                                                  scale_tol=args.case1_tolerances[0],
+                                                  shift_tol=args.case1_tolerances[1]).edited == bool(edited))
+        else:
+            rows["correct1"].append(not edited)
         said_edited = False
         if estimate is not None:
             case2 = restore_unknown(estimate, trace=trace)
@@ -178,6 +198,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-field-centre", dest="field_centre", action="store_false",
                         help="Case 1: place the crop by its vanishing points alone, without the learned field's "
                              "principal point as a second measurement")
+    parser.add_argument("--case1-estimate", choices=("fused-simple", "field", "fused"), default="fused-simple",
+                        help="Case 1's K' of a photo without an enlargement's trace: the fused simple camera (default, "
+                        "as `wildcam restore`), the learned field's 4-DoF calibration (before session 16) or the "
+                        "default calibration (fused, camera auto)")
+    parser.add_argument("--case1-tolerances", type=lambda v: tuple(float(x) for x in v.split(",")),
+                        default=(SCALE_TOL, SHIFT_TOL), metavar="SCALE,SHIFT",
+                        help=f"Case 1's tolerances for the acc1 column (default {SCALE_TOL},{SHIFT_TOL})")
     parser.add_argument("--fit-tolerances", action="store_true",
                         help="also fit the Case 2 tolerances (aspect, centre) on these sources, leave-one-source-out")
     args = parser.parse_args(argv)
@@ -192,23 +219,23 @@ def main(argv: list[str] | None = None) -> int:
     print(f"weights: {args.weights or 'shipped'}; {args.max_per_source} images per source, seed {args.seed}, "
           f"resampling trace {'used' if args.trace else 'ignored'}")
     header = (f"{'source':<22} {'n':>3} {'edit':>4} {'fail':>4} | {'mIoU':>6} {'base':>6} {'truepp':>6} "
-              f"{'oracle':>6} | {'acc':>6} {'base':>6} {'oracle':>6}")
+              f"{'oracle':>6} | {'acc':>6} {'base':>6} {'oracle':>6} | {'acc1':>6}")
     print(header)
     print("-" * len(header))
     table, fails, total, case2 = [], 0, 0, {}
     for name, records in groups.items():
         r = evaluate_source(name, records, calibrator, args)
         row = (mean(r["iou"]), mean(r["iou_base"]), mean(r["iou_true_pp"]), mean(r["iou_oracle"]), mean(r["correct"]),
-               mean(r["correct_base"]), mean(r["correct_oracle"]))
+               mean(r["correct_base"]), mean(r["correct_oracle"]), mean(r["correct1"]))
         table.append(row)
         case2[name] = r["case2"]
         fails, total = fails + r["fail"], total + r["n"]
         print(f"{name:<22} {r['n']:>3} {r['n_edited']:>4} {r['fail']:>4} | {row[0]:6.3f} {row[1]:6.3f} {row[2]:6.3f} "
-              f"{row[3]:6.3f} | {row[4]:6.3f} {row[5]:6.3f} {row[6]:6.3f}", flush=True)
+              f"{row[3]:6.3f} | {row[4]:6.3f} {row[5]:6.3f} {row[6]:6.3f} | {row[7]:6.3f}", flush=True)
     avg = np.nanmean(np.array(table), axis=0)
     print("-" * len(header))
     print(f"{'average (of sources)':<22} {total:>3} {'':>4} {fails:>4} | {avg[0]:6.3f} {avg[1]:6.3f} {avg[2]:6.3f} "
-          f"{avg[3]:6.3f} | {avg[4]:6.3f} {avg[5]:6.3f} {avg[6]:6.3f}")
+          f"{avg[3]:6.3f} | {avg[4]:6.3f} {avg[5]:6.3f} {avg[6]:6.3f} | {avg[7]:6.3f}")
     print(f"targets: mIoU >= 0.75 (baseline ~0.52), accuracy >= 0.85; {time.perf_counter() - start:.0f} s")
     if args.fit_tolerances:
         fit_tolerances(case2)

@@ -455,7 +455,8 @@ def test_restore_photo_calibrates_as_the_command_does():
 
     def calibrate(photo, camera, *, method, trace, seed):
         calls.append((camera, method, trace.detected, seed))
-        return SimpleNamespace(intrinsics=Intrinsics(1.45 * 400, 1.3 * 400, 300.0, 200.0, *photo.size), full=None)
+        return SimpleNamespace(intrinsics=Intrinsics(1.45 * 400, 1.3 * 400, 300.0, 200.0, *photo.size), full=None,
+                               crop_lines=None, field_principal_point=None)
 
     restored = restore_photo(enlarged, calibrate, seed=3)
     assert calls == [("full", "fused", True, 3)]  # traced: the fused calibration of the shrunk-back copy
@@ -464,6 +465,11 @@ def test_restore_photo_calibrates_as_the_command_does():
     assert calls[-1][:3] == ("full", "field", False)  # genuine-looking: the field alone
     restore_photo(enlarged, calibrate, camera="simple")
     assert calls[-1][:2] == ("simple", "field")  # a stretch is not undone for a simple camera
+    original = Intrinsics(400.0, 400.0, (w - 1) / 2, (h - 1) / 2, w, h)
+    restore_photo(LoadedImage(pixels=image, path=None), calibrate, original, seed=5)
+    assert calls[-1] == ("simple", "fused", False, 5)  # Case 1 without a trace: the fused simple camera
+    restore_photo(enlarged, calibrate, original, seed=5)
+    assert calls[-1] == ("full", "fused", True, 5)  # Case 1 with one: the shrunk-back copy, as in Case 2
 
 
 def test_case1_places_the_crop_at_a_given_principal_point_inside_the_enlarged_frame():
@@ -538,3 +544,15 @@ def test_a_whole_upscaled_photo_has_no_crop_to_place(monkeypatch):
     result = restore_known(upscaled, original, trace=trace)
     assert result.edited and np.allclose(result.box, (-0.5, -0.5, 63.5, 47.5))
     assert locate_crop_principal_point(np.zeros((48, 64, 3), np.uint8), original, trace) is None and calls
+
+
+@pytest.mark.parametrize("name", ["hololens.jpg", "tum_office.jpg"])
+def test_case1_calls_a_genuine_photo_genuine_given_its_own_k(name: str, capsys) -> None:
+    """With the true K and no enlargement's trace, a genuine photo is not flagged: the estimate
+    is the fused simple camera (before, the field's 4-DoF K' flagged both of these photos)."""
+    k = json.loads((DATA / "manifest.json").read_text())["images"][name]
+    given = ",".join(str(k[key]) for key in ("fx", "fy", "cx", "cy"))
+    code, out, err = run_cli(["restore", DATA / name, "--original-K", given, "--json"], capsys)
+    assert code == 0, err
+    record = json.loads(out)
+    assert record["case"] == 1 and record["edited"] is False, record["reasons"]

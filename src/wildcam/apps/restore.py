@@ -427,19 +427,29 @@ def restore_photo(image: LoadedImage, calibrate: Callable[..., Any], original: I
     """Detect and undo the edit of a loaded photo, as ``wildcam restore`` does.
 
     The photo's resampling trace is detected once. The photo is calibrated by ``calibrate``
-    (``Calibrator().calibrate``: called as ``calibrate(image, camera, method=..., trace=..., seed=seed)``)
-    with the learned field alone, whose fused focal would assume a genuine photo, unless the
-    calibrator undoes the trace for ``camera``; then the fused calibration of its shrunk-back
-    copy (a genuine crop) is the estimate. Then :func:`restore` (Case 1 with ``original``, else
-    Case 2; ``tolerances`` as there). In Case 1 an enlarged photo's crop is placed by its
-    vanishing points (:func:`locate_crop_principal_point`).
+    (``Calibrator().calibrate``: called as ``calibrate(image, camera, method=..., trace=..., seed=seed)``).
+    When the calibrator undoes the trace for ``camera``, the estimate is the fused calibration of
+    its shrunk-back copy (a genuine crop). Otherwise, in Case 2 it is the learned field alone
+    (the fused calibration would assume a genuine photo, the very thing Case 2 tests), and in
+    Case 1 the fused simple camera: with the original K known and no trace, an edit shows only
+    through the estimate's focal, and the field's 4-DoF estimate errs more than the genuine
+    assumption does (measured with ``bench_restore.py``, Case 1 accuracy over genuine and edited
+    photos, 10 / 20 / 20 per folder, seeds 0 / 1 / 2: 0.543 / 0.549 / 0.547 with the field alone,
+    0.882 / 0.882 / 0.839 with the fused simple camera; the edited photos' mIoU is unchanged).
+    Then :func:`restore` (Case 1 with ``original``, else Case 2; ``tolerances`` as there). In
+    Case 1 an enlarged photo's crop is placed by its vanishing points
+    (:func:`locate_crop_principal_point`).
 
     Raises:
         wildcam.solvers.CalibrationError: the field gives no consistent camera.
     """
     trace = detect_resampling(image.pixels)
-    method = "fused" if undoes_enlargement(trace, camera) else "field"
-    calibration = calibrate(image, camera, method=method, trace=trace, seed=seed)
+    if undoes_enlargement(trace, camera):
+        calibration = calibrate(image, camera, method="fused", trace=trace, seed=seed)
+    elif original is not None:
+        calibration = calibrate(image, "simple", method="fused", trace=trace, seed=seed)
+    else:
+        calibration = calibrate(image, camera, method="field", trace=trace, seed=seed)
     located = (None if original is None
                else locate_crop_principal_point(image.pixels, original, trace, seed=seed, lines=calibration.crop_lines,
                                                 field_centre=calibration.field_principal_point))
