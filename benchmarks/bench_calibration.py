@@ -47,6 +47,7 @@ import torch
 from PIL import Image
 
 from wildcam.calibrator import (
+    WHOLE_PHOTO_LOG_ODDS,
     Calibrator,
     choose_camera_model,
     crop_principal_point,
@@ -130,23 +131,35 @@ def fused(rec: dict, chosen: str, params: dict, use_field: bool = True, use_exif
 
 
 def fused_with_sigma(
-    rec: dict, chosen: str, params: dict, use_field: bool = True, use_exif: bool = True
+    rec: dict, chosen: str, params: dict, use_field: bool = True, use_exif: bool = True, own_frame: bool = False
 ) -> tuple[Intrinsics, float]:
     """``(K, focal sigma)`` of :func:`wildcam.calibrator.fuse_intrinsics` of one record
     (memoised); the EXIF focal is used when the photo has one and ``use_exif`` (the default
-    product does, ``--method vp`` not)."""
+    product does, ``--method vp`` not). ``own_frame``: the prior of the record's own size, not
+    of its ``frame_size`` (a shrunk-back copy read as a whole photo)."""
+    fusion = fused_fusion(rec, chosen, params, use_field, use_exif, own_frame)
+    return fusion[0], fusion[2].sigma
+
+
+def fused_fusion(rec: dict, chosen: str, params: dict, use_field: bool = True, use_exif: bool = True,
+                 own_frame: bool = False) -> tuple:
+    """:func:`wildcam.calibrator.fuse_intrinsics`'s ``(K, model, fusion)`` of one record (memoised)."""
     settings = FusionSettings.from_card(params)
-    key = (id(rec), chosen, settings, use_field, use_exif, params["solver_threshold"])
+    key = (id(rec), chosen, settings, use_field, use_exif, params["solver_threshold"], own_frame)
     if key not in _FUSED:
         solves = rec["solves"][params["solver_threshold"]]
+        frame = None if own_frame else rec.get("frame_size")
+        exif = rec.get("exif") if use_exif else None
+        full_frame = rec.get("exif_full_frame", False)
+        if own_frame:  # the EXIF focal of the record's own frame, as the calibrator reads it
+            exif = rec.get("exif_own_frame") if use_exif else None
+            full_frame = rec.get("exif_full_frame_own", False)
         _FUSED[key] = fuse_intrinsics(
             rec["size"], chosen, solves["full"], solves["simple"], settings,
-            vanishing_points=rec["vp"], exif=rec.get("exif") if use_exif else None,
-            exif_full_frame=rec.get("exif_full_frame", False), use_field=use_field,
-            frame_size=rec.get("frame_size"),
+            vanishing_points=rec["vp"], exif=exif, exif_full_frame=full_frame, use_field=use_field,
+            frame_size=frame,
         )
-    k, _, fusion = _FUSED[key]
-    return k, fusion.sigma
+    return _FUSED[key]
 
 
 #: the variants that go through an enlarged photo's undone copy, as :meth:`Calibrator.calibrate`
@@ -170,10 +183,13 @@ def variant(rec: dict, name: str, params: dict, place: bool = True) -> tuple[Int
     elif name in TRACED and rec.get("undone") is not None and undoes_enlargement(rec["trace"], TRACED[name]):
         camera = undone_camera(rec["trace"], TRACED[name])
         inner, failed = variant(rec["undone"], UNDONE_VARIANT[camera], {**params, **params.get("undone", {})})
+        whole = whole_photo(rec, camera, params)
+        if whole is not None:
+            inner = whole
         k = inner.transformed(rec["to_photo"], w, h)
         if TRACED[name] == "simple":
             return simple_camera_of(k), failed
-        if place and rec.get("crop_lines") is not None:
+        if place and whole is None and rec.get("crop_lines") is not None:
             assert UNDONE_VARIANT[camera] == "f-simple"  # both axes undone: the copy is a simple camera
             sigma = fused_with_sigma(rec["undone"], "simple", {**params, **params.get("undone", {})})[1]
             full = rec["undone"]["solves"][params["solver_threshold"]]["full"]
@@ -205,6 +221,22 @@ def variant(rec: dict, name: str, params: dict, place: bool = True) -> tuple[Int
     if field_answers_alone("fused", chosen, solves["full"], params["full_focal"]):
         return solves["full"].intrinsics, False
     return fused(rec, chosen, params), False
+
+
+def whole_photo(rec: dict, camera: str, params: dict) -> Intrinsics | None:
+    """The copy's K read as the whole photo enlarged, when the calibrator reads it so
+    (:func:`wildcam.calibrator.whole_photo_reading`: a uniform trace, and the vanishing points
+    favour the prior of the copy's own frame over the photo's by more than
+    ``WHOLE_PHOTO_LOG_ODDS``); else None."""
+    undone = rec["undone"]
+    if undone.get("frame_size") is None or not rec["trace"].uniform or camera != "simple":
+        return None
+    merged = {**params, **params.get("undone", {})}
+    scene = [fused_fusion(undone, "simple", merged, use_field=False, use_exif=False, own_frame=own)[2].log_evidence
+             for own in (False, True)]
+    if not scene[1] - scene[0] > WHOLE_PHOTO_LOG_ODDS:
+        return None
+    return fused_fusion(undone, "simple", merged, own_frame=True)[0]
 
 
 _PLACED: dict[tuple, Intrinsics] = {}
@@ -388,7 +420,8 @@ def main() -> None:
 
     weights_file = Path(args.weights) if args.weights else DEFAULT_WEIGHTS
     key = {"weights_sha256": sha256_of(weights_file), "max_per_source": args.max_per_source, "seed": args.seed,
-           "records": "exif, frame check, simple from full, trace v9 (threshold 12.8, EXIF frame rule), crop lines",
+           "records": "exif, frame check, simple from full, trace v9 (threshold 12.8, EXIF frame rule), crop lines, "
+                      "own-frame EXIF of copies",
            **({"long_side": args.long_side} if args.long_side else {}),
            **({"edit_interpolation": args.edit_interpolation} if args.edit_interpolation != "bilinear" else {}),
            **({"edit_jpeg_quality": args.edit_jpeg_quality} if args.edit_jpeg_quality else {}),
@@ -454,6 +487,8 @@ def traced(cal: Calibrator, item: LoadedImage, rec: dict, seed: int) -> dict:
         copy, to_photo = undone_copy(item, trace)
         undone = collect(cal, copy, rec["truth"], seed)
         undone["frame_size"] = undone_frame_size(trace, item.size)
+        # the copy's own frame (``collect``'s reading): what a whole photo enlarged refers to
+        undone["exif_own_frame"], undone["exif_full_frame_own"] = undone["exif"], undone["exif_full_frame"]
         undone["exif"] = focal_from_exif(item.exif, *item.size)
         undone["exif_full_frame"] = exif_describes_frame(item.exif, *item.size)
         out["undone"] = undone

@@ -243,3 +243,15 @@ def test_the_dominant_mode_of_a_bimodal_posterior():
     assert split.focal == pytest.approx(900.0, rel=0.05) and split.used == ("prior", "vanishing_points")
     agree = [prior, field_evidence(560.0, 0.8, 0.2), vanishing_point_evidence(580.0, 0.9, sigma=0.05)]
     assert fuse_focal(agree, split_modes=True).focal == fuse_focal(agree).focal  # unimodal: the same
+
+
+def test_log_evidence_is_the_integral_of_the_product_of_the_pieces():
+    """Two Gaussians in log f integrate to a Gaussian of their distance (sigmas added in
+    quadrature); a doubtful piece adds its flat share."""
+    prior, vp = FocalEvidence("prior", 500.0, 0.35), FocalEvidence("vp", 600.0, 0.04, trust=0.9)
+    s, d = math.hypot(0.35, 0.04), math.log(600.0 / 500.0)
+    gauss = math.exp(-0.5 * (d / s) ** 2) / (s * math.sqrt(2 * math.pi))
+    expected = math.log(0.9 * gauss + 0.1 * OUTLIER_DENSITY)
+    assert fuse_focal([prior, vp]).log_evidence == pytest.approx(expected, abs=1e-4)
+    near, far = FocalEvidence("prior", 600.0, 0.35), FocalEvidence("prior", 1200.0, 0.35)
+    assert fuse_focal([near, vp]).log_evidence > fuse_focal([far, vp]).log_evidence  # the better prior wins

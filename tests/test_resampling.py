@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
+from PIL import Image
 from test_calibrator import PerfectNet
 
-from wildcam.calibrator import Calibrator
+from wildcam.calibrator import WHOLE_PHOTO_LOG_ODDS, Calibrator
 from wildcam.camera import Intrinsics
 from wildcam.cues import resampling
 from wildcam.cues.resampling import axis_trace, detect_resampling, predictor_signal, undo_enlargement
@@ -406,3 +407,39 @@ def test_a_weak_trace_does_not_overrule_exif_of_the_photos_own_frame():
     assert work.to_photo is None and staged.shape == pixels.shape and not work.trace.detected
     work, staged = stage_photo(photo, "full", trace=strong)
     assert work.to_photo is not None
+
+
+def test_a_whole_photo_enlarged_uniformly_is_read_as_its_own_frame():
+    """An office photo upscaled by 1.8 as a whole (no crop back): its vanishing points put the
+    focal where the prior of the copy's own frame expects it, not 1.8x longer, so the copy is read
+    as the whole photo (its prior is its own, no crop is placed) and K is about 1.8x the photo's."""
+    photo = np.asarray(Image.open(DATA / "tum_office.jpg").convert("RGB"))
+    h, w = photo.shape[:2]
+    upscaled = cv2.resize(photo, (round(w * 1.8), round(h * 1.8)), interpolation=cv2.INTER_CUBIC)
+    cal = Calibrator()
+    result = cal.calibrate(upscaled, use_exif=False)
+    reading = result.evidence["reading"]
+    assert reading["whole_photo"] and reading["log_odds_whole_photo"] > WHOLE_PHOTO_LOG_ODDS
+    assert "principal_point" not in result.evidence
+    plain = cal.calibrate(photo, use_exif=False).intrinsics
+    assert result.intrinsics.fx == pytest.approx(1.8 * plain.fx, rel=0.1)
+    assert (result.intrinsics.cx, result.intrinsics.cy) == pytest.approx(((1.8 * w - 1) / 2, (1.8 * h - 1) / 2), abs=1)
+
+
+def test_whole_photo_reading_compares_the_scene_evidence_of_the_two_priors():
+    from wildcam.calibrator import whole_photo_reading
+    from wildcam.cues.resampling import AxisTrace, ResamplingTrace
+
+    uniform = ResamplingTrace(AxisTrace(1.5, 30.0, True), AxisTrace(1.5, 30.0, True))
+    stretch = ResamplingTrace(AxisTrace(1.6, 30.0, True), AxisTrace(1.2, 30.0, True))
+    asked = []
+
+    def evidence(frame):
+        asked.append(frame)
+        return -0.2 if frame is None else -1.0  # the copy's own frame explains the scene better
+
+    assert whole_photo_reading(uniform, (720, 540), evidence) == (True, pytest.approx(0.8))
+    assert set(asked) == {None, (720, 540)}
+    assert whole_photo_reading(uniform, (720, 540), evidence, min_log_odds=1.0) == (False, pytest.approx(0.8))
+    assert whole_photo_reading(stretch, (720, 540), evidence) is None  # a stretch is no whole photo
+    assert whole_photo_reading(uniform, None, evidence) is None  # already read as its own frame

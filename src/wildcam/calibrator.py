@@ -109,6 +109,8 @@ class Calibration:
             line segments and Manhattan frame its crop's principal point was placed by, for
             placing it again at another focal (``restore`` Case 1, :mod:`wildcam.apps.restore`);
             else None.
+        log_evidence: the fusion's :attr:`~wildcam.fusion.FusedFocal.log_evidence` (NaN when the
+            field answered alone).
     """
 
     intrinsics: Intrinsics
@@ -123,6 +125,7 @@ class Calibration:
     evidence: dict[str, dict[str, Any]] | None = None
     focal_sigma: float = math.nan
     crop_lines: CropLines | None = None
+    log_evidence: float = math.nan
 
     @property
     def field_principal_point(self) -> tuple[float, float] | None:
@@ -681,7 +684,8 @@ def calibrate_from_field(
         evidence["vanishing_points"] = {"used": False, "reason": vp.reason or "confidence too low"}
     solve = full if model == "full" else simple
     ratio = solve.inlier_ratio if solve is not None else math.nan
-    return Calibration(intr, model, camera, ratio, field, cell_to_pixel, full, simple, method, evidence, fused.sigma)
+    return Calibration(intr, model, camera, ratio, field, cell_to_pixel, full, simple, method, evidence, fused.sigma,
+                       log_evidence=fused.log_evidence)
 
 
 @dataclass(frozen=True)
@@ -848,16 +852,32 @@ def finish_photo(
         )
     else:
         assert work.trace is not None
-        result = calibrate_from_field(
-            settings, work.work_size, work.exif, field, cell_to_pixel, undone_camera(work.trace, camera),
-            method=method, use_exif=use_exif, seed=seed, frame_size=undone_frame_size(work.trace, work.size),
-            fusion=settings.fusion_undone,
-            vanishing_points=vanishing_points,
-        )
-        result = mapped_calibration(result, work.to_photo, work.size, camera)
-        if work.crop_lines is not None and method != "field" and result.camera_model == "full":
+        if callable(vanishing_points):  # both readings below may ask for them: detect them once
+            vanishing_points = functools.cache(vanishing_points)
+
+        def undone(frame_size: tuple[int, int] | None) -> Calibration:
+            return calibrate_from_field(
+                settings, work.work_size, work.exif, field, cell_to_pixel, undone_camera(work.trace, camera),
+                method=method, use_exif=use_exif, seed=seed, frame_size=frame_size, fusion=settings.fusion_undone,
+                vanishing_points=vanishing_points,
+            )
+
+        def scene_evidence(frame_size: tuple[int, int] | None) -> float:  # the prior and the vanishing points
+            return calibrate_from_field(
+                settings, work.work_size, work.exif, None, None, "simple", method="vp", seed=seed,
+                frame_size=frame_size, fusion=settings.fusion_undone, vanishing_points=vanishing_points,
+            ).log_evidence
+
+        frame = undone_frame_size(work.trace, work.size)
+        reading = whole_photo_reading(work.trace, frame, scene_evidence) if method == "fused" else None
+        whole = reading is not None and reading[0]
+        result = mapped_calibration(undone(None if whole else frame), work.to_photo, work.size, camera)
+        if not whole and work.crop_lines is not None and method != "field" and result.camera_model == "full":
             result = placed_principal_point(result, work.crop_lines, work.to_photo,
                                             threshold=settings.solver_threshold, seed=seed)
+        if reading is not None:
+            note = {"whole_photo": whole, "log_odds_whole_photo": reading[1]}
+            result = dataclasses.replace(result, evidence={**(result.evidence or {}), "reading": note})
     if work.trace is not None:
         evidence = {**(result.evidence or {}), "resampling": work.trace.as_dict()}
         result = dataclasses.replace(result, evidence=evidence)
@@ -953,6 +973,41 @@ def undone_frame_size(trace: ResamplingTrace, photo_size: tuple[int, int]) -> tu
     :data:`~wildcam.cues.resampling.ALIAS_READINGS`) cropped back would show 1/19-1/81 of that
     frame; an upscaled whole photo is the likelier origin, so the copy is its own frame."""
     return None if trace.beyond_2x else photo_size
+
+
+#: log odds (vanishing points and FoV priors) that a uniformly enlarged photo must reach to be read
+#: as a whole photo enlarged rather than a crop of an enlargement (the paper's edit, a digital zoom)
+WHOLE_PHOTO_LOG_ODDS = 0.5
+
+
+def whole_photo_reading(
+    trace: ResamplingTrace,
+    frame: tuple[int, int] | None,
+    log_evidence: Callable[[tuple[int, int] | None], float],
+    min_log_odds: float = WHOLE_PHOTO_LOG_ODDS,
+) -> tuple[bool, float] | None:
+    """Is a photo with a uniform enlargement's trace a crop of an enlargement, or the whole
+    photo enlarged? ``(whole, log odds)``, or None when the question does not arise (a stretch,
+    or a reading already taken as a whole photo, ``frame`` None).
+
+    The paper's edit (and a digital zoom) crops an enlargement back to the photo's size, so the
+    shrunk-back copy is a crop of a genuine frame of the photo's size (the FoV prior of
+    ``frame``); an upscaled whole photo (a video frame scaled to a larger format, a photo resized
+    for display) makes the copy that genuine frame (the prior of the copy's own size). The two
+    readings differ only in that prior, so the ratio of the evidence of the copy's vanishing
+    points under each (``log_evidence(frame)``: the log evidence of the prior of that frame and
+    the vanishing points, EXIF and the field left out) says which the scene supports. The field
+    is left out because it reads any view as a typical one, a crop included, so it would always
+    vote for the whole photo. The whole photo needs ``min_log_odds``: the two priors are only
+    ``log s`` apart, the vanishing points of a crop are weak, and most such photos measured here
+    are crops (see MODEL.md, session 16).
+    """
+    if frame is None or not trace.uniform:
+        return None
+    log_odds = log_evidence(None) - log_evidence(frame)
+    if not math.isfinite(log_odds):
+        return None
+    return log_odds > min_log_odds, float(log_odds)
 
 
 def undone_camera(trace: ResamplingTrace, requested: str) -> str:

@@ -117,6 +117,9 @@ class FusedFocal:
         sigma: its log-space standard deviation (from the weights; a confidence, smaller is better).
         used / rejected: names of the evidence kept and dropped as outliers.
         evidence: everything considered, by name: focal, sigma, weight share, kept or not.
+        log_evidence: ``log`` of the integral over ``log f`` of the product of the pieces'
+            densities: how well the pieces agree, comparable between fusions of the same cues
+            under two priors (a Bayes factor; see :func:`wildcam.calibrator.finish_photo`).
     """
 
     focal: float
@@ -124,6 +127,7 @@ class FusedFocal:
     used: tuple[str, ...]
     rejected: tuple[str, ...]
     evidence: dict[str, dict[str, Any]]
+    log_evidence: float = math.nan
 
 
 def _log_mixtures(
@@ -210,6 +214,7 @@ def fuse_focal(evidence: list[FocalEvidence], *, step: float = 1e-3, split_modes
     grid = np.linspace(lo, hi, max(int(math.ceil((hi - lo) / step)), 2) + 1)
     log_density, _ = _log_mixtures(grid, mu, sigma, trust, tail)
     mass = np.exp(log_density - log_density.max())
+    log_evidence = float(log_density.max() + math.log(float(mass.sum()) * float(grid[1] - grid[0])))
     mass /= mass.sum()
     if split_modes:  # the median of the mode of largest mass, not a compromise between modes
         mode = dominant_mode(mass)
@@ -240,6 +245,7 @@ def fuse_focal(evidence: list[FocalEvidence], *, step: float = 1e-3, split_modes
         tuple(e.name for e, u in zip(evidence, used, strict=True) if u),
         tuple(e.name for e, u in zip(evidence, used, strict=True) if not u),
         table,
+        log_evidence,
     )
 
 

@@ -1,0 +1,83 @@
+"""Whole photos enlarged uniformly (no crop back): a video frame scaled to a larger format, a photo
+resized for display. Not the paper's edit, which crops the enlargement back to the photo's size.
+
+For ``--per-source`` evenly spaced photos of each benchmark folder (cameras not used for training;
+``exif_consumer`` left out: without EXIF its narrow shots measure the network, not the edit),
+brought to a long side of at most 800 px, each is enlarged as a whole by each of ``--factors``
+(OpenCV ``--interpolation``) and calibrated twice in one run (EXIF ignored):
+
+* ``default``: ``wildcam calibrate`` (the resampling trace finds the enlargement, and the
+  shrunk-back copy is read as a crop of an enlargement or as the whole photo,
+  :func:`wildcam.calibrator.whole_photo_reading`);
+* ``no trace``: ``--no-resampling`` (the photo as it is: right for a whole photo enlarged, since
+  the field, the vanishing points and the FoV prior do not depend on the scale).
+
+Prints per factor the mean e_f of both, their ratio, the share of photos read as whole photos and
+the factors the trace read. Run: ``python benchmarks/bench_upscaled.py [--factors 1.25,1.5,3]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections import Counter
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from wildcam.calibrator import Calibrator
+from wildcam.data.datasets import load_shared_sources
+from wildcam.io import load_image
+from wildcam.metrics import e_f
+
+REPO = Path(__file__).resolve().parents[1]
+NOT_BENCHMARKED = ("cubefaces", "phone_fox", "chessboard_opencv", "exif_consumer", "tum_fr2_desk")
+INTERPOLATIONS = {"bilinear": cv2.INTER_LINEAR, "bicubic": cv2.INTER_CUBIC, "lanczos": cv2.INTER_LANCZOS4}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--weights")
+    parser.add_argument("--root", default=str(REPO.parent / "shared" / "data" / "calibrated"))
+    parser.add_argument("--per-source", type=int, default=2)
+    parser.add_argument("--factors", default="1.25,1.5,1.8,3")
+    parser.add_argument("--interpolation", choices=sorted(INTERPOLATIONS), default="bicubic")
+    parser.add_argument("--threads", type=int, default=2)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    cal = Calibrator(args.weights)
+    photos = []
+    for source, records in sorted(load_shared_sources(args.root).items()):
+        if source.split("/")[0] in NOT_BENCHMARKED:
+            continue
+        for record in records[:: max(1, len(records) // args.per_source)][: args.per_source]:
+            pixels, truth = load_image(record.path).pixels, record.intr
+            h, w = pixels.shape[:2]
+            if max(h, w) > 800:
+                s = 800 / max(h, w)
+                pixels = cv2.resize(pixels, (round(w * s), round(h * s)), interpolation=cv2.INTER_AREA)
+                truth = truth.resized(pixels.shape[1], pixels.shape[0])
+            photos.append((pixels, truth))
+    print(f"{len(photos)} photos, enlarged as a whole ({args.interpolation}), EXIF ignored")
+    print(f"{'factor':>6}  {'default':>8}  {'no trace':>8}  {'ratio':>6}  {'whole':>5}  readings")
+    for factor in (float(f) for f in args.factors.split(",")):
+        default, plain, whole, readings = [], [], 0, Counter()
+        for pixels, truth in photos:
+            h, w = pixels.shape[:2]
+            size = (round(w * factor), round(h * factor))
+            big = cv2.resize(pixels, size, interpolation=INTERPOLATIONS[args.interpolation])
+            k = truth.resized(big.shape[1], big.shape[0])
+            result = cal.calibrate(big, use_exif=False)
+            default.append(e_f(result.intrinsics, k))
+            plain.append(e_f(cal.calibrate(big, use_exif=False, undo_resampling=False).intrinsics, k))
+            whole += bool((result.evidence.get("reading") or {}).get("whole_photo"))
+            trace = result.evidence.get("resampling") or {}
+            readings[tuple(round(v, 2) for v in trace.get("scale", (1.0, 1.0)))] += 1
+        d, p = float(np.mean(default)), float(np.mean(plain))
+        common = ", ".join(f"{s[0]}x{s[1]}: {n}" for s, n in readings.most_common(3))
+        print(f"{factor:6.2f}  {d:8.3f}  {p:8.3f}  {d / p:6.2f}  {whole / len(photos):5.2f}  {common}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
