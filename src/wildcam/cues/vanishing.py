@@ -569,8 +569,10 @@ class _Fit:
 
 
 def _refine(s: _Segments, f: float, R: np.ndarray, tau: float, f_bounds: tuple[float, float],
-            free_pp: bool = False, c0: np.ndarray | None = None, iterations: int = 6) -> _Fit:
-    """Robust Gauss-Newton (Tukey IRLS) over ``(log f, rotation[, c])`` on segment residuals."""
+            free_pp: bool = False, c0: np.ndarray | None = None, iterations: int = 6,
+            covariance: bool = True) -> _Fit:
+    """Robust Gauss-Newton (Tukey IRLS) over ``(log f, rotation[, c])`` on segment residuals.
+    Without ``covariance`` the fit's sigmas are left infinite (:func:`_fit_at` fills them)."""
     c = np.zeros(2) if c0 is None else np.array(c0, dtype=np.float64)
     n_par = 6 if free_pp else 4
     labels = np.full(len(s.length), -1)
@@ -593,13 +595,20 @@ def _refine(s: _Segments, f: float, R: np.ndarray, tau: float, f_bounds: tuple[f
             c = c + np.clip(step[4:6], -0.1, 0.1)
         if np.abs(step).max() < 1e-5:
             break
+    return _fit_at(s, f, R, c, tau, n_par, covariance)
+
+
+def _fit_at(s: _Segments, f: float, R: np.ndarray, c: np.ndarray, tau: float, n_par: int,
+            covariance: bool = True) -> _Fit:
+    """The :class:`_Fit` of a refined frame ``(f, R, c)``: its support, and with ``covariance``
+    the Gauss-Newton sigmas (``n_par`` parameters were fitted)."""
     contrib, labels = _contributions(s, _frame_vps(f, R, c), tau)
     score = float(contrib.sum())
     sigma_logf, grad, sigma_c = math.inf, np.full(2, np.inf), math.inf
     without = np.full(3, np.inf)
     sigma_logf_pp = math.inf
     inl = np.flatnonzero(labels >= 0)
-    if len(inl) >= 8:
+    if covariance and len(inl) >= 8:
         sub, lab = _take(s, inl), labels[inl]
         r0, J = _residual_jacobian(sub, lab, f, R, c, True)
         w = sub.length * np.clip(1.0 - (r0 / tau) ** 2, 0.0, None) ** 2
@@ -744,11 +753,11 @@ def estimate_from_segments(
         if any(_same_frame(fs[h], Rs[h], f, R, 0.1) for f, R in tried):
             continue
         tried.append((fs[h], Rs[h]))
-        fit = _refine(s, fs[h], Rs[h], tau, f_bounds, iterations=6 if not fits else 4)
+        fit = _refine(s, fs[h], Rs[h], tau, f_bounds, iterations=6 if not fits else 4, covariance=False)
         if not any(_same_frame(fit.f, fit.R, other.f, other.R) for other in fits):
             fits.append(fit)
     fits.sort(key=lambda fit: -fit.score)
-    best = fits[0]
+    best = _fit_at(s, fits[0].f, fits[0].R, fits[0].c, tau, 4)  # only the best one's sigmas are read
     return _result(best, fits[1:], s, seg, norm, tau, f_bounds, opts)
 
 
