@@ -47,7 +47,6 @@ import torch
 from PIL import Image
 
 from wildcam.calibrator import (
-    WHOLE_PHOTO_LOG_ODDS,
     Calibrator,
     choose_camera_model,
     crop_principal_point,
@@ -59,6 +58,7 @@ from wildcam.calibrator import (
     undone_camera,
     undone_copy,
     undone_frame_size,
+    whole_photo_reading,
 )
 from wildcam.camera import Intrinsics
 from wildcam.cues.crop_position import crop_lines
@@ -225,16 +225,19 @@ def variant(rec: dict, name: str, params: dict, place: bool = True) -> tuple[Int
 
 def whole_photo(rec: dict, camera: str, params: dict) -> Intrinsics | None:
     """The copy's K read as the whole photo enlarged, when the calibrator reads it so
-    (:func:`wildcam.calibrator.whole_photo_reading`: a uniform trace, and the vanishing points
-    favour the prior of the copy's own frame over the photo's by more than
-    ``WHOLE_PHOTO_LOG_ODDS``); else None."""
+    (:func:`wildcam.calibrator.whole_photo_reading` on the vanishing points' and prior's evidence
+    of the copy, as ``finish_photo`` asks it); else None."""
     undone = rec["undone"]
-    if undone.get("frame_size") is None or not rec["trace"].uniform or camera != "simple":
+    if camera != "simple":
         return None
     merged = {**params, **params.get("undone", {})}
-    scene = [fused_fusion(undone, "simple", merged, use_field=False, use_exif=False, own_frame=own)[2].log_evidence
-             for own in (False, True)]
-    if not scene[1] - scene[0] > WHOLE_PHOTO_LOG_ODDS:
+
+    def scene_evidence(frame: tuple[int, int] | None) -> float:
+        own = frame is None
+        return fused_fusion(undone, "simple", merged, use_field=False, use_exif=False, own_frame=own)[2].log_evidence
+
+    reading = whole_photo_reading(rec["trace"], undone.get("frame_size"), scene_evidence)
+    if reading is None or not reading[0]:
         return None
     return fused_fusion(undone, "simple", merged, own_frame=True)[0]
 

@@ -114,11 +114,11 @@ def evaluate_source(name: str, records: list[ImageRecord], calibrator: Calibrato
         if estimate is not None and not undo and args.case1_estimate != "field":
             camera = "simple" if args.case1_estimate == "fused-simple" else "auto"
             case1_estimate = calibrator.calibrate(image, camera, seed=args.seed, trace=trace).intrinsics
+        field = None if full is None or not args.field_centre else (full.cx, full.cy)
+        located = (None if trace is None or not args.locate
+                   else locate_crop_principal_point(image, intr, trace, field_centre=field, seed=args.seed,
+                                                    lines=lines))
         if edited:
-            field = None if full is None or not args.field_centre else (full.cx, full.cy)
-            located = (None if trace is None or not args.locate
-                       else locate_crop_principal_point(image, intr, trace, field_centre=field, seed=args.seed,
-                                                        lines=lines))
             if estimate is None:
                 box = true_pp_box = frame_box(*intr.size)
             else:
@@ -130,12 +130,7 @@ def evaluate_source(name: str, records: list[ImageRecord], calibrator: Calibrato
             rows["iou_base"].append(box_iou(frame_box(*intr.size), true_box))
             rows["iou_oracle"].append(box_iou(restore_known(truth, intr).box, true_box))
         if case1_estimate is not None:
-            located1 = located if edited else (
-                None if trace is None or not args.locate
-                else locate_crop_principal_point(image, intr, trace, seed=args.seed, lines=lines,
-                                                 field_centre=None if full is None or not args.field_centre
-                                                 else (full.cx, full.cy)))
-            rows["correct1"].append(restore_known(case1_estimate, intr, trace=trace, principal_point=located1,
+            rows["correct1"].append(restore_known(case1_estimate, intr, trace=trace, principal_point=located,
                                                   scale_tol=args.case1_tolerances[0],
                                                   shift_tol=args.case1_tolerances[1]).edited == bool(edited))
         else:

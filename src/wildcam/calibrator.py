@@ -794,22 +794,10 @@ def framed_calibration(result: Calibration, bars: Borders, size: tuple[int, int]
     K, the solves and the field's cell-to-pixel map move by the bars' widths (focal lengths and
     the camera model unchanged: the bars are symmetric). ``evidence["borders"]`` records them;
     ``crop_lines`` (in the content's pixels) are dropped."""
-    width, height = size
     shift = np.array([[1.0, 0.0, bars.left], [0.0, 1.0, bars.top], [0.0, 0.0, 1.0]])
-
-    def moved(s: SolverResult | None) -> SolverResult | None:
-        return None if s is None else dataclasses.replace(s, intrinsics=s.intrinsics.transformed(shift, width, height))
-
+    moved = transformed_calibration(result, shift, size)
     evidence = {**(result.evidence or {}), "borders": {**bars.as_dict(), "trimmed": True}}
-    return dataclasses.replace(
-        result,
-        intrinsics=result.intrinsics.transformed(shift, width, height),
-        cell_to_pixel=None if result.cell_to_pixel is None else shift @ result.cell_to_pixel,
-        full=moved(result.full),
-        simple=moved(result.simple),
-        evidence=evidence,
-        crop_lines=None,
-    )
+    return dataclasses.replace(moved, evidence=evidence, crop_lines=None)
 
 
 def trace_for_calibration(item: LoadedImage, trace: ResamplingTrace, *, use_exif: bool = True) -> ResamplingTrace:
@@ -1023,11 +1011,17 @@ def mapped_calibration(result: Calibration, to_photo: np.ndarray, size: tuple[in
     ``size = (width, height)``. The camera model is ``"full"`` (the resize makes fx != fy),
     except for ``requested="simple"``: then K is the simple camera of the mapped one
     (``f = sqrt(fx fy)``, centred)."""
-    width, height = size
-    intrinsics = result.intrinsics.transformed(to_photo, width, height)
-    model = "full"
+    mapped = transformed_calibration(result, to_photo, size)
+    intrinsics, model = mapped.intrinsics, "full"
     if requested == "simple":
         intrinsics, model = simple_camera_of(intrinsics), "simple"
+    return dataclasses.replace(mapped, intrinsics=intrinsics, camera_model=model, requested=requested)
+
+
+def transformed_calibration(result: Calibration, to_photo: np.ndarray, size: tuple[int, int]) -> Calibration:
+    """``result`` with K, the solves and the field's cell-to-pixel map taken through the affine
+    pixel map ``to_photo`` (3x3) to an image of ``size = (width, height)``; all else as it was."""
+    width, height = size
 
     def solve(s: SolverResult | None) -> SolverResult | None:
         if s is None:
@@ -1036,9 +1030,7 @@ def mapped_calibration(result: Calibration, to_photo: np.ndarray, size: tuple[in
 
     return dataclasses.replace(
         result,
-        intrinsics=intrinsics,
-        camera_model=model,
-        requested=requested,
+        intrinsics=result.intrinsics.transformed(to_photo, width, height),
         cell_to_pixel=None if result.cell_to_pixel is None else to_photo @ result.cell_to_pixel,
         full=solve(result.full),
         simple=solve(result.simple),

@@ -445,11 +445,12 @@ def restore_photo(image: LoadedImage, calibrate: Callable[..., Any], original: I
     """
     trace = detect_resampling(image.pixels)
     if undoes_enlargement(trace, camera):
-        calibration = calibrate(image, camera, method="fused", trace=trace, seed=seed)
+        camera_used, method = camera, "fused"
     elif original is not None:
-        calibration = calibrate(image, "simple", method="fused", trace=trace, seed=seed)
+        camera_used, method = "simple", "fused"
     else:
-        calibration = calibrate(image, camera, method="field", trace=trace, seed=seed)
+        camera_used, method = camera, "field"
+    calibration = calibrate(image, camera_used, method=method, trace=trace, seed=seed)
     located = (None if original is None
                else locate_crop_principal_point(image.pixels, original, trace, seed=seed, lines=calibration.crop_lines,
                                                 field_centre=calibration.field_principal_point))

@@ -99,7 +99,7 @@ def zero_pad(x: torch.Tensor, left: int, right: int, top: int, bottom: int) -> t
     format. Only the border is zeroed: on a ``channels_last`` activation ``F.pad`` zero-fills the
     whole new tensor first, which measured ~4 ms of a 50 ms forward pass at 320 x 256."""
     b, c, h, w = x.shape
-    channels_last = x.dim() == 4 and x.is_contiguous(memory_format=torch.channels_last) and not x.is_contiguous()
+    channels_last = x.is_contiguous(memory_format=torch.channels_last) and not x.is_contiguous()
     fmt = torch.channels_last if channels_last else torch.contiguous_format
     out = torch.empty((b, c, top + h + bottom, left + w + right), dtype=x.dtype, device=x.device, memory_format=fmt)
     out[:, :, :top].zero_()
