@@ -52,6 +52,7 @@ from wildcam.calibrator import (
     crop_principal_point,
     field_answers_alone,
     fuse_intrinsics,
+    quarter_turned_choice,
     simple_camera_of,
     trace_for_calibration,
     undoes_enlargement,
@@ -103,11 +104,13 @@ THRESHOLDS = (0.02, 0.05, 0.1)
 
 def collect(cal: Calibrator, item: LoadedImage, truth: Intrinsics, seed: int) -> dict:
     """Everything the variants need from one image: the field's 4-DoF and 1-DoF solves at each
-    solver threshold of ``THRESHOLDS``, and the vanishing-point estimate."""
+    solver threshold of ``THRESHOLDS``, the field of the image turned by 90 degrees (the
+    quarter-turn check of ``camera="auto"``), and the vanishing-point estimate."""
     w, h = item.size
     field, c2p = cal.predict_fields([item.pixels])[0]
     out = {"truth": truth, "size": (w, h), "solves": {}, "vp": None, "exif": focal_from_exif(item.exif, w, h),
-           "exif_full_frame": exif_describes_frame(item.exif, w, h)}
+           "exif_full_frame": exif_describes_frame(item.exif, w, h), "turned_field": cal.turned_field(item.pixels),
+           "seed": seed}
     for threshold in THRESHOLDS:
         solves = out["solves"].setdefault(threshold, {"full": None, "simple": None})
         for camera in ("full", "simple"):
@@ -125,29 +128,55 @@ def collect(cal: Calibrator, item: LoadedImage, truth: Intrinsics, seed: int) ->
 _FUSED: dict[tuple, tuple] = {}  # the grid search repeats the same fusions
 
 
-def fused(rec: dict, chosen: str, params: dict, use_field: bool = True, use_exif: bool = True) -> Intrinsics:
+_TURNED: dict[tuple, tuple] = {}
+
+
+def auto_choice(rec: dict, params: dict) -> tuple[str, dict]:
+    """``(camera, solves)`` that ``camera="auto"`` takes for one record: the choice of
+    :func:`~wildcam.calibrator.choose_camera_model`, then its quarter-turn check
+    (:func:`~wildcam.calibrator.quarter_turned_choice`, memoised), which may also give the simple
+    solve of the turned photo's field."""
+    solves = rec["solves"][params["solver_threshold"]]
+    thresholds = {k: params[k] for k in ("max_aspect_deviation", "max_centre_deviation")}
+    have = solves["full"] or solves["simple"]
+    chosen = choose_camera_model(solves["full"], solves["simple"], **thresholds) if have else "simple"
+    key = (id(rec), chosen, params["solver_threshold"], *thresholds.values())
+    if key not in _TURNED:
+        _TURNED[key] = quarter_turned_choice(
+            chosen, solves["full"], solves["simple"], lambda: rec["turned_field"], rec["size"], thresholds,
+            seed=rec["seed"], threshold=params["solver_threshold"],
+        )
+    chosen, simple, _ = _TURNED[key]
+    return chosen, {**solves, "simple": simple}
+
+
+def fused(rec: dict, chosen: str, params: dict, use_field: bool = True, use_exif: bool = True,
+          solves: dict | None = None) -> Intrinsics:
     """K of :func:`fused_with_sigma`."""
-    return fused_with_sigma(rec, chosen, params, use_field, use_exif)[0]
+    return fused_with_sigma(rec, chosen, params, use_field, use_exif, solves=solves)[0]
 
 
 def fused_with_sigma(
-    rec: dict, chosen: str, params: dict, use_field: bool = True, use_exif: bool = True, own_frame: bool = False
+    rec: dict, chosen: str, params: dict, use_field: bool = True, use_exif: bool = True, own_frame: bool = False,
+    solves: dict | None = None,
 ) -> tuple[Intrinsics, float]:
     """``(K, focal sigma)`` of :func:`wildcam.calibrator.fuse_intrinsics` of one record
     (memoised); the EXIF focal is used when the photo has one and ``use_exif`` (the default
     product does, ``--method vp`` not). ``own_frame``: the prior of the record's own size, not
-    of its ``frame_size`` (a shrunk-back copy read as a whole photo)."""
-    fusion = fused_fusion(rec, chosen, params, use_field, use_exif, own_frame)
+    of its ``frame_size`` (a shrunk-back copy read as a whole photo). ``solves``: the field's
+    solves to fuse (default: the record's at the threshold; :func:`auto_choice` may give others)."""
+    fusion = fused_fusion(rec, chosen, params, use_field, use_exif, own_frame, solves)
     return fusion[0], fusion[2].sigma
 
 
 def fused_fusion(rec: dict, chosen: str, params: dict, use_field: bool = True, use_exif: bool = True,
-                 own_frame: bool = False) -> tuple:
+                 own_frame: bool = False, solves: dict | None = None) -> tuple:
     """:func:`wildcam.calibrator.fuse_intrinsics`'s ``(K, model, fusion)`` of one record (memoised)."""
     settings = FusionSettings.from_card(params)
-    key = (id(rec), chosen, settings, use_field, use_exif, params["solver_threshold"], own_frame)
+    solves = solves or rec["solves"][params["solver_threshold"]]
+    key = (id(rec), chosen, settings, use_field, use_exif, params["solver_threshold"], own_frame,
+           id(solves["simple"]))
     if key not in _FUSED:
-        solves = rec["solves"][params["solver_threshold"]]
         frame = None if own_frame else rec.get("frame_size")
         exif = rec.get("exif") if use_exif else None
         full_frame = rec.get("exif_full_frame", False)
@@ -212,15 +241,13 @@ def variant(rec: dict, name: str, params: dict, place: bool = True) -> tuple[Int
         if field_answers_alone("fused", "full", solves["full"], params["full_focal"]):
             return solves["full"].intrinsics, False
         return fused(rec, "full", params), False
-    thresholds = {k: params[k] for k in ("max_aspect_deviation", "max_centre_deviation")}
-    have = solves["full"] or solves["simple"]
-    chosen = choose_camera_model(solves["full"], solves["simple"], **thresholds) if have else "simple"
+    chosen, solves = auto_choice(rec, params)
     if name == "auto":
         solve = solves[chosen]
         return (solve.intrinsics, False) if solve is not None else (fov60(w, h), True)
     if field_answers_alone("fused", chosen, solves["full"], params["full_focal"]):
         return solves["full"].intrinsics, False
-    return fused(rec, chosen, params), False
+    return fused(rec, chosen, params, solves=solves), False
 
 
 def whole_photo(rec: dict, camera: str, params: dict) -> Intrinsics | None:
@@ -424,7 +451,7 @@ def main() -> None:
     weights_file = Path(args.weights) if args.weights else DEFAULT_WEIGHTS
     key = {"weights_sha256": sha256_of(weights_file), "max_per_source": args.max_per_source, "seed": args.seed,
            "records": "exif, frame check, simple from full, trace v9 (threshold 12.8, EXIF frame rule), crop lines, "
-                      "own-frame EXIF of copies",
+                      "own-frame EXIF of copies, turned field",
            **({"long_side": args.long_side} if args.long_side else {}),
            **({"edit_interpolation": args.edit_interpolation} if args.edit_interpolation != "bilinear" else {}),
            **({"edit_jpeg_quality": args.edit_jpeg_quality} if args.edit_jpeg_quality else {}),

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from wildcam.calibrator import Calibrator, choose_camera_model
+from wildcam.calibrator import Calibrator, choose_camera_model, quarter_turned_choice
 from wildcam.camera import Intrinsics
 from wildcam.incidence import incidence_field
 from wildcam.model.preprocess import image_layout, output_grid_intrinsics
@@ -16,18 +16,31 @@ from wildcam.model.weights import DEFAULT_WEIGHTS, WeightsError, load_network, s
 from wildcam.solvers import SolverResult
 
 
+def turned_camera(intr: Intrinsics) -> Intrinsics:
+    """The camera of the image turned by 90 degrees counter-clockwise (``np.rot90``): pixel
+    ``(x, y)`` goes to ``(y, w - 1 - x)``."""
+    return Intrinsics(intr.fy, intr.fx, intr.cy, intr.width - 1 - intr.cx, intr.height, intr.width)
+
+
 class PerfectNet(torch.nn.Module):
-    """Stands in for the network: outputs the exact field of a known camera on its output grid."""
+    """Stands in for the network: outputs the exact field of a known camera on its output grid,
+    or of ``turned`` (default: the known camera turned) for the image turned by 90 degrees."""
 
     stride = 4
 
-    def __init__(self, intr: Intrinsics, long_side: int) -> None:
+    def __init__(self, intr: Intrinsics, long_side: int = 320, turned: Intrinsics | None = None) -> None:
         super().__init__()
         self.intr, self.long_side = intr, long_side
+        self.turned = turned or turned_camera(intr)
 
     def forward(self, batch: torch.Tensor) -> torch.Tensor:
-        layout = image_layout(self.intr.width, self.intr.height, self.long_side)
-        grid = output_grid_intrinsics(layout, self.intr, self.stride)
+        for intr in (self.intr, self.turned):
+            layout = image_layout(intr.width, intr.height, self.long_side)
+            if layout.padded_size == (batch.shape[-1], batch.shape[-2]):
+                break
+        else:
+            raise AssertionError(f"unexpected input {tuple(batch.shape)}")
+        grid = output_grid_intrinsics(layout, intr, self.stride)
         assert (grid.width, grid.height) == (batch.shape[-1] // 4, batch.shape[-2] // 4)
         field = torch.from_numpy(incidence_field(grid)).permute(2, 0, 1)
         return field[None].expand(batch.shape[0], -1, -1, -1)
@@ -51,6 +64,55 @@ def test_auto_picks_simple_for_a_genuine_camera_and_full_for_an_edited_one():
     for intr, expected in ((genuine, "simple"), (edited, "full")):
         cal = Calibrator(network=PerfectNet(intr, 320))
         assert cal.calibrate(image, "auto", method="field").camera_model == expected
+
+
+def test_a_stretch_read_into_the_photos_shape_fails_the_quarter_turn_check():
+    """A field stretched by its aspect alone keeps the full camera only when the turned photo's
+    field is stretched too; a photo whose own field fits no simple camera then gets the turned
+    photo's focal (the network's stretch of a portrait-shaped input, see quarter_turn_check)."""
+    genuine = Intrinsics.from_fov(60.0, 480, 640)
+    stretched = genuine.scaled(1.0, 1.6).cropped(0, 192, 480, 640)  # a stretch the pixels have
+    image = np.zeros((640, 480, 3), np.uint8)
+    kept = Calibrator(network=PerfectNet(stretched)).calibrate(image, "auto", method="field")
+    assert kept.camera_model == "full" and kept.evidence["quarter_turn"]["stretch_kept"]
+    assert kept.intrinsics.K == pytest.approx(stretched.K, rel=1e-5)
+    # the network reads the stretch into the upright photo only; the turned photo's field is square
+    read_in = Calibrator(network=PerfectNet(stretched, turned=turned_camera(genuine)))
+    for method in ("field", "fused"):
+        result = read_in.calibrate(image, "auto", method=method)
+        check = result.evidence["quarter_turn"]
+        assert result.camera_model == "simple" and not check["stretch_kept"]
+        assert check["aspect"] == pytest.approx(math.log(1.6), rel=1e-4) and check["turned_aspect"] < 1e-4
+    # asked for, the cameras are the photo's own: no check
+    for camera in ("full", "simple"):
+        assert "quarter_turn" not in read_in.calibrate(image, camera, method="field").evidence
+    # a photo whose own field fits no simple camera gets the turned photo's
+    full = read_in.calibrate(image, "full", method="field").full
+    thresholds = {"max_aspect_deviation": 0.4, "max_centre_deviation": 10.0}
+    turned = read_in.turned_field(image)
+    chosen, simple, check = quarter_turned_choice("full", full, None, lambda: turned, (480, 640), thresholds)
+    assert chosen == "simple" and not check["stretch_kept"] and simple.extra["from_turned"]
+    assert simple.intrinsics.K == pytest.approx(genuine.K, rel=1e-5)
+    # a choice made for the principal point, or a simple one, is left alone (and nothing is turned)
+    for choice, limits in (("full", {**thresholds, "max_centre_deviation": -1.0}), ("simple", thresholds)):
+        assert quarter_turned_choice(choice, full, None, _never_called, (480, 640), limits) == (choice, None, None)
+    # a landscape photo's stretch is the network's trained regime: left alone
+    assert quarter_turned_choice("full", full, None, _never_called, (640, 480), thresholds) == ("full", None, None)
+
+
+def test_shared_frames_stretch_must_survive_a_quarter_turn_too():
+    genuine = Intrinsics.from_fov(60.0, 480, 640)
+    stretched = genuine.scaled(1.0, 1.6).cropped(0, 192, 480, 640)
+    frames = [np.full((640, 480, 3), v, np.uint8) for v in (0, 9)]
+    kept = Calibrator(network=PerfectNet(stretched)).calibrate_shared(frames, "auto", method="field")
+    assert kept.camera_model == "full" and kept.evidence["quarter_turn"]["stretch_kept"]
+    read_in = Calibrator(network=PerfectNet(stretched, turned=turned_camera(genuine)))
+    dropped = read_in.calibrate_shared(frames, "auto", method="field")
+    assert dropped.camera_model == "simple" and not dropped.evidence["quarter_turn"]["stretch_kept"]
+
+
+def _never_called():
+    raise AssertionError("the turned photo's field was not needed")
 
 
 def _result(intr: Intrinsics) -> SolverResult:

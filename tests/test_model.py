@@ -29,7 +29,14 @@ from wildcam.model import (
     valid_output_size,
 )
 from wildcam.model.efficientnet_lite import zero_pad
-from wildcam.model.preprocess import IMAGENET_MEAN, IMAGENET_STD, MIN_RESIZED_SIDE
+from wildcam.model.preprocess import (
+    IMAGENET_MEAN,
+    IMAGENET_STD,
+    MIN_RESIZED_SIDE,
+    output_grid_transform,
+    resize_for_network,
+    turned_for_network,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA_DIRS = [ROOT / "shared" / "data" / "calibrated", ROOT.parent / "shared" / "data" / "calibrated"]
@@ -238,6 +245,29 @@ def test_prepare_image_layout_and_content() -> None:
         prepare_image(image.astype(np.float32))
     with pytest.raises(ValueError, match="padded size"):
         stack_prepared([prep, portrait])
+
+
+@pytest.mark.parametrize("size", [*SIZES, (333, 517), (8000, 16)])
+def test_turned_input_is_the_turned_photos_layout(size: tuple[int, int]) -> None:
+    """The photo's network input turned by 90 degrees has the turned photo's layout, and its
+    cell-to-pixel map sends each cell to the turned photo's pixel that the photo's map sends
+    the same (turned) cell to."""
+    w, h = size
+    layout, resized = resize_for_network(_random_image(w, h))
+    turned_layout, turned = turned_for_network(layout, resized)
+    assert turned_layout == image_layout(h, w)
+    np.testing.assert_array_equal(turned, np.rot90(resized))
+    stride = 4
+    to_photo = np.linalg.inv(output_grid_transform(layout, stride))
+    to_turned = np.linalg.inv(output_grid_transform(turned_layout, stride))
+    wo, ho = (side / stride for side in layout.resized_size)
+    for u, v in ((0.0, 0.0), (wo - 1, 0.0), (1.5, ho - 1)):
+        x, y, _ = to_photo @ np.array([u, v, 1.0])
+        # np.rot90 sends photo pixel (x, y) to (y, w - 1 - x), and grid cell (u, v) to (v, wo - 1 - u)
+        xt, yt, _ = to_turned @ np.array([v, wo - 1 - u, 1.0])
+        assert (xt, yt) == pytest.approx((y, w - 1 - x), abs=1e-9)
+    with pytest.raises(ValueError, match="layout says"):
+        turned_for_network(layout, turned)
 
 
 def test_a_strip_keeps_a_short_side_the_network_can_see() -> None:

@@ -28,7 +28,8 @@ def calibrator() -> Calibrator:
 @pytest.fixture(scope="module")
 def photos(tmp_path_factory) -> list[Path]:
     """Two genuine photos, an enlarged copy (the shrunk-back path), an unreadable file, a
-    missing one."""
+    missing one, and a genuine photo turned by 90 degrees (its field's stretch fails the
+    quarter-turn check: step 3 asks for the turned photo's field)."""
     folder = tmp_path_factory.mktemp("photos")
     image = np.asarray(Image.open(HOLOLENS).convert("RGB"))
     h, w = image.shape[:2]
@@ -37,7 +38,9 @@ def photos(tmp_path_factory) -> list[Path]:
     Image.fromarray(big[5 : 5 + h, 20 : 20 + w]).save(enlarged)
     broken = folder / "cut.jpg"
     broken.write_bytes(TUM.read_bytes()[:4000])
-    return [TUM, broken, enlarged, folder / "missing.jpg", HOLOLENS]
+    turned = folder / "turned.png"
+    Image.fromarray(np.rot90(image)).save(turned)
+    return [TUM, broken, enlarged, folder / "missing.jpg", HOLOLENS, turned]
 
 
 def one_by_one(calibrator: Calibrator, paths: list[Path], **options) -> list[object]:
@@ -62,6 +65,8 @@ def test_in_process_batch_of_one_gives_exactly_the_calibrators_answers(calibrato
             assert outcome.error is None and outcome.result.intrinsics == truth
     if method == "fused":  # the enlarged copy went through its shrunk-back path
         assert outcomes[2].result.evidence["resampling"]["detected"]
+    if method != "vp":  # the turned photo's stretch was checked on its turned field (and dropped)
+        assert not outcomes[5].result.evidence["quarter_turn"]["stretch_kept"]
 
 
 def test_network_batches_change_only_rounding(calibrator, photos):
@@ -124,7 +129,7 @@ def test_cli_with_workers_prints_what_the_default_prints(capsys, photos):
     code_w, lines_w, err_w = run("--workers", "2")
     assert code == code_w == 1  # two photos fail
     assert lines_w == lines and err_w == err
-    assert [json.loads(line)["image"] for line in lines] == [str(photos[i]) for i in (0, 2, 4)]
+    assert [json.loads(line)["image"] for line in lines] == [str(photos[i]) for i in (0, 2, 4, 5)]
     assert main(["calibrate", str(TUM), "--workers", "-1"]) == 2
     assert "--workers" in capsys.readouterr().err
     # more workers than CPUs: capped, with a warning, not a machine full of idle processes

@@ -46,9 +46,12 @@ from .model.network import IncidenceNet
 from .model.preprocess import (
     ImageLayout,
     PreparedImage,
+    normalise_resized,
     output_grid_transform,
     prepare_image,
+    resize_for_network,
     stack_prepared,
+    turned_for_network,
     valid_output_size,
 )
 from .model.weights import load_network
@@ -69,6 +72,10 @@ __all__ = [
     "fuse_intrinsics",
     "mapped_calibration",
     "placed_principal_point",
+    "quarter_turn_check",
+    "judged_edited_by_aspect",
+    "turned_simple_solve",
+    "quarter_turned_choice",
     "simple_camera_of",
     "undoes_enlargement",
     "undone_camera",
@@ -86,6 +93,9 @@ MIN_IMAGE_SIDE = 16
 #: genuine photo: square pixels; its principal point is left at the centre, where a uniformly
 #: placed crop puts it on average)
 UNDONE_CAMERA = "simple"
+#: :func:`choose_camera_model`'s thresholds when the weights' card gives none
+DEFAULT_MAX_ASPECT_DEVIATION = 0.12
+DEFAULT_MAX_CENTRE_DEVIATION = 0.2
 
 
 @dataclass(frozen=True)
@@ -157,8 +167,8 @@ def choose_camera_model(
     full: SolverResult | None,
     simple: SolverResult | None,
     *,
-    max_aspect_deviation: float = 0.12,
-    max_centre_deviation: float = 0.2,
+    max_aspect_deviation: float = DEFAULT_MAX_ASPECT_DEVIATION,
+    max_centre_deviation: float = DEFAULT_MAX_CENTRE_DEVIATION,
 ) -> str:
     """Decide between the simple and the full camera from the two fits of one field.
 
@@ -177,6 +187,116 @@ def choose_camera_model(
     aspect = abs(math.log(k.fx / k.fy))
     centre = max(2 * abs(k.cx - (k.width - 1) / 2) / k.width, 2 * abs(k.cy - (k.height - 1) / 2) / k.height)
     return "full" if aspect > max_aspect_deviation or centre > max_centre_deviation else "simple"
+
+
+def judged_edited_by_aspect(full: SolverResult, thresholds: dict[str, float]) -> bool:
+    """Whether the 4-DoF solve departs from a simple camera by its aspect alone: ``|log(fx /
+    fy)|`` over ``max_aspect_deviation``, the principal point within ``max_centre_deviation``
+    (the keyword arguments of :func:`choose_camera_model`)."""
+    k = full.intrinsics
+    aspect = abs(math.log(k.fx / k.fy))
+    centre = max(2 * abs(k.cx - (k.width - 1) / 2) / k.width, 2 * abs(k.cy - (k.height - 1) / 2) / k.height)
+    return (aspect > thresholds.get("max_aspect_deviation", DEFAULT_MAX_ASPECT_DEVIATION)
+            and centre <= thresholds.get("max_centre_deviation", DEFAULT_MAX_CENTRE_DEVIATION))
+
+
+def quarter_turn_check(
+    aspect_threshold: float,
+    full: SolverResult,
+    turned: tuple[Any, np.ndarray],
+    turned_size: tuple[int, int],
+    *,
+    seed: int = 0,
+    threshold: float = 0.02,
+) -> tuple[dict[str, Any], SolverResult | None]:
+    """Whether a photo's stretched field (``full``, ``|log(fx / fy)|`` over ``aspect_threshold``)
+    is still stretched when the photo is turned by 90 degrees.
+
+    The network reads portrait-shaped photos with a stretch of their own: on the benchmark
+    folders' photos turned by 90 degrees its 4-DoF ``log(fx / fy)`` is a mean -0.30 (upright
+    +0.07), on 3:4 portrait crops of them -0.24, and on views rendered from held-out panoramas
+    -0.12 at 3:4 and -0.14 at 9:16 against -0.05 at 4:3 and +0.01 at 16:9; so a photo turned
+    without an EXIF orientation was judged edited on 25 of 79 photos (3 upright). A stretch that
+    the pixels have (a non-uniform resize) stays one when the photo is turned; one that the
+    network reads into the photo's shape need not. ``turned``: ``(field, cell_to_pixel)`` of the photo turned by
+    90 degrees (:meth:`Calibrator.turned_field`; the field may be a list of frames' fields, as
+    in :func:`~wildcam.solvers.solve_4dof`), ``turned_size`` its ``(width, height)``.
+
+    Returns ``(check, turned_full)``: ``check`` is ``{"aspect", "turned_aspect",
+    "stretch_kept"}``, the two ``|log(fx / fy)|`` (the turned one None when its 4-DoF solve
+    failed, which keeps the stretch) and whether the full camera stands; ``turned_full`` the
+    turned photo's 4-DoF solve (None when it failed).
+    """
+    k = full.intrinsics
+    aspect = abs(math.log(k.fx / k.fy))
+    try:
+        turned_full = solve_4dof(turned[0], seed=seed, cell_to_pixel=turned[1], image_size=turned_size,
+                                 threshold=threshold)
+    except CalibrationError:
+        return {"aspect": aspect, "turned_aspect": None, "stretch_kept": True}, None
+    t = turned_full.intrinsics
+    turned_aspect = abs(math.log(t.fx / t.fy))
+    check = {"aspect": aspect, "turned_aspect": turned_aspect, "stretch_kept": turned_aspect > aspect_threshold}
+    return check, turned_full
+
+
+def turned_simple_solve(turned: tuple[Any, np.ndarray], turned_full: SolverResult, size: tuple[int, int],
+                        *, seed: int = 0, threshold: float = 0.02) -> SolverResult:
+    """The simple camera of a photo of ``size = (width, height)`` from the field of the photo
+    turned by 90 degrees (``turned``: its field and cell-to-pixel map; ``turned_full``: its
+    4-DoF solve): its 1-DoF solve, or when no simple camera fits, the simple camera of
+    ``turned_full`` (as :func:`simple_from_full`), with the same focal and centred in the photo
+    (``extra["from_turned"]``)."""
+    width, height = size
+    try:
+        solve = solve_1dof(turned[0], seed=seed, cell_to_pixel=turned[1], image_size=(height, width),
+                           threshold=threshold)
+    except CalibrationError as exc:
+        solve = simple_from_full(turned_full, str(exc))
+    f = solve.intrinsics.fx
+    intrinsics = Intrinsics(f, f, (width - 1) / 2.0, (height - 1) / 2.0, width, height)
+    return dataclasses.replace(solve, intrinsics=intrinsics, extra={**solve.extra, "from_turned": True})
+
+
+def quarter_turned_choice(
+    chosen: str,
+    full: SolverResult | None,
+    simple: SolverResult | None,
+    turned_field: Callable[[], tuple[Any, np.ndarray]],
+    size: tuple[int, int],
+    auto_thresholds: dict[str, float],
+    *,
+    seed: int = 0,
+    threshold: float = 0.02,
+) -> tuple[str, SolverResult | None, dict[str, Any] | None]:
+    """The ``camera="auto"`` choice ``chosen`` of a photo of ``size = (width, height)`` after
+    :func:`quarter_turn_check`: for a portrait-shaped photo (taller than wide, where the network
+    reads a stretch of its own), a full camera chosen for the field's aspect alone
+    (:func:`judged_edited_by_aspect`) becomes the simple one unless the field of the photo turned
+    (``turned_field()``, called only then) is stretched too; a photo whose own field fits no
+    simple camera then gets the turned photo's (:func:`turned_simple_solve`).
+
+    Landscape photos are left alone: there the network's stretch is the one it was trained to
+    read (the benchmark's edited photos, all landscape, keep their choices), and turned to
+    portrait a real stretch of the pixels can fade under the network's own (a landscape photo
+    enlarged 1.6-1.8x in height read ``|log(fx / fy)|`` 0.40-0.48 as it is, 0.12-0.27 turned).
+
+    Returns ``(chosen, simple solve, check)``; ``check`` is None when no check was made.
+    """
+    width, height = size
+    if not (height > width and chosen == "full" and full is not None
+            and judged_edited_by_aspect(full, auto_thresholds)):
+        return chosen, simple, None
+    turned = turned_field()
+    aspect_threshold = auto_thresholds.get("max_aspect_deviation", DEFAULT_MAX_ASPECT_DEVIATION)
+    check, turned_full = quarter_turn_check(aspect_threshold, full, turned, (height, width), seed=seed,
+                                            threshold=threshold)
+    if check["stretch_kept"]:
+        return chosen, simple, check
+    assert turned_full is not None
+    if simple is None:  # no simple camera fits the photo's own field
+        simple = turned_simple_solve(turned, turned_full, size, seed=seed, threshold=threshold)
+    return "simple", simple, check
 
 
 def simple_camera_of(k: Intrinsics) -> Intrinsics:
@@ -333,6 +453,14 @@ class Calibrator:
             if was_training:
                 self.network.train()
         return out  # type: ignore[return-value]
+
+    def turned_field(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`predict_fields` of ``image`` (RGB uint8) turned by 90 degrees
+        (counter-clockwise): a field and a cell-to-pixel map in the turned image's pixels (see
+        :func:`quarter_turn_check`). The network input is the image's own input turned
+        (:func:`~wildcam.model.preprocess.turned_for_network`)."""
+        turned = turned_for_network(*resize_for_network(image, self.long_side))
+        return self.predict_prepared([normalise_resized(*turned)])[0]
 
     def _crop_valid(self, rays: np.ndarray, layout: ImageLayout) -> tuple[np.ndarray, np.ndarray]:
         wo, ho = valid_output_size(layout, self.stride)
@@ -496,6 +624,7 @@ class Calibrator:
             finish_photo(
                 settings, work, field, cell_to_pixel, camera, method=method, use_exif=use_exif, seed=seed,
                 vanishing_points=functools.partial(estimate_from_vanishing_points, pixels, seed=seed),
+                turned_field=functools.partial(self.turned_field, pixels),
             )
             for (work, pixels), (field, cell_to_pixel) in zip(staged, fields, strict=True)
         ]
@@ -536,7 +665,7 @@ class Calibrator:
     def _calibrate_shared_frames(self, loaded: list[LoadedImage], camera: str, method: str, seed: int) -> Calibration:
         """:meth:`calibrate_shared` of loaded frames of one size, as they are."""
         size = loaded[0].size
-        chosen, full, simple, field_error = "simple", None, None, None
+        chosen, full, simple, field_error, turn_check = "simple", None, None, None, None
         fields: list[tuple[np.ndarray | None, np.ndarray | None]] = [(None, None)]
         if method != "vp":
             fields = self.predict_fields([item.pixels for item in loaded])
@@ -548,11 +677,23 @@ class Calibrator:
                 if method == "field":
                     raise
                 field_error = str(exc)
+            if camera == "auto":  # the frames' pooled stretch must survive a quarter turn too
+
+                def turned() -> tuple[list[np.ndarray], np.ndarray]:
+                    turned_fields = [self.turned_field(item.pixels) for item in loaded]
+                    return [f for f, _ in turned_fields], turned_fields[0][1]
+
+                chosen, simple, turn_check = quarter_turned_choice(
+                    chosen, full, simple, turned, size, self.auto_thresholds, seed=seed,
+                    threshold=self.solver_threshold,
+                )
         cell_to_pixel = fields[0][1]
         if method == "field" or (chosen == "full" and full is not None):
             solve = full if chosen == "full" else simple
             assert solve is not None
             evidence = {"field": {"focal": solve.intrinsics.fx, "frames": len(loaded), "used": True, "weight": 1.0}}
+            if turn_check is not None:
+                evidence["quarter_turn"] = turn_check
             return Calibration(
                 solve.intrinsics, chosen, camera, solve.inlier_ratio, fields[0][0], cell_to_pixel, full, simple,
                 method, evidence, math.nan,
@@ -569,6 +710,8 @@ class Calibrator:
         evidence = dict(fused.evidence)
         if field_error is not None:
             evidence["field"] = {"used": False, "error": field_error}
+        if turn_check is not None:
+            evidence["quarter_turn"] = turn_check
         f = fused.focal
         intr = Intrinsics(f, f, (width - 1) / 2.0, (height - 1) / 2.0, width, height)
         ratio = simple.inlier_ratio if simple is not None else math.nan
@@ -598,6 +741,7 @@ class Calibrator:
             self.settings(), item.size, item.exif, field, cell_to_pixel, camera, method=method, use_exif=use_exif,
             seed=seed, frame_size=frame_size, fusion=fusion,
             vanishing_points=lambda: estimate_from_vanishing_points(item.pixels, seed=seed),
+            turned_field=lambda: self.turned_field(item.pixels),
         )
 
     def settings(self) -> CalibrationSettings:
@@ -638,6 +782,7 @@ def calibrate_from_field(
     frame_size: tuple[int, int] | None = None,
     fusion: FusionSettings | None = None,
     vanishing_points: VanishingPointResult | Callable[[], VanishingPointResult],
+    turned_field: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> Calibration:
     """Calibrate an image of ``size = (width, height)`` with EXIF ``exif`` from its predicted
     field (None with ``method="vp"``): the solvers, then, unless the field answers alone, the
@@ -645,11 +790,16 @@ def calibrate_from_field(
 
     ``vanishing_points``: the image's :func:`~wildcam.cues.vanishing.estimate_from_vanishing_points`
     result, or a function computing it (called only when the fusion needs it). ``frame_size``
-    and ``fusion`` as in :meth:`Calibrator.calibrate_with_field`.
+    and ``fusion`` as in :meth:`Calibrator.calibrate_with_field`. ``turned_field``: a function
+    giving the field of the image turned by 90 degrees; with ``camera="auto"``, a field judged
+    stretched by its aspect alone keeps the full camera only when the turned image's field is
+    stretched too (:func:`quarter_turn_check`, reported as ``evidence["quarter_turn"]``). None
+    skips that check.
     """
     fusion = fusion or settings.fusion
     width, height = size
     chosen, full, simple, field_error = "simple", None, None, None
+    turn_check: dict[str, Any] | None = None
     if field is not None:
         try:
             chosen, full, simple = Calibrator.solve_field(
@@ -659,11 +809,18 @@ def calibrate_from_field(
             if method == "field":
                 raise
             field_error = str(exc)
+    if camera == "auto" and turned_field is not None:
+        chosen, simple, turn_check = quarter_turned_choice(
+            chosen, full, simple, turned_field, (width, height), settings.auto_thresholds, seed=seed,
+            threshold=settings.solver_threshold,
+        )
     if field_answers_alone(method, chosen, full, settings.full_focal):
         solve = full if chosen == "full" else simple
         assert solve is not None
         sigma = fusion.field_sigma if chosen == "simple" else math.nan
         evidence = {"field": {"focal": solve.intrinsics.fx, "sigma": sigma, "used": True, "weight": 1.0}}
+        if turn_check is not None:
+            evidence["quarter_turn"] = turn_check
         return Calibration(
             solve.intrinsics, chosen, camera, solve.inlier_ratio, field, cell_to_pixel, full, simple, method,
             evidence, sigma,
@@ -682,6 +839,8 @@ def calibrate_from_field(
         evidence["field"] = {"used": False, "error": field_error}
     if "vanishing_points" not in evidence:
         evidence["vanishing_points"] = {"used": False, "reason": vp.reason or "confidence too low"}
+    if turn_check is not None:
+        evidence["quarter_turn"] = turn_check
     solve = full if model == "full" else simple
     ratio = solve.inlier_ratio if solve is not None else math.nan
     return Calibration(intr, model, camera, ratio, field, cell_to_pixel, full, simple, method, evidence, fused.sigma,
@@ -827,16 +986,17 @@ def finish_photo(
     use_exif: bool = True,
     seed: int = 0,
     vanishing_points: VanishingPointResult | Callable[[], VanishingPointResult],
+    turned_field: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> Calibration:
     """The last step: :func:`calibrate_from_field` of the staged image (``work``, see
     :func:`stage_photo`), mapped back to the photo when it was a shrunk-back copy (as a crop of
     a genuine photo of the photo's own size: :func:`undone_camera`, ``fusion_undone``), with the
-    trace in ``evidence["resampling"]``. ``field`` and ``vanishing_points`` are those of the
-    staged image."""
+    trace in ``evidence["resampling"]``. ``field``, ``vanishing_points`` and ``turned_field`` are
+    those of the staged image."""
     if work.to_photo is None:
         result = calibrate_from_field(
             settings, work.size, work.exif, field, cell_to_pixel, camera, method=method, use_exif=use_exif,
-            seed=seed, vanishing_points=vanishing_points,
+            seed=seed, vanishing_points=vanishing_points, turned_field=turned_field,
         )
     else:
         assert work.trace is not None
@@ -847,7 +1007,7 @@ def finish_photo(
             return calibrate_from_field(
                 settings, work.work_size, work.exif, field, cell_to_pixel, undone_camera(work.trace, camera),
                 method=method, use_exif=use_exif, seed=seed, frame_size=frame_size, fusion=settings.fusion_undone,
-                vanishing_points=vanishing_points,
+                vanishing_points=vanishing_points, turned_field=turned_field,
             )
 
         def scene_evidence(frame_size: tuple[int, int] | None) -> float:  # the prior and the vanishing points

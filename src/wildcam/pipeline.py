@@ -10,6 +10,10 @@ each photo's calibration into its steps and runs them where they go fastest:
 2. in this process: the network, on batches of up to ``batch_size`` photos (on the
    calibrator's device, e.g. a GPU);
 3. in a worker process: the solvers and the fusion (:func:`~wildcam.calibrator.finish_photo`).
+   A portrait-shaped photo whose field is judged stretched by its aspect alone needs the field
+   of the photo turned by 90 degrees (the quarter-turn check of
+   :func:`~wildcam.calibrator.quarter_turned_choice`): step 3 then asks for it, this process
+   runs the network on the photo's input turned, and step 3 runs again with it.
 
 The answers are the ones :meth:`Calibrator.calibrate` gives, photo by photo (the same seed for
 every photo), and come back in input order. A photo that cannot be read or calibrated gives its
@@ -53,7 +57,7 @@ from .calibrator import (
     stage_photo,
 )
 from .cues.vanishing import VanishingPointResult, estimate_from_vanishing_points
-from .model.preprocess import ImageLayout, normalise_resized, resize_for_network
+from .model.preprocess import ImageLayout, normalise_resized, resize_for_network, turned_for_network
 from .solvers import CalibrationError
 
 __all__ = ["PhotoOutcome", "calibrate_many"]
@@ -141,16 +145,37 @@ def _no_vanishing_points() -> VanishingPointResult:
     raise AssertionError("the vanishing points were not staged for this method")
 
 
+class _TurnedFieldNeeded(Exception):
+    """Step 3 needs the field of the photo turned by 90 degrees (the quarter-turn check of
+    :func:`~wildcam.calibrator.calibrate_from_field`), which only this process's network gives."""
+
+
+@dataclass(frozen=True)
+class _NeedsTurnedField:
+    """Step 3's answer when it needs the turned photo's field: run it again with that field."""
+
+
+def _turned_field_needed() -> tuple[np.ndarray, np.ndarray]:
+    raise _TurnedFieldNeeded
+
+
 def _finish(
-    staged: _Staged, field: np.ndarray | None, cell_to_pixel: np.ndarray | None, options: _Options
-) -> Calibration | _Failed:
-    """Step 3 for one staged photo and its field."""
+    staged: _Staged,
+    field: np.ndarray | None,
+    cell_to_pixel: np.ndarray | None,
+    options: _Options,
+    turned: tuple[np.ndarray, np.ndarray] | None = None,
+) -> Calibration | _Failed | _NeedsTurnedField:
+    """Step 3 for one staged photo and its field (and, on a second call, its turned field)."""
     try:
         return finish_photo(
             options.settings, staged.work, field, cell_to_pixel, options.camera, method=options.method,
             use_exif=options.use_exif, seed=options.seed,
             vanishing_points=staged.vanishing_points if staged.vanishing_points is not None else _no_vanishing_points,
+            turned_field=_turned_field_needed if turned is None else lambda: turned,
         )
+    except _TurnedFieldNeeded:
+        return _NeedsTurnedField()
     except CalibrationError as exc:
         return _Failed(staged.path, staged.orientation, _message(staged.path, exc))
 
@@ -218,7 +243,9 @@ def _run(
     previous batches are being finished."""
     source = enumerate(images)
     staging: collections.deque[tuple[int, Future]] = collections.deque()
-    finishing: collections.deque[tuple[int, Future, Path | None, int]] = collections.deque()
+    # (index, future, path, orientation, retry): retry holds what step 3 needs again when it asks
+    # for the turned photo's field: (lean staged photo, field, cell_to_pixel, layout, resized)
+    finishing: collections.deque[tuple[int, Future, Path | None, int, tuple | None]] = collections.deque()
 
     def top_up() -> None:
         while len(staging) + len(finishing) < in_flight:
@@ -247,17 +274,27 @@ def _run(
         by_index = {index: field for (index, _), field in zip(ready, fields, strict=True)}
         for index, staged in batch:
             if isinstance(staged, _Failed):
-                finishing.append((index, _done(staged), staged.path, staged.orientation))
+                finishing.append((index, _done(staged), staged.path, staged.orientation, None))
                 continue
             field, cell_to_pixel = by_index[index]
             lean = _Staged(staged.work, None, None, staged.vanishing_points, staged.path, staged.orientation)
             future = pool.submit(_finish, lean, field, cell_to_pixel, options)
-            finishing.append((index, future, staged.path, staged.orientation))
+            retry = (lean, field, cell_to_pixel, staged.layout, staged.resized)
+            finishing.append((index, future, staged.path, staged.orientation, retry))
         top_up()
         # hand back what is finished, in order; wait only when nothing is left to stage
         while finishing and (finishing[0][1].done() or not staging):
-            index, future, path, orientation = finishing.popleft()
-            yield outcome(index, future.result(), path, orientation)
+            index, future, path, orientation, retry = finishing[0]
+            done = future.result()
+            if isinstance(done, _NeedsTurnedField):  # rare: the turned photo's field, then step 3 again
+                assert retry is not None
+                lean, field, cell_to_pixel, layout, resized = retry
+                turned = calibrator.predict_prepared([normalise_resized(*turned_for_network(layout, resized))])[0]
+                finishing[0] = (index, pool.submit(_finish, lean, field, cell_to_pixel, options, turned), path,
+                                orientation, None)
+                continue
+            finishing.popleft()
+            yield outcome(index, done, path, orientation)
             top_up()
 
 

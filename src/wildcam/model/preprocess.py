@@ -45,6 +45,7 @@ __all__ = [
     "prepare_image",
     "resize_for_network",
     "normalise_resized",
+    "turned_for_network",
     "stack_prepared",
     "output_size",
     "valid_output_size",
@@ -153,6 +154,20 @@ def resize_for_network(image: np.ndarray, long_side: int = 320, multiple: int = 
     interp = cv2.INTER_AREA if wr < w or hr < h else cv2.INTER_LINEAR
     resized = image if (wr, hr) == (w, h) else cv2.resize(image, (wr, hr), interpolation=interp)
     return layout, resized
+
+
+def turned_for_network(
+    layout: ImageLayout, resized: np.ndarray, multiple: int = 32
+) -> tuple[ImageLayout, np.ndarray]:
+    """:func:`resize_for_network`'s ``(layout, resized)`` for the photo turned by 90 degrees
+    (counter-clockwise, ``np.rot90``): the resized image turned, its layout that of the turned
+    photo (sizes swapped, the same per-axis factors, padded to ``multiple``), so the network's
+    cell-to-pixel map refers to the turned photo's pixels exactly."""
+    (w, h), (wr, hr) = layout.original_size, layout.resized_size
+    if resized.shape[:2] != (hr, wr):
+        raise ValueError(f"resized image is {resized.shape[1]}x{resized.shape[0]}, the layout says {wr}x{hr}")
+    padded = (-(-hr // multiple) * multiple, -(-wr // multiple) * multiple)
+    return ImageLayout((h, w), (hr, wr), padded), np.ascontiguousarray(np.rot90(resized))
 
 
 def normalise_resized(
