@@ -74,6 +74,7 @@ __all__ = [
     "placed_principal_point",
     "quarter_turn_check",
     "judged_edited_by_aspect",
+    "departures_from_simple",
     "turned_simple_solve",
     "quarter_turned_choice",
     "simple_camera_of",
@@ -183,19 +184,23 @@ def choose_camera_model(
         return "full"
     if full is None:
         return "simple"
-    k = full.intrinsics
+    aspect, centre = departures_from_simple(full.intrinsics)
+    return "full" if aspect > max_aspect_deviation or centre > max_centre_deviation else "simple"
+
+
+def departures_from_simple(k: Intrinsics) -> tuple[float, float]:
+    """``(|log(fx / fy)|, centre offset)`` of ``k``: how far it is from a simple camera; the
+    offset is the principal point's in e_b units, ``max(2 |c - centre| / size)`` over the axes."""
     aspect = abs(math.log(k.fx / k.fy))
     centre = max(2 * abs(k.cx - (k.width - 1) / 2) / k.width, 2 * abs(k.cy - (k.height - 1) / 2) / k.height)
-    return "full" if aspect > max_aspect_deviation or centre > max_centre_deviation else "simple"
+    return aspect, centre
 
 
 def judged_edited_by_aspect(full: SolverResult, thresholds: dict[str, float]) -> bool:
     """Whether the 4-DoF solve departs from a simple camera by its aspect alone: ``|log(fx /
     fy)|`` over ``max_aspect_deviation``, the principal point within ``max_centre_deviation``
     (the keyword arguments of :func:`choose_camera_model`)."""
-    k = full.intrinsics
-    aspect = abs(math.log(k.fx / k.fy))
-    centre = max(2 * abs(k.cx - (k.width - 1) / 2) / k.width, 2 * abs(k.cy - (k.height - 1) / 2) / k.height)
+    aspect, centre = departures_from_simple(full.intrinsics)
     return (aspect > thresholds.get("max_aspect_deviation", DEFAULT_MAX_ASPECT_DEVIATION)
             and centre <= thresholds.get("max_centre_deviation", DEFAULT_MAX_CENTRE_DEVIATION))
 
@@ -218,24 +223,24 @@ def quarter_turn_check(
     -0.12 at 3:4 and -0.14 at 9:16 against -0.05 at 4:3 and +0.01 at 16:9; so a photo turned
     without an EXIF orientation was judged edited on 25 of 79 photos (3 upright). A stretch that
     the pixels have (a non-uniform resize) stays one when the photo is turned; one that the
-    network reads into the photo's shape need not. ``turned``: ``(field, cell_to_pixel)`` of the photo turned by
-    90 degrees (:meth:`Calibrator.turned_field`; the field may be a list of frames' fields, as
-    in :func:`~wildcam.solvers.solve_4dof`), ``turned_size`` its ``(width, height)``.
+    network reads into the photo's shape need not.
+
+    ``turned``: ``(field, cell_to_pixel)`` of the photo turned by 90 degrees
+    (:meth:`Calibrator.turned_field`; the field may be a list of frames' fields, as in
+    :func:`~wildcam.solvers.solve_4dof`), ``turned_size`` its ``(width, height)``.
 
     Returns ``(check, turned_full)``: ``check`` is ``{"aspect", "turned_aspect",
     "stretch_kept"}``, the two ``|log(fx / fy)|`` (the turned one None when its 4-DoF solve
     failed, which keeps the stretch) and whether the full camera stands; ``turned_full`` the
     turned photo's 4-DoF solve (None when it failed).
     """
-    k = full.intrinsics
-    aspect = abs(math.log(k.fx / k.fy))
+    aspect = departures_from_simple(full.intrinsics)[0]
     try:
         turned_full = solve_4dof(turned[0], seed=seed, cell_to_pixel=turned[1], image_size=turned_size,
                                  threshold=threshold)
     except CalibrationError:
         return {"aspect": aspect, "turned_aspect": None, "stretch_kept": True}, None
-    t = turned_full.intrinsics
-    turned_aspect = abs(math.log(t.fx / t.fy))
+    turned_aspect = departures_from_simple(turned_full.intrinsics)[0]
     check = {"aspect": aspect, "turned_aspect": turned_aspect, "stretch_kept": turned_aspect > aspect_threshold}
     return check, turned_full
 
@@ -791,10 +796,10 @@ def calibrate_from_field(
     ``vanishing_points``: the image's :func:`~wildcam.cues.vanishing.estimate_from_vanishing_points`
     result, or a function computing it (called only when the fusion needs it). ``frame_size``
     and ``fusion`` as in :meth:`Calibrator.calibrate_with_field`. ``turned_field``: a function
-    giving the field of the image turned by 90 degrees; with ``camera="auto"``, a field judged
-    stretched by its aspect alone keeps the full camera only when the turned image's field is
-    stretched too (:func:`quarter_turn_check`, reported as ``evidence["quarter_turn"]``). None
-    skips that check.
+    giving the field of the image turned by 90 degrees; with ``camera="auto"``, the field of a
+    portrait-shaped image judged stretched by its aspect alone keeps the full camera only when
+    the turned image's field is stretched too (:func:`quarter_turned_choice`, reported as
+    ``evidence["quarter_turn"]``). None skips that check.
     """
     fusion = fusion or settings.fusion
     width, height = size
