@@ -19,6 +19,13 @@ drawn per photo): the shares of photos found, of enlarged axes found, and of fou
 factor is within 2 % (a wrong factor misleads the calibration; a missed one only leaves the
 photo to the other cues).
 
+With ``--downscales`` it measures false alarms on genuine photos *shrunk* by common ratios
+(0.9, 0.8, 0.75, 2/3, 0.6, 0.5; the same photos at a long side of at most 640, then shrunk with
+OpenCV's area and bilinear and PIL's bicubic and Lanczos kernels): the share of photos the trace
+reads as enlarged, per ratio and kernel. A shrink by ``p / q`` (lowest terms) repeats its
+kernel's phases every ``p`` output pixels, the pattern an enlargement leaves, and small ``p``
+(3 for 0.75 and 0.6, 4 for 0.8, 9 for 0.9) shows it clearly.
+
 No network, no timing assertions: the table is the measurement.
 """
 
@@ -111,6 +118,41 @@ def by_interpolation(args: argparse.Namespace) -> None:
     print(f"{time.perf_counter() - start:.0f} s")
 
 
+#: shrinks by kernel: ``(image, width, height) -> shrunk image``
+SHRINKS = {
+    "OpenCV area": INTERPOLATIONS["OpenCV area"],
+    "OpenCV bilinear": INTERPOLATIONS["OpenCV bilinear"],
+    "PIL bicubic": INTERPOLATIONS["PIL bicubic"],
+    "PIL Lanczos": INTERPOLATIONS["PIL Lanczos"],
+}
+SHRINK_RATIOS = (0.9, 0.8, 0.75, 2 / 3, 0.6, 0.5)
+
+
+def by_downscale(args: argparse.Namespace) -> None:
+    """The ``--downscales`` table (see the module docstring)."""
+    start = time.perf_counter()
+    alarms: dict[tuple[float, str], dict[str, list[float]]] = {}
+    baseline: dict[str, list[float]] = {}
+    for folder, _, record in sampled_records(args):
+        image, _, _ = resize_long_side(load_image(record.path).pixels, record.intr, min(640, max(record.intr.size)))
+        h, w = image.shape[:2]
+        baseline.setdefault(folder, []).append(float(detect_resampling(image).detected))
+        for ratio in SHRINK_RATIOS:
+            for kernel, shrink in SHRINKS.items():
+                small = shrink(image, max(16, round(w * ratio)), max(16, round(h * ratio)))
+                alarms.setdefault((ratio, kernel), {}).setdefault(folder, []).append(
+                    float(detect_resampling(small).detected))
+    print("genuine photos at a long side of <= 640, shrunk by a ratio: share read as enlarged (false alarms), "
+          "mean over sources")
+    print(f"{'ratio':>6} | " + " | ".join(f"{k:>15}" for k in SHRINKS))
+    print(f"{'1':>6} | " + " | ".join(f"{np.mean([np.mean(v) for v in baseline.values()]):15.3f}" for _ in SHRINKS)
+          + "   (not shrunk)")
+    for ratio in SHRINK_RATIOS:
+        cells = [np.mean([np.mean(v) for v in alarms[(ratio, k)].values()]) for k in SHRINKS]
+        print(f"{ratio:6.3f} | " + " | ".join(f"{c:15.3f}" for c in cells))
+    print(f"{time.perf_counter() - start:.0f} s")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--root", default=str(REPO.parent / "shared" / "data" / "calibrated"))
@@ -119,9 +161,14 @@ def main() -> None:
     parser.add_argument("--quality", type=int, default=90, help="JPEG quality of the re-saved copies (default 90)")
     parser.add_argument("--interpolations", action="store_true",
                         help="measure the paper's edits made with each interpolation kernel instead")
+    parser.add_argument("--downscales", action="store_true",
+                        help="measure false alarms on genuine photos shrunk by common ratios instead")
     args = parser.parse_args()
     if args.interpolations:
         by_interpolation(args)
+        return
+    if args.downscales:
+        by_downscale(args)
         return
     start = time.perf_counter()
     table: dict[str, dict[str, dict[str, list[float]]]] = {}

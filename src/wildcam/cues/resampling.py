@@ -33,9 +33,16 @@ What it can and cannot see:
   small enlargements: at their stored size (1600 px), 7 % of Strecha's detected axes got such a
   wrong factor (a rule preferring the other signal's reading when a peak lies on such a
   harmonic fixed some and broke more; not kept);
-* shrinking (a downscaled photo), a crop alone, and a photo whose pixels were replaced by a
-  new encoding that erased the pattern leave no trace: then no factor is reported and the
-  other cues decide;
+* a crop alone, and a photo whose pixels were replaced by a new encoding that erased the
+  pattern, leave no trace: then no factor is reported and the other cues decide;
+* shrinking is not always traceless, and then it is misread as an enlargement: a shrink by
+  ``p / q`` in lowest terms repeats the kernel's phases every ``p`` output pixels, the pattern
+  of an enlargement by ``1 / (1 - 1 / p)``. Measured with ``bench_resampling.py --downscales``
+  (genuine photos at a long side of at most 640, mean over folders; false alarms 0.007
+  unshrunk), OpenCV area / PIL bicubic: 0.9 -> 0.61 / 0.34 of the photos, 0.8 -> 0.19 / 0.08,
+  0.75 -> 0.51 / 0.20, 0.6 -> 0.23 / 0.14; 2/3 (``p = 2``, at Nyquist, left out) 0.03 and 1/2
+  none. Neither the strength, the band limit above the reading's cut-off, nor the shape of the
+  folded pattern tells these apart from enlargements (measured in session 17, MODEL.md);
 * the strongest peak is taken as the enlargement's. A genuine periodic pattern enlarged along
   with the photo (a sensor's 2-pixel pattern, at ``0.5 / s``) can outgrow it: measured on
   ``shared/data``, 2 % of the detected axes, all from one camera (TUM RGB-D), got a wrong factor;
