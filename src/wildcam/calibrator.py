@@ -462,10 +462,15 @@ class Calibrator:
     def turned_field(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`predict_fields` of ``image`` (RGB uint8) turned by 90 degrees
         (counter-clockwise): a field and a cell-to-pixel map in the turned image's pixels (see
-        :func:`quarter_turn_check`). The network input is the image's own input turned
-        (:func:`~wildcam.model.preprocess.turned_for_network`)."""
-        turned = turned_for_network(*resize_for_network(image, self.long_side))
-        return self.predict_prepared([normalise_resized(*turned)])[0]
+        :func:`quarter_turn_check`)."""
+        return self.predict_turned([resize_for_network(image, self.long_side)])[0]
+
+    def predict_turned(self, resized: Sequence[tuple[ImageLayout, np.ndarray]]) -> list[tuple[np.ndarray, np.ndarray]]:
+        """:meth:`turned_field` of images already resized for the network
+        (:func:`~wildcam.model.preprocess.resize_for_network`'s ``(layout, resized)`` at this
+        calibrator's ``long_side``), in one batch where sizes allow: each image's own network
+        input turned (:func:`~wildcam.model.preprocess.turned_for_network`)."""
+        return self.predict_prepared([normalise_resized(*turned_for_network(*pair)) for pair in resized])
 
     def _crop_valid(self, rays: np.ndarray, layout: ImageLayout) -> tuple[np.ndarray, np.ndarray]:
         wo, ho = valid_output_size(layout, self.stride)
@@ -685,7 +690,8 @@ class Calibrator:
             if camera == "auto":  # the frames' pooled stretch must survive a quarter turn too
 
                 def turned() -> tuple[list[np.ndarray], np.ndarray]:
-                    turned_fields = [self.turned_field(item.pixels) for item in loaded]
+                    turned_fields = self.predict_turned([resize_for_network(item.pixels, self.long_side)
+                                                         for item in loaded])
                     return [f for f, _ in turned_fields], turned_fields[0][1]
 
                 chosen, simple, turn_check = quarter_turned_choice(

@@ -57,7 +57,7 @@ from .calibrator import (
     stage_photo,
 )
 from .cues.vanishing import VanishingPointResult, estimate_from_vanishing_points
-from .model.preprocess import ImageLayout, normalise_resized, resize_for_network, turned_for_network
+from .model.preprocess import ImageLayout, normalise_resized, resize_for_network
 from .solvers import CalibrationError
 
 __all__ = ["PhotoOutcome", "calibrate_many"]
@@ -289,7 +289,7 @@ def _run(
             if isinstance(done, _NeedsTurnedField):  # rare: the turned photo's field, then step 3 again
                 assert retry is not None
                 lean, field, cell_to_pixel, layout, resized = retry
-                turned = calibrator.predict_prepared([normalise_resized(*turned_for_network(layout, resized))])[0]
+                turned = calibrator.predict_turned([(layout, resized)])[0]
                 finishing[0] = (index, pool.submit(_finish, lean, field, cell_to_pixel, options, turned), path,
                                 orientation, None)
                 continue

@@ -112,8 +112,12 @@ def image_layout(width: int, height: int, long_side: int = 320, multiple: int = 
         raise ValueError(f"long_side and multiple must be positive, got {long_side}, {multiple}")
     s = long_side / max(width, height)
     wr, hr = (max(round(side * s), min(MIN_RESIZED_SIDE, side)) for side in (width, height))
-    wp, hp = -(-wr // multiple) * multiple, -(-hr // multiple) * multiple
-    return ImageLayout((int(width), int(height)), (wr, hr), (wp, hp))
+    return ImageLayout((int(width), int(height)), (wr, hr), (_padded(wr, multiple), _padded(hr, multiple)))
+
+
+def _padded(side: int, multiple: int) -> int:
+    """``side`` rounded up to a multiple of ``multiple`` (the bottom/right padding's extent)."""
+    return -(-side // multiple) * multiple
 
 
 def prepare_image(
@@ -166,7 +170,7 @@ def turned_for_network(
     (w, h), (wr, hr) = layout.original_size, layout.resized_size
     if resized.shape[:2] != (hr, wr):
         raise ValueError(f"resized image is {resized.shape[1]}x{resized.shape[0]}, the layout says {wr}x{hr}")
-    padded = (-(-hr // multiple) * multiple, -(-wr // multiple) * multiple)
+    padded = (_padded(hr, multiple), _padded(wr, multiple))
     return ImageLayout((h, w), (hr, wr), padded), np.ascontiguousarray(np.rot90(resized))
 
 
