@@ -20,11 +20,13 @@ factor is within 2 % (a wrong factor misleads the calibration; a missed one only
 photo to the other cues).
 
 With ``--downscales`` it measures false alarms on genuine photos *shrunk* by common ratios
-(0.9, 0.8, 0.75, 2/3, 0.6, 0.5; the same photos at a long side of at most 640, then shrunk with
-OpenCV's area and bilinear and PIL's bicubic and Lanczos kernels): the share of photos the trace
-reads as enlarged, per ratio and kernel. A shrink by ``p / q`` (lowest terms) repeats its
-kernel's phases every ``p`` output pixels, the pattern an enlargement leaves, and small ``p``
-(3 for 0.75 and 0.6, 4 for 0.8, 9 for 0.9) shows it clearly.
+(0.9, 5/6 and 25/32 (1920 and 2048 px brought to 1600), 0.8, 0.75, 2/3, 0.6, 0.5; the same photos
+at a long side of at most 640, then shrunk with OpenCV's area and bilinear and PIL's bicubic and
+Lanczos kernels): the share of photos the trace reads as enlarged, per ratio and kernel, with the
+exactness check (:func:`wildcam.cues.resampling.column_exactness`) and, in the same run, without
+it (``exact=False``, the trace before session 18). A shrink by ``p / q`` (lowest terms) repeats
+its kernel's phases every ``p`` output pixels, the pattern an enlargement leaves, and small ``p``
+(3 for 0.75 and 0.6, 4 for 0.8, 5 for 5/6, 9 for 0.9) shows it clearly.
 
 No network, no timing assertions: the table is the measurement.
 """
@@ -125,31 +127,38 @@ SHRINKS = {
     "PIL bicubic": INTERPOLATIONS["PIL bicubic"],
     "PIL Lanczos": INTERPOLATIONS["PIL Lanczos"],
 }
-SHRINK_RATIOS = (0.9, 0.8, 0.75, 2 / 3, 0.6, 0.5)
+SHRINK_RATIOS = (0.9, 5 / 6, 0.8, 25 / 32, 0.75, 2 / 3, 0.6, 0.5)
 
 
 def by_downscale(args: argparse.Namespace) -> None:
     """The ``--downscales`` table (see the module docstring)."""
     start = time.perf_counter()
-    alarms: dict[tuple[float, str], dict[str, list[float]]] = {}
-    baseline: dict[str, list[float]] = {}
+    alarms: dict[tuple[float, str, bool], dict[str, list[float]]] = {}
+    baseline: dict[bool, dict[str, list[float]]] = {}
     for folder, _, record in sampled_records(args):
         image, _, _ = resize_long_side(load_image(record.path).pixels, record.intr, min(640, max(record.intr.size)))
         h, w = image.shape[:2]
-        baseline.setdefault(folder, []).append(float(detect_resampling(image).detected))
+        for exact in (True, False):
+            baseline.setdefault(exact, {}).setdefault(folder, []).append(
+                float(detect_resampling(image, exact=exact).detected))
         for ratio in SHRINK_RATIOS:
             for kernel, shrink in SHRINKS.items():
                 small = shrink(image, max(16, round(w * ratio)), max(16, round(h * ratio)))
-                alarms.setdefault((ratio, kernel), {}).setdefault(folder, []).append(
-                    float(detect_resampling(small).detected))
+                for exact in (True, False):
+                    alarms.setdefault((ratio, kernel, exact), {}).setdefault(folder, []).append(
+                        float(detect_resampling(small, exact=exact).detected))
+
+    def share(per_folder: dict[str, list[float]]) -> float:
+        return float(np.mean([np.mean(v) for v in per_folder.values()]))
+
     print("genuine photos at a long side of <= 640, shrunk by a ratio: share read as enlarged (false alarms), "
-          "mean over sources")
+          "mean over sources; each cell: with the exactness check / without it")
     print(f"{'ratio':>6} | " + " | ".join(f"{k:>15}" for k in SHRINKS))
-    print(f"{'1':>6} | " + " | ".join(f"{np.mean([np.mean(v) for v in baseline.values()]):15.3f}" for _ in SHRINKS)
+    print(f"{'1':>6} | " + " | ".join(f"{share(baseline[True]):6.3f} / {share(baseline[False]):5.3f}" for _ in SHRINKS)
           + "   (not shrunk)")
     for ratio in SHRINK_RATIOS:
-        cells = [np.mean([np.mean(v) for v in alarms[(ratio, k)].values()]) for k in SHRINKS]
-        print(f"{ratio:6.3f} | " + " | ".join(f"{c:15.3f}" for c in cells))
+        cells = [f"{share(alarms[(ratio, k, True)]):6.3f} / {share(alarms[(ratio, k, False)]):5.3f}" for k in SHRINKS]
+        print(f"{ratio:6.3f} | " + " | ".join(cells))
     print(f"{time.perf_counter() - start:.0f} s")
 
 

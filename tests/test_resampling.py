@@ -3,6 +3,7 @@ calibrator (an enlarged photo is shrunk back, calibrated as a genuine crop, K ma
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import cv2
@@ -240,10 +241,10 @@ def test_detect_resampling_promotes_a_clear_second_axis(monkeypatch):
     traces = {1: resampling.AxisTrace(1.5, 30.0, True, 5.0), 0: resampling.AxisTrace(1.2, 9.0, False, 3.0)}
     monkeypatch.setattr(resampling, "_lines", lambda grey, axis: axis)  # the "lines" name their axis
     monkeypatch.setattr(resampling, "_signal_trace", lambda axis, signal, min_strength, edges: traces[axis])
-    trace = resampling.detect_resampling(np.zeros((100, 100), np.uint8), dealias=False)
+    trace = resampling.detect_resampling(np.zeros((100, 100), np.uint8), dealias=False, exact=False)
     assert trace.y.detected and trace.scale == (1.5, 1.2)
     traces[0] = resampling.AxisTrace(1.2, 9.0, False, 6.0)  # a runner-up too close: noise
-    assert resampling.detect_resampling(np.zeros((100, 100), np.uint8), dealias=False).scale == (1.5, 1.0)
+    assert resampling.detect_resampling(np.zeros((100, 100), np.uint8), dealias=False, exact=False).scale == (1.5, 1.0)
 
 
 def test_a_uniform_enlargement_is_undone_for_the_simple_camera_too():
@@ -443,3 +444,44 @@ def test_whole_photo_reading_compares_the_scene_evidence_of_the_two_priors():
     assert whole_photo_reading(uniform, (720, 540), evidence, min_log_odds=1.0) == (False, pytest.approx(0.8))
     assert whole_photo_reading(stretch, (720, 540), evidence) is None  # a stretch is no whole photo
     assert whole_photo_reading(uniform, None, evidence) is None  # already read as its own frame
+
+
+def test_column_exactness_finds_an_enlargements_dependent_columns():
+    """Enlarged columns are exact mixes of their neighbours, for every kernel and factor here."""
+    from wildcam.cues.lines import to_grey
+    from wildcam.cues.resampling import MAX_EXACTNESS, _lines, column_exactness
+
+    photo = _texture(3, 640, 480)
+    for interpolation in (cv2.INTER_LINEAR, cv2.INTER_CUBIC, cv2.INTER_LANCZOS4):
+        for factor in (1.15, 1.6):
+            edited = _enlarge(photo, factor, 1.0, 7, 0, interpolation)
+            assert column_exactness(_lines(to_grey(edited), 1), factor) < 5 * MAX_EXACTNESS
+            assert detect_resampling(edited).x.detected
+
+
+def test_a_shrink_read_as_an_enlargement_is_not_counted():
+    """A shrink by 3/5 repeats its kernel's phases every 3 pixels, the pattern of an enlargement
+    by 1.5, but no column is an exact mix of the others."""
+    photo = _texture(3, 640, 480)
+    for interpolation in (cv2.INTER_AREA, cv2.INTER_LINEAR):
+        small = cv2.resize(photo, (384, 288), interpolation=interpolation)
+        misread = detect_resampling(small, exact=False)
+        assert misread.detected and abs(misread.x.factor - 1.5) < 0.01  # the misreading this guards against
+        trace = detect_resampling(small)
+        assert not trace.detected
+        assert trace.x.exactness > -0.02 and trace.as_dict()["exactness"][0] == round(trace.x.exactness, 3)
+
+
+def test_a_uniform_reading_counts_on_both_axes_or_on_neither(monkeypatch):
+    """One axis failing the exactness check drops a uniform reading on both (a shrink's), and only
+    that axis of a reading with two factors (an edit's)."""
+    lines = {1: "x", 0: "y"}
+    monkeypatch.setattr(resampling, "column_exactness", lambda g, reading: {"x": -0.2, "y": -0.01}[g])
+    x = resampling.AxisTrace(1.25, 30.0, True)
+    x_checked, y_checked = resampling._exactness_checked(x, resampling.AxisTrace(1.25, 20.0, True), lines)
+    assert not x_checked.detected and not y_checked.detected
+    assert (x_checked.exactness, y_checked.exactness) == (-0.2, -0.01)
+    x_checked, y_checked = resampling._exactness_checked(x, resampling.AxisTrace(1.6, 20.0, True), lines)
+    assert x_checked.detected and not y_checked.detected
+    x_checked, y_checked = resampling._exactness_checked(x, resampling.AxisTrace(1.6, 2.0, False), lines)
+    assert x_checked.detected and math.isnan(y_checked.exactness)

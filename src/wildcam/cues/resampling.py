@@ -35,14 +35,19 @@ What it can and cannot see:
   harmonic fixed some and broke more; not kept);
 * a crop alone, and a photo whose pixels were replaced by a new encoding that erased the
   pattern, leave no trace: then no factor is reported and the other cues decide;
-* shrinking is not always traceless, and then it is misread as an enlargement: a shrink by
-  ``p / q`` in lowest terms repeats the kernel's phases every ``p`` output pixels, the pattern
-  of an enlargement by ``1 / (1 - 1 / p)``. Measured with ``bench_resampling.py --downscales``
-  (genuine photos at a long side of at most 640, mean over folders; false alarms 0.007
-  unshrunk), OpenCV area / PIL bicubic: 0.9 -> 0.61 / 0.34 of the photos, 0.8 -> 0.19 / 0.08,
-  0.75 -> 0.51 / 0.20, 0.6 -> 0.23 / 0.14; 2/3 (``p = 2``, at Nyquist, left out) 0.03 and 1/2
-  none. Neither the strength, the band limit above the reading's cut-off, nor the shape of the
-  folded pattern tells these apart from enlargements (measured in session 17, MODEL.md);
+* shrinking is not always traceless: a shrink by ``p / q`` in lowest terms repeats the kernel's
+  phases every ``p`` output pixels, the pattern of an enlargement by ``1 / (1 - 1 / p)``. What
+  tells the two apart is that an enlargement makes some columns exact linear mixes of their
+  neighbours (more output columns than input ones) and a shrink makes none
+  (:func:`column_exactness`); a reading without such columns does not count. Measured with
+  ``bench_resampling.py --downscales`` (genuine photos at a long side of at most 640, mean over
+  folders), the share of shrunk photos still misread, OpenCV area / PIL bicubic, with the check
+  (without it): 0.9 -> 0.15 / 0.16 (0.62 / 0.33), 5/6 (1920 px to 1600) -> 0.18 / 0.07 (0.68 /
+  0.20), 0.75 -> 0.18 / 0.15 (0.51 / 0.20), 0.6 -> 0.01 / 0.03 (0.24 / 0.16); unshrunk 0 (0.007).
+  Of the paper's edits' enlarged axes 0.5-1.6 % fewer are found (``bench_resampling.py``:
+  0.985 -> 0.982 at the stored size, 0.730 -> 0.714 after a JPEG re-save at quality 90). The
+  strength, the band limit above the reading's cut-off and the shape of the folded pattern do
+  not separate them (session 17, MODEL.md);
 * the strongest peak is taken as the enlargement's. A genuine periodic pattern enlarged along
   with the photo (a sensor's 2-pixel pattern, at ``0.5 / s``) can outgrow it: measured on
   ``shared/data``, 2 % of the detected axes, all from one camera (TUM RGB-D), got a wrong factor;
@@ -94,6 +99,7 @@ __all__ = [
     "ResamplingTrace",
     "axis_trace",
     "band_limit_score",
+    "column_exactness",
     "detect_resampling",
     "predictor_signal",
     "repeat_signal",
@@ -186,6 +192,25 @@ MAX_LINES = 1024
 #: there the two cut-offs are too close for a soft genuine photo not to look band-limited.
 ALIAS_READINGS = (1.125, 1.3)
 ALIAS_MAX_SCORE = -0.7
+#: An enlargement makes some columns exact linear combinations of their neighbours: ``n`` output
+#: columns depend on about ``n / s`` input columns, so a window of them holds linear dependencies
+#: (bilinear by 1.5: every third column is an exact mix of the two on each side). A shrink makes
+#: fewer columns than it reads, none of them an exact mix of the others, though its kernel's phases
+#: repeat just as periodically (the misreading :func:`column_exactness` guards against). Per column,
+#: a linear predictor from the columns at ``+-1 .. +-EXACT_TAPS`` (and a constant) is fitted to that
+#: column alone; see :func:`column_exactness`
+EXACT_TAPS = 5
+#: phase bins of the reading's period that :func:`column_exactness` averages the columns in
+EXACT_PHASE_BINS = 8
+#: grey levels added to both median residuals of :func:`column_exactness` (8-bit rounding alone
+#: leaves ~0.25)
+EXACT_FLOOR = 0.2
+#: rows (columns) :func:`column_exactness` fits on, evenly spaced
+_EXACT_LINES = 400
+#: a detected axis whose :func:`column_exactness` is above this is not counted (a shrink's pattern).
+#: Chosen in session 18 on the paper's edits and on shrinks of the photos of ``shared/data`` at 640
+#: px (MODEL.md, "Session 18"; ``bench_resampling.py`` measures both)
+MAX_EXACTNESS = -0.02
 #: rows (columns) of an axis the band-limit score averages, evenly spaced
 _BAND_LIMIT_LINES = 256
 #: the cap on :func:`band_limit_score`'s second term (log10 units)
@@ -214,6 +239,7 @@ class AxisTrace:
     signal: str = "smoothness"
     content: float = 0.0
     aliased: bool = False
+    exactness: float = math.nan
 
     @property
     def margin(self) -> float:
@@ -273,6 +299,9 @@ class ResamplingTrace:
             "strength": [round(self.x.strength, 2), round(self.y.strength, 2)],
             "signal": [self.x.signal, self.y.signal],
         }
+        exactness = [a.exactness for a in (self.x, self.y)]
+        if not all(math.isnan(v) for v in exactness):
+            out["exactness"] = [None if math.isnan(v) else round(v, 3) for v in exactness]
         if self.beyond_2x:
             out["beyond_2x"] = [self.x.aliased, self.y.aliased]
         if self.set_aside_because:
@@ -449,11 +478,13 @@ def _height_near(whitened: np.ndarray, index: int, bins: int) -> float:
 
 
 def detect_resampling(
-    image: np.ndarray, min_strength: float = DEFAULT_MIN_STRENGTH, *, dealias: bool = True
+    image: np.ndarray, min_strength: float = DEFAULT_MIN_STRENGTH, *, dealias: bool = True, exact: bool = True
 ) -> ResamplingTrace:
     """Per-axis enlargement of an ``(H, W)`` / ``(H, W, 3)`` image (uint8, or float in [0, 1]).
     ``dealias``: read an axis as enlarged by more than 2 where its band limit says so (see
-    :data:`ALIAS_READINGS`); False gives the raw readings, all in ``(1, 2)``.
+    :data:`ALIAS_READINGS`); False gives the raw readings, all in ``(1, 2)``. ``exact``: count a
+    detected axis only where some of its columns are exact mixes of their neighbours
+    (:func:`column_exactness`, :data:`MAX_EXACTNESS`), which a shrink's pattern lacks.
 
     >>> import numpy as np, cv2
     >>> rng = np.random.default_rng(0)
@@ -473,6 +504,8 @@ def detect_resampling(
         per_axis[axis] = {signal: _signal_trace(g, signal, min_strength, edges) for signal in SIGNALS}
     found = [_promoted(per_axis[1][signal], per_axis[0][signal]) for signal in SIGNALS]
     x, y = _strongest([t.x for t in found]), _strongest([t.y for t in found])
+    if exact:
+        x, y = _exactness_checked(x, y, lines)
     if dealias:
         x, y = _dealiased(x, lines[1]), _dealiased(y, lines[0])
     return ResamplingTrace(x=x, y=y)
@@ -508,6 +541,65 @@ def band_limit_score(lines: np.ndarray, reading: float) -> float:
         return math.nan
     low, mid, high = (float(power[b].mean()) + 1e-12 for b in bands)
     return math.log10(mid / low) + min(math.log10(mid / high), _HIGH_BAND_CAP)
+
+
+def column_exactness(lines: np.ndarray, reading: float) -> float:
+    """How much better each column of ``lines`` (``(rows, n)`` grey levels along one axis) is
+    predicted by a linear mix of its neighbours fitted to that column alone than by one mix
+    fitted to all columns, in the phase of the reading ``r``'s pattern where it is best.
+
+    Per column ``x``, least squares over the rows fit ``g[:, x] ~ c0 + sum_o c_o g[:, x + o]``
+    (``o`` in ``+-1 .. +-EXACT_TAPS``), once with coefficients of its own and once with the shared
+    ones; ``m_x = log10((median |e_own| + EXACT_FLOOR) / (median |e_shared| + EXACT_FLOOR))``. The
+    columns are binned by their phase ``frac(x f)`` at the reading's frequency ``f = 1 - 1 / r``
+    (:data:`EXACT_PHASE_BINS` bins) and the lowest bin mean is returned (log10 units, <= 0; NaN
+    for an axis too short to fit).
+
+    An enlargement's dependent columns are predicted to rounding, far under the shared predictor:
+    on the paper's edits of the photos of ``shared/data`` (five kernels, also after a JPEG re-save
+    at quality 90) the median was -0.06 to -0.18. A shrink's columns have no such exact mix: shrinks
+    by 0.9, 5/6 and 0.75 that the trace misread gave -0.004 to -0.03 (session 18, MODEL.md).
+    The median, not the mean square, is what separates them: a few strong edges dominate a mean
+    square and fit better per column whatever the kernel."""
+    g = np.asarray(lines, dtype=np.float64)
+    g = g[:: max(1, math.ceil(g.shape[0] / _EXACT_LINES))]
+    rows, n = g.shape
+    offsets = [o for o in range(-EXACT_TAPS, EXACT_TAPS + 1) if o != 0]
+    cols = np.arange(EXACT_TAPS, n - EXACT_TAPS)
+    if len(cols) < 4 * EXACT_PHASE_BINS or rows < 4 * len(offsets):
+        return math.nan
+    gt = np.ascontiguousarray(g.T)  # (n, rows): one line per column
+    design = np.stack([gt[cols + o] for o in offsets] + [np.ones((len(cols), rows))], axis=2)  # (m, rows, k)
+    target = gt[cols][..., None]  # (m, rows, 1)
+    gram = np.matmul(design.transpose(0, 2, 1), design)
+    moment = np.matmul(design.transpose(0, 2, 1), target)
+    ridge = (1e-9 * np.trace(gram.sum(axis=0)) + 1e-6) * np.eye(len(offsets) + 1)
+    own = np.linalg.solve(gram + ridge, moment)  # (m, k, 1)
+    shared = np.linalg.solve(gram.sum(axis=0) + ridge, moment.sum(axis=0))  # (k, 1)
+    own_error = np.median(np.abs(target - np.matmul(design, own))[..., 0], axis=1)
+    shared_error = np.median(np.abs(target - design @ shared)[..., 0], axis=1)
+    ratio = np.log10((own_error + EXACT_FLOOR) / (shared_error + EXACT_FLOOR))
+    frequency = 1.0 - 1.0 / reading
+    phase = np.floor(np.mod(cols * frequency, 1.0) * EXACT_PHASE_BINS).astype(int)
+    means = [float(ratio[phase == b].mean()) for b in range(EXACT_PHASE_BINS) if (phase == b).sum() >= 4]
+    return min(means) if means else math.nan
+
+
+def _exactness_checked(x: AxisTrace, y: AxisTrace, lines: dict[int, np.ndarray]) -> tuple[AxisTrace, AxisTrace]:
+    """``(x, y)`` with each detected axis's :func:`column_exactness` recorded (``lines``: the
+    prepared lines by axis, 1 for x and 0 for y), and not counted when that is above
+    :data:`MAX_EXACTNESS` (a NaN, an axis too short to fit, keeps the trace). A uniform reading
+    (both axes one factor) counts on both axes or on neither: a shrink raises the same pattern
+    on both, and one axis dropped would turn its misreading into a stretch."""
+    checked = [
+        dataclasses.replace(t, exactness=column_exactness(lines[axis], t.factor)) if t.detected else t
+        for t, axis in ((x, 1), (y, 0))
+    ]
+    failed = [t.detected and t.exactness > MAX_EXACTNESS for t in checked]
+    if ResamplingTrace(x, y).uniform and any(failed):
+        failed = [True, True]
+    x, y = (dataclasses.replace(t, detected=False) if f else t for t, f in zip(checked, failed, strict=True))
+    return x, y
 
 
 def _dealiased(trace: AxisTrace, lines: np.ndarray) -> AxisTrace:
