@@ -207,6 +207,8 @@ EXACT_PHASE_BINS = 8
 EXACT_FLOOR = 0.2
 #: rows (columns) :func:`column_exactness` fits on, evenly spaced
 _EXACT_LINES = 400
+#: columns :func:`column_exactness` fits at a time (about 20 MB of float64 each)
+_EXACT_CHUNK = 512
 #: a detected axis whose :func:`column_exactness` is above this is not counted (a shrink's pattern).
 #: Chosen in session 18 on the paper's edits and on shrinks of the photos of ``shared/data`` at 640
 #: px (MODEL.md, "Session 18"; ``bench_resampling.py`` measures both)
@@ -569,15 +571,29 @@ def column_exactness(lines: np.ndarray, reading: float) -> float:
     if len(cols) < 4 * EXACT_PHASE_BINS or rows < 4 * len(offsets):
         return math.nan
     gt = np.ascontiguousarray(g.T)  # (n, rows): one line per column
-    design = np.stack([gt[cols + o] for o in offsets] + [np.ones((len(cols), rows))], axis=2)  # (m, rows, k)
-    target = gt[cols][..., None]  # (m, rows, 1)
-    gram = np.matmul(design.transpose(0, 2, 1), design)
-    moment = np.matmul(design.transpose(0, 2, 1), target)
+
+    def chunk(part: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(design (m, rows, k), target (m, rows, 1))`` of the columns ``part``."""
+        design = np.stack([gt[part + o] for o in offsets] + [np.ones((len(part), rows))], axis=2)
+        return design, gt[part][..., None]
+
+    parts = np.array_split(cols, math.ceil(len(cols) / _EXACT_CHUNK))  # bounded memory on wide photos
+    grams, moments = [], []
+    for part in parts:
+        design, target = chunk(part)
+        grams.append(np.matmul(design.transpose(0, 2, 1), design))
+        moments.append(np.matmul(design.transpose(0, 2, 1), target))
+    gram, moment = np.concatenate(grams), np.concatenate(moments)
     ridge = (1e-9 * np.trace(gram.sum(axis=0)) + 1e-6) * np.eye(len(offsets) + 1)
     own = np.linalg.solve(gram + ridge, moment)  # (m, k, 1)
     shared = np.linalg.solve(gram.sum(axis=0) + ridge, moment.sum(axis=0))  # (k, 1)
-    own_error = np.median(np.abs(target - np.matmul(design, own))[..., 0], axis=1)
-    shared_error = np.median(np.abs(target - design @ shared)[..., 0], axis=1)
+    own_error, shared_error, start = np.empty(len(cols)), np.empty(len(cols)), 0
+    for part in parts:
+        design, target = chunk(part)
+        stop = start + len(part)
+        own_error[start:stop] = np.median(np.abs(target - np.matmul(design, own[start:stop]))[..., 0], axis=1)
+        shared_error[start:stop] = np.median(np.abs(target - design @ shared)[..., 0], axis=1)
+        start = stop
     ratio = np.log10((own_error + EXACT_FLOOR) / (shared_error + EXACT_FLOOR))
     frequency = 1.0 - 1.0 / reading
     phase = np.floor(np.mod(cols * frequency, 1.0) * EXACT_PHASE_BINS).astype(int)
