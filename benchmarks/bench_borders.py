@@ -18,17 +18,15 @@ Run: ``python benchmarks/bench_borders.py [--per-source 4] [--quality 85]``.
 from __future__ import annotations
 
 import argparse
-import io
 from pathlib import Path
 
 import numpy as np
 import torch
-from PIL import Image
 
 from wildcam.calibrator import Calibrator
 from wildcam.camera import Intrinsics
 from wildcam.data.datasets import load_shared_sources
-from wildcam.io import load_image
+from wildcam.io import jpeg_round_trip, load_image
 from wildcam.metrics import e_b, e_f
 
 REPO = Path(__file__).resolve().parents[1]
@@ -43,13 +41,6 @@ def boxed(pixels: np.ndarray, truth: Intrinsics, letterbox: bool) -> tuple[np.nd
     out[top : top + h, left : left + w] = pixels
     k = Intrinsics(truth.fx, truth.fy, truth.cx + left, truth.cy + top, w + 2 * left, h + 2 * top)
     return out, k
-
-
-def jpeg(pixels: np.ndarray, quality: int) -> np.ndarray:
-    buf = io.BytesIO()
-    Image.fromarray(pixels).save(buf, "JPEG", quality=quality)
-    buf.seek(0)
-    return np.asarray(Image.open(buf).convert("RGB"))
 
 
 def main() -> None:
@@ -70,8 +61,8 @@ def main() -> None:
         for i, record in enumerate(records[:: max(1, len(records) // args.per_source)][: args.per_source]):
             pixels = load_image(record.path).pixels
             box, truth_box = boxed(pixels, record.intr, letterbox=i % 2 == 0)
-            box = jpeg(box, args.quality)
-            plain = cal.calibrate(jpeg(pixels, args.quality), use_exif=False).intrinsics
+            box = jpeg_round_trip(box, args.quality)
+            plain = cal.calibrate(jpeg_round_trip(pixels, args.quality), use_exif=False).intrinsics
             default = cal.calibrate(box, use_exif=False)
             kept = cal.calibrate(box, use_exif=False, trim_borders=False).intrinsics
             bars = (default.evidence or {}).get("borders")

@@ -29,7 +29,6 @@ Edited photos carry no EXIF; ``--edit-interpolation`` picks the kernel of their 
 from __future__ import annotations
 
 import argparse
-import io
 import itertools
 import json
 import math
@@ -44,7 +43,6 @@ from pathlib import Path
 import cv2
 import numpy as np
 import torch
-from PIL import Image
 
 from wildcam.calibrator import (
     Calibrator,
@@ -69,7 +67,7 @@ from wildcam.data.augment import random_resize_crop
 from wildcam.data.datasets import load_shared_sources
 from wildcam.exif import exif_describes_frame, focal_from_exif
 from wildcam.fusion import FusionSettings
-from wildcam.io import LoadedImage, load_image
+from wildcam.io import LoadedImage, jpeg_round_trip, load_image
 from wildcam.metrics import e_b, e_f
 from wildcam.model.weights import DEFAULT_WEIGHTS, sha256_of
 from wildcam.solvers import CalibrationError
@@ -104,13 +102,13 @@ THRESHOLDS = (0.02, 0.05, 0.1)
 
 def collect(cal: Calibrator, item: LoadedImage, truth: Intrinsics, seed: int) -> dict:
     """Everything the variants need from one image: the field's 4-DoF and 1-DoF solves at each
-    solver threshold of ``THRESHOLDS``, the field of the image turned by 90 degrees (the
-    quarter-turn check of ``camera="auto"``), and the vanishing-point estimate."""
+    solver threshold of ``THRESHOLDS``, the field of a portrait-shaped image turned by 90 degrees
+    (the quarter-turn check of ``camera="auto"``; None for other shapes), and the vanishing-point estimate."""
     w, h = item.size
     field, c2p = cal.predict_fields([item.pixels])[0]
     out = {"truth": truth, "size": (w, h), "solves": {}, "vp": None, "exif": focal_from_exif(item.exif, w, h),
-           "exif_full_frame": exif_describes_frame(item.exif, w, h), "turned_field": cal.turned_field(item.pixels),
-           "seed": seed}
+           "exif_full_frame": exif_describes_frame(item.exif, w, h), "seed": seed,
+           "turned_field": cal.turned_field(item.pixels) if h > w else None}  # the check is for portrait shapes
     for threshold in THRESHOLDS:
         solves = out["solves"].setdefault(threshold, {"full": None, "simple": None})
         for camera in ("full", "simple"):
@@ -464,15 +462,6 @@ def main() -> None:
             with open(args.cache, "wb") as fh:
                 pickle.dump({"key": key, "data": data}, fh)
     main_tables(cal, data, args)
-
-
-def jpeg_round_trip(pixels: np.ndarray, quality: int) -> np.ndarray:
-    """``(H, W, 3)`` uint8 RGB ``pixels`` encoded as JPEG at ``quality`` (PIL) and decoded."""
-    buffer = io.BytesIO()
-    Image.fromarray(pixels).save(buffer, format="JPEG", quality=quality)
-    buffer.seek(0)
-    with Image.open(buffer) as decoded:
-        return np.asarray(decoded.convert("RGB"))
 
 
 def load_cache(path: str, key: dict) -> dict[str, list[dict]] | None:

@@ -45,17 +45,10 @@ from PIL import Image
 from wildcam.cues.resampling import detect_resampling
 from wildcam.data.augment import random_resize_crop, resize_long_side
 from wildcam.data.datasets import ImageRecord, load_shared_sources
-from wildcam.io import load_image
+from wildcam.io import jpeg_round_trip, load_image
 
 REPO = Path(__file__).resolve().parents[1]
 EXCLUDED = ("cubefaces",)
-
-
-def jpeg(image: np.ndarray, quality: int) -> np.ndarray:
-    """``image`` after a JPEG encode/decode round trip (RGB in, RGB out)."""
-    ok, buf = cv2.imencode(".jpg", cv2.cvtColor(image, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, quality])
-    assert ok
-    return cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
 
 
 def measure(image: np.ndarray, truth: tuple[float, float]) -> dict[str, list[float]]:
@@ -194,9 +187,9 @@ def main() -> None:
             cells = table.setdefault(folder, {})
             for kind, im, t in (
                 (f"genuine {res}", image, (1.0, 1.0)),
-                (f"genuine {res} q", jpeg(image, args.quality), (1.0, 1.0)),
+                (f"genuine {res} q", jpeg_round_trip(image, args.quality), (1.0, 1.0)),
                 (f"edited {res}", edited, truth),
-                (f"edited {res} q", jpeg(edited, args.quality), truth),
+                (f"edited {res} q", jpeg_round_trip(edited, args.quality), truth),
             ):
                 cell = cells.setdefault(kind, {})
                 for key, values in measure(im, t).items():

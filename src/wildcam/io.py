@@ -7,6 +7,7 @@ most viewers do. :class:`LoadedImage` records the tag and the stored size so cal
 
 from __future__ import annotations
 
+import io
 import os
 import tempfile
 import warnings
@@ -17,7 +18,7 @@ from typing import Any
 import numpy as np
 from PIL import Image, ImageOps, UnidentifiedImageError
 
-__all__ = ["ImageLoadError", "LoadedImage", "load_image", "write_bytes_atomic", "DEFAULT_MAX_PIXELS"]
+__all__ = ["ImageLoadError", "LoadedImage", "jpeg_round_trip", "load_image", "write_bytes_atomic", "DEFAULT_MAX_PIXELS"]
 
 DEFAULT_MAX_PIXELS = 80_000_000
 """Images with more pixels than this are refused (decompression-bomb guard)."""
@@ -139,6 +140,21 @@ def load_image(path: str | Path, *, max_pixels: int = DEFAULT_MAX_PIXELS) -> Loa
     if pixels.ndim != 3 or pixels.shape[0] == 0 or pixels.shape[1] == 0:
         raise ImageLoadError(f"{path}: decoded to an empty image")
     return LoadedImage(pixels=pixels, path=path, orientation=orientation, stored_size=(width, height), exif=exif)
+
+
+def jpeg_round_trip(pixels: np.ndarray, quality: int) -> np.ndarray:
+    """``(H, W, 3)`` uint8 RGB ``pixels`` encoded as JPEG at ``quality`` (1-100, PIL's encoder) and
+    decoded: what a photo saved as JPEG looks like (benchmarks of JPEG-saved edits).
+
+    >>> import numpy as np
+    >>> jpeg_round_trip(np.full((8, 8, 3), 128, np.uint8), 90).shape
+    (8, 8, 3)
+    """
+    buffer = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(pixels)).save(buffer, format="JPEG", quality=quality)
+    buffer.seek(0)
+    with Image.open(buffer) as decoded:
+        return np.asarray(decoded.convert("RGB"))
 
 
 def write_bytes_atomic(path: str | Path, data: bytes) -> Path:
