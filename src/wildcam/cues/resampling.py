@@ -44,7 +44,7 @@ What it can and cannot see:
   folders), the share of shrunk photos still misread, OpenCV area / PIL bicubic, with the check
   (without it): 0.9 -> 0.15 / 0.16 (0.62 / 0.33), 5/6 (1920 px to 1600) -> 0.18 / 0.07 (0.68 /
   0.20), 0.75 -> 0.18 / 0.15 (0.51 / 0.20), 0.6 -> 0.01 / 0.03 (0.24 / 0.16); unshrunk 0 (0.007).
-  Of the paper's edits' enlarged axes 0.5-1.6 % fewer are found (``bench_resampling.py``:
+  Of the paper's edits' enlarged axes 0.3-1.6 % fewer are found (``bench_resampling.py``:
   0.985 -> 0.982 at the stored size, 0.730 -> 0.714 after a JPEG re-save at quality 90). The
   strength, the band limit above the reading's cut-off and the shape of the folded pattern do
   not separate them (session 17, MODEL.md);
@@ -554,13 +554,14 @@ def column_exactness(lines: np.ndarray, reading: float) -> float:
     (``o`` in ``+-1 .. +-EXACT_TAPS``), once with coefficients of its own and once with the shared
     ones; ``m_x = log10((median |e_own| + EXACT_FLOOR) / (median |e_shared| + EXACT_FLOOR))``. The
     columns are binned by their phase ``frac(x f)`` at the reading's frequency ``f = 1 - 1 / r``
-    (:data:`EXACT_PHASE_BINS` bins) and the lowest bin mean is returned (log10 units, <= 0; NaN
-    for an axis too short to fit).
+    (:data:`EXACT_PHASE_BINS` bins) and the lowest bin mean is returned (log10 units: well under 0
+    where some columns are exact mixes, near 0 where none is; NaN for an axis too short to fit).
 
     An enlargement's dependent columns are predicted to rounding, far under the shared predictor:
-    on the paper's edits of the photos of ``shared/data`` (five kernels, also after a JPEG re-save
-    at quality 90) the median was -0.06 to -0.18. A shrink's columns have no such exact mix: shrinks
-    by 0.9, 5/6 and 0.75 that the trace misread gave -0.004 to -0.03 (session 18, MODEL.md).
+    on the paper's edits of the photos of ``shared/data`` (eight OpenCV and PIL kernels, and JPEG
+    re-saves at quality 75-95) the median by kernel was -0.06 to -0.30 (nearest neighbour -0.76). A
+    shrink's columns have no such exact mix: shrinks by 0.9 to 0.6 that the trace misread gave
+    medians of -0.034 to +0.003 (session 18, MODEL.md).
     The median, not the mean square, is what separates them: a few strong edges dominate a mean
     square and fit better per column whatever the kernel."""
     g = np.asarray(lines, dtype=np.float64)
