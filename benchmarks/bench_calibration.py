@@ -448,7 +448,7 @@ def main() -> None:
 
     weights_file = Path(args.weights) if args.weights else DEFAULT_WEIGHTS
     key = {"weights_sha256": sha256_of(weights_file), "max_per_source": args.max_per_source, "seed": args.seed,
-           "records": "exif, frame check, simple from full, trace v11 (threshold 12.8, EXIF frame rule, exactness, "
+           "records": "exif, frame check, simple from full, trace v12 (threshold 12.8, EXIF frame rule, exactness, "
                       "uniform), crop lines, "
                       "own-frame EXIF of copies, turned field",
            **({"long_side": args.long_side} if args.long_side else {}),

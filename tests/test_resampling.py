@@ -474,7 +474,7 @@ def test_a_shrink_read_as_an_enlargement_is_not_counted():
 
 def test_a_uniform_reading_counts_on_both_axes_or_on_neither(monkeypatch):
     """One axis failing the exactness check drops a uniform reading on both (a shrink's), and only
-    that axis of a reading with two factors (an edit's)."""
+    that axis of a reading with two factors (an edit's); a uniform reading is held to its mean too."""
     lines = {1: "x", 0: "y"}
     monkeypatch.setattr(resampling, "column_exactness", lambda g, reading: {"x": -0.2, "y": -0.01}[g])
     x = resampling.AxisTrace(1.25, 30.0, True)
@@ -485,3 +485,8 @@ def test_a_uniform_reading_counts_on_both_axes_or_on_neither(monkeypatch):
     assert x_checked.detected and not y_checked.detected
     x_checked, y_checked = resampling._exactness_checked(x, resampling.AxisTrace(1.6, 2.0, False), lines)
     assert x_checked.detected and math.isnan(y_checked.exactness)
+    monkeypatch.setattr(resampling, "column_exactness", lambda g, reading: {"x": -0.035, "y": -0.022}[g])
+    x_checked, y_checked = resampling._exactness_checked(x, resampling.AxisTrace(1.25, 20.0, True), lines)
+    assert not x_checked.detected and not y_checked.detected  # both pass alone, their mean does not
+    x_checked, y_checked = resampling._exactness_checked(x, resampling.AxisTrace(1.6, 20.0, True), lines)
+    assert x_checked.detected and y_checked.detected  # two factors: each axis on its own

@@ -42,10 +42,10 @@ What it can and cannot see:
   (:func:`column_exactness`); a reading without such columns does not count. Measured with
   ``bench_resampling.py --downscales`` (genuine photos at a long side of at most 640, mean over
   folders), the share of shrunk photos still misread, OpenCV area / PIL bicubic, with the check
-  (without it): 0.9 -> 0.15 / 0.16 (0.62 / 0.33), 5/6 (1920 px to 1600) -> 0.18 / 0.07 (0.68 /
-  0.20), 0.75 -> 0.18 / 0.15 (0.51 / 0.20), 0.6 -> 0.01 / 0.03 (0.24 / 0.16); unshrunk 0 (0.007).
-  Of the paper's edits' enlarged axes 0.3-1.6 % fewer are found (``bench_resampling.py``:
-  0.985 -> 0.982 at the stored size, 0.730 -> 0.714 after a JPEG re-save at quality 90). The
+  (without it): 0.9 -> 0.14 / 0.15 (0.62 / 0.33), 5/6 (1920 px to 1600) -> 0.16 / 0.07 (0.68 /
+  0.20), 0.75 -> 0.15 / 0.13 (0.51 / 0.20), 0.6 -> 0.01 / 0.03 (0.24 / 0.16); unshrunk 0 (0.007).
+  Of the paper's edits' enlarged axes 0.3-2.3 % fewer are found (``bench_resampling.py``:
+  0.985 -> 0.982 at the stored size, 0.730 -> 0.707 after a JPEG re-save at quality 90). The
   strength, the band limit above the reading's cut-off and the shape of the folded pattern do
   not separate them (session 17, MODEL.md);
 * the strongest peak is taken as the enlargement's. A genuine periodic pattern enlarged along
@@ -213,6 +213,13 @@ _EXACT_CHUNK = 512
 #: Chosen in session 18 on the paper's edits and on shrinks of the photos of ``shared/data`` at 640
 #: px (MODEL.md, "Session 18"; ``bench_resampling.py`` measures both)
 MAX_EXACTNESS = -0.02
+#: a uniform reading (a shrink's are) is not counted either when the mean of its two axes'
+#: exactness is above this. Measured in session 18 on 16 photos per folder at 640 px (seed 31): of
+#: 776 uniform enlargements (whole photos and centred crops of them, bilinear / bicubic / Lanczos,
+#: also re-saved as JPEG at quality 90) it drops none more; of the shrinks' uniform misreadings it
+#: drops 0.91 instead of 0.45 (PIL Lanczos, 5/6), 0.75 instead of 0.56 (PIL Lanczos, 25/32), 0.74
+#: instead of 0.69 (OpenCV area, 0.75)
+UNIFORM_MAX_EXACTNESS = -0.03
 #: rows (columns) of an axis the band-limit score averages, evenly spaced
 _BAND_LIMIT_LINES = 256
 #: the cap on :func:`band_limit_score`'s second term (log10 units)
@@ -607,14 +614,17 @@ def _exactness_checked(x: AxisTrace, y: AxisTrace, lines: dict[int, np.ndarray])
     prepared lines by axis, 1 for x and 0 for y), and not counted when that is above
     :data:`MAX_EXACTNESS` (a NaN, an axis too short to fit, keeps the trace). A uniform reading
     (both axes one factor) counts on both axes or on neither: a shrink raises the same pattern
-    on both, and one axis dropped would turn its misreading into a stretch."""
+    on both, and one axis dropped would turn its misreading into a stretch. It is also dropped
+    when the mean of its two exactnesses is above :data:`UNIFORM_MAX_EXACTNESS`."""
     checked = [
         dataclasses.replace(t, exactness=column_exactness(lines[axis], t.factor)) if t.detected else t
         for t, axis in ((x, 1), (y, 0))
     ]
     failed = [t.detected and t.exactness > MAX_EXACTNESS for t in checked]
-    if ResamplingTrace(x, y).uniform and any(failed):
-        failed = [True, True]
+    if ResamplingTrace(x, y).uniform:
+        mean = (checked[0].exactness + checked[1].exactness) / 2.0  # NaN when an axis could not be fitted
+        if any(failed) or mean > UNIFORM_MAX_EXACTNESS:
+            failed = [True, True]
     x, y = (dataclasses.replace(t, detected=False) if f else t for t, f in zip(checked, failed, strict=True))
     return x, y
 
