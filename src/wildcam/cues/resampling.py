@@ -593,14 +593,19 @@ def column_exactness(lines: np.ndarray, reading: float) -> float:
         moments.append(np.matmul(design.transpose(0, 2, 1), target))
     gram, moment = np.concatenate(grams), np.concatenate(moments)
     ridge = (1e-9 * np.trace(gram.sum(axis=0)) + 1e-6) * np.eye(len(offsets) + 1)
-    own = np.linalg.solve(gram + ridge, moment)  # (m, k, 1)
-    shared = np.linalg.solve(gram.sum(axis=0) + ridge, moment.sum(axis=0))  # (k, 1)
+    own = np.linalg.solve(gram + ridge, moment)[..., 0]  # (m, k)
+    shared = np.linalg.solve(gram.sum(axis=0) + ridge, moment.sum(axis=0))[:, 0]  # (k,)
     own_error, shared_error, start = np.empty(len(cols)), np.empty(len(cols)), 0
-    for part in parts:
-        design, target = chunk(part)
+    for part in parts:  # the residuals as sums over the neighbours: no second design matrix
         stop = start + len(part)
-        own_error[start:stop] = np.median(np.abs(target - np.matmul(design, own[start:stop]))[..., 0], axis=1)
-        shared_error[start:stop] = np.median(np.abs(target - design @ shared)[..., 0], axis=1)
+        coef = own[start:stop]
+        own_residual, shared_residual = gt[part] - coef[:, -1:], gt[part] - shared[-1]
+        for k, o in enumerate(offsets):
+            neighbour = gt[part + o]
+            own_residual -= coef[:, k : k + 1] * neighbour
+            shared_residual -= shared[k] * neighbour
+        own_error[start:stop] = np.median(np.abs(own_residual), axis=1)
+        shared_error[start:stop] = np.median(np.abs(shared_residual), axis=1)
         start = stop
     ratio = np.log10((own_error + EXACT_FLOOR) / (shared_error + EXACT_FLOOR))
     frequency = 1.0 - 1.0 / reading
