@@ -60,6 +60,7 @@ from wildcam.calibrator import (
     whole_photo_reading,
 )
 from wildcam.camera import Intrinsics
+from wildcam.cues.chromatic import chromatic_centre
 from wildcam.cues.crop_position import crop_lines
 from wildcam.cues.resampling import detect_resampling
 from wildcam.cues.vanishing import estimate_from_vanishing_points
@@ -276,7 +277,8 @@ def placed(rec: dict, k: Intrinsics, field_centre: tuple[float, float] | None, f
     key = (id(rec), k.fx, k.fy, field_centre, focal_sigma)
     if key not in _PLACED:
         _PLACED[key] = crop_principal_point(
-            k, rec["crop_lines"], rec["to_photo"], field_centre=field_centre, focal_sigma=focal_sigma
+            k, rec["crop_lines"], rec["to_photo"], field_centre=field_centre, focal_sigma=focal_sigma,
+            chromatic=rec.get("chromatic"),
         )[0]
     return _PLACED[key]
 
@@ -449,7 +451,7 @@ def main() -> None:
     weights_file = Path(args.weights) if args.weights else DEFAULT_WEIGHTS
     key = {"weights_sha256": sha256_of(weights_file), "max_per_source": args.max_per_source, "seed": args.seed,
            "records": "exif, frame check, simple from full, trace v12 (threshold 12.8, EXIF frame rule, exactness, "
-                      "uniform), crop lines, "
+                      "uniform), crop lines, chromatic centre, "
                       "own-frame EXIF of copies, turned field",
            **({"long_side": args.long_side} if args.long_side else {}),
            **({"edit_interpolation": args.edit_interpolation} if args.edit_interpolation != "bilinear" else {}),
@@ -514,6 +516,7 @@ def traced(cal: Calibrator, item: LoadedImage, rec: dict, seed: int) -> dict:
         out["undone"] = undone
         out["to_photo"] = to_photo
         out["crop_lines"] = None if trace.beyond_2x else crop_lines(item.pixels, trace, seed=seed)
+        out["chromatic"] = None if out["crop_lines"] is None else chromatic_centre(item.pixels)
     return out
 
 

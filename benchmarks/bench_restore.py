@@ -16,7 +16,8 @@ and the trace enters both cases: ``--no-trace`` leaves it out), then
   through ``delta_K^-1``) against the true crop box, over the edited images; an enlarged
   photo's crop is placed by its vanishing points at the known focal and the field's principal
   point, as ``wildcam restore`` does (``--no-locate``: centred in the enlarged frame;
-  ``--no-field-centre``: the vanishing points alone);
+  ``--no-field-centre``: without the field's principal point; ``--no-chromatic``: without the
+  photo's lateral chromatic aberration, :mod:`wildcam.cues.chromatic`);
 * **Case 2** (K unknown): accuracy of "edited" vs "genuine" over all images;
 * column ``acc1``: Case 1's accuracy of "edited" vs "genuine" over all images, at
   ``--case1-tolerances``. Case 1's estimate of a photo without an enlargement's trace is the
@@ -117,6 +118,7 @@ def evaluate_source(name: str, records: list[ImageRecord], calibrator: Calibrato
         field = None if full is None or not args.field_centre else (full.cx, full.cy)
         located = (None if trace is None or not args.locate
                    else locate_crop_principal_point(image, intr, trace, field_centre=field, seed=args.seed,
+                                                    chromatic=args.chromatic,
                                                     lines=lines))
         if edited:
             if estimate is None:
@@ -193,6 +195,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-field-centre", dest="field_centre", action="store_false",
                         help="Case 1: place the crop by its vanishing points alone, without the learned field's "
                              "principal point as a second measurement")
+    parser.add_argument("--no-chromatic", dest="chromatic", action="store_false",
+                        help="Case 1: place the crop without the photo's lateral chromatic aberration as a measurement")
     parser.add_argument("--case1-estimate", choices=("fused-simple", "field", "fused"), default="fused-simple",
                         help="Case 1's K' of a photo without an enlargement's trace: the fused simple camera (default, "
                         "as `wildcam restore`), the learned field's 4-DoF calibration (before session 16) or the "

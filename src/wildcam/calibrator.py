@@ -23,6 +23,7 @@ import torch
 
 from .borders import Borders, find_uniform_borders, symmetric_trim
 from .camera import Intrinsics
+from .cues.chromatic import ChromaticCentre, chromatic_centre
 from .cues.crop_position import (
     CropLines,
     crop_lines,
@@ -122,6 +123,9 @@ class Calibration:
             else None.
         log_evidence: the fusion's :attr:`~wildcam.fusion.FusedFocal.log_evidence` (NaN when the
             field answered alone).
+        chromatic: with ``crop_lines``, the principal point the photo's lateral chromatic
+            aberration shows (:func:`~wildcam.cues.chromatic.chromatic_centre`), a further
+            measurement of the crop's place; None when it shows none.
     """
 
     intrinsics: Intrinsics
@@ -137,6 +141,7 @@ class Calibration:
     focal_sigma: float = math.nan
     crop_lines: CropLines | None = None
     log_evidence: float = math.nan
+    chromatic: ChromaticCentre | None = None
 
     @property
     def field_principal_point(self) -> tuple[float, float] | None:
@@ -877,6 +882,8 @@ class PhotoWork:
         bars: the uniform bars trimmed off the photo as given (:func:`photo_bars`); then
             ``size`` and everything above are the trimmed photo's, and ``framed_size`` is the
             ``(width, height)`` of the photo as given. None when nothing was trimmed.
+        chromatic: with ``crop_lines``, the photo's :func:`~wildcam.cues.chromatic.chromatic_centre`
+            (None when it shows no lateral chromatic aberration).
     """
 
     size: tuple[int, int]
@@ -887,6 +894,7 @@ class PhotoWork:
     crop_lines: CropLines | None = None
     bars: Borders | None = None
     framed_size: tuple[int, int] | None = None
+    chromatic: ChromaticCentre | None = None
 
 
 def stage_photo(
@@ -923,7 +931,8 @@ def stage_photo(
         undone, to_photo = undone_copy(item, found)
         whole = found.beyond_2x  # an upscaled whole photo (see finish_photo): no crop to place
         lines = crop_lines(item.pixels, found, seed=seed) if camera != "simple" and not whole else None
-        return PhotoWork(item.size, item.exif, undone.size, to_photo, found, lines), undone.pixels
+        chromatic = chromatic_centre(item.pixels) if lines is not None else None
+        return PhotoWork(item.size, item.exif, undone.size, to_photo, found, lines, chromatic=chromatic), undone.pixels
     return PhotoWork(item.size, item.exif, item.size, None, found), item.pixels
 
 
@@ -963,11 +972,11 @@ def framed_calibration(result: Calibration, bars: Borders, size: tuple[int, int]
     """``result`` (of a photo's content, its ``bars`` trimmed) for the photo of ``size`` as given:
     K, the solves and the field's cell-to-pixel map move by the bars' widths (focal lengths and
     the camera model unchanged: the bars are symmetric). ``evidence["borders"]`` records them;
-    ``crop_lines`` (in the content's pixels) are dropped."""
+    ``crop_lines`` and ``chromatic`` (in the content's pixels) are dropped."""
     shift = np.array([[1.0, 0.0, bars.left], [0.0, 1.0, bars.top], [0.0, 0.0, 1.0]])
     moved = transformed_calibration(result, shift, size)
     evidence = {**(result.evidence or {}), "borders": {**bars.as_dict(), "trimmed": True}}
-    return dataclasses.replace(moved, evidence=evidence, crop_lines=None)
+    return dataclasses.replace(moved, evidence=evidence, crop_lines=None, chromatic=None)
 
 
 def trace_for_calibration(item: LoadedImage, trace: ResamplingTrace, *, use_exif: bool = True) -> ResamplingTrace:
@@ -1032,7 +1041,7 @@ def finish_photo(
         whole = reading is not None and reading[0]
         result = mapped_calibration(undone(None if whole else frame), work.to_photo, work.size, camera)
         if not whole and work.crop_lines is not None and method != "field" and result.camera_model == "full":
-            result = placed_principal_point(result, work.crop_lines, work.to_photo,
+            result = placed_principal_point(result, work.crop_lines, work.to_photo, chromatic=work.chromatic,
                                             threshold=settings.solver_threshold, seed=seed)
         if reading is not None:
             note = {"whole_photo": whole, "log_odds_whole_photo": reading[1]}
@@ -1047,7 +1056,8 @@ def finish_photo(
 
 
 def placed_principal_point(result: Calibration, lines: CropLines, to_photo: np.ndarray, *,
-                           threshold: float = 0.02, seed: int = 0) -> Calibration:
+                           chromatic: ChromaticCentre | None = None, threshold: float = 0.02,
+                           seed: int = 0) -> Calibration:
     """``result`` (a photo's calibration through its copy shrunk back on both axes, mapped back)
     with its principal point placed by :func:`crop_principal_point` from the photo's ``lines``
     (:func:`~wildcam.cues.crop_position.crop_lines`, kept as ``crop_lines``), the field's 4-DoF
@@ -1062,10 +1072,10 @@ def placed_principal_point(result: Calibration, lines: CropLines, to_photo: np.n
                               threshold=threshold, seed=seed)
         except CalibrationError:
             full = None
-    result = dataclasses.replace(result, full=full, crop_lines=lines)
+    result = dataclasses.replace(result, full=full, crop_lines=lines, chromatic=chromatic)
     field_centre = result.field_principal_point
     intrinsics, note = crop_principal_point(result.intrinsics, lines, to_photo, field_centre=field_centre,
-                                            focal_sigma=result.focal_sigma)
+                                            focal_sigma=result.focal_sigma, chromatic=chromatic)
     evidence = {**(result.evidence or {}), "principal_point": note}
     return dataclasses.replace(result, intrinsics=intrinsics, evidence=evidence)
 
@@ -1073,6 +1083,7 @@ def placed_principal_point(result: Calibration, lines: CropLines, to_photo: np.n
 def crop_principal_point(
     intrinsics: Intrinsics, lines: CropLines, to_photo: np.ndarray, *,
     field_centre: tuple[float, float] | None = None, focal_sigma: float | None = None,
+    chromatic: ChromaticCentre | None = None,
 ) -> tuple[Intrinsics, dict[str, Any]]:
     """``(K, note)``: ``intrinsics`` of a photo enlarged on both axes (``to_photo``: its
     shrunk-back copy's pixels to its own) with the principal point placed by the photo's
@@ -1081,7 +1092,8 @@ def crop_principal_point(
     centred, as for the FoV prior). With neither a Manhattan frame nor ``field_centre`` it is
     the interval's middle, the photo's centre. ``field_centre``: the learned field's principal
     point (its 4-DoF solve, the photo's pixels), a second measurement
-    (:func:`~wildcam.cues.crop_position.with_field_centre`). ``lines``:
+    (:func:`~wildcam.cues.crop_position.with_field_centre`), and ``chromatic`` the photo's
+    :func:`~wildcam.cues.chromatic.chromatic_centre` a third. ``lines``:
     :func:`~wildcam.cues.crop_position.crop_lines` of the photo. ``focal_sigma``: None (or not
     a finite positive number, as a calibration without one reports) when ``intrinsics``' focal
     is known (restore Case 1, the original's); else its log-space sigma,
@@ -1103,13 +1115,15 @@ def crop_principal_point(
     sx, sy = float(to_photo[0, 0]), float(to_photo[1, 1])
     focal = math.sqrt(k.fx / sx * k.fy / sy)  # the copy's: square pixels
     located = locate_principal_point(lines, focal, focal_sigma)
-    measured = with_field_centre(located, field_centre, k.size)
+    measured = with_field_centre(located, field_centre, k.size, chromatic)
     centre = ((k.width - 1) / 2.0, (k.height - 1) / 2.0)
     (cx, cy), (interval_x, interval_y) = place_principal_point(measured, (sx, sy), k.size, k.size, centre)
     note: dict[str, Any] = {"vanishing_points": located is not None, "field": field_centre is not None,
+                            "chromatic": None if chromatic is None else chromatic.as_dict(),
                             "interval_x": list(interval_x), "interval_y": list(interval_y)}
     if measured is None:
-        note.update(used=False, reason="no Manhattan frame and no field: the crop is taken as centred")
+        note.update(used=False,
+                    reason="no Manhattan frame, field or chromatic aberration: the crop is taken as centred")
     else:
         note.update(used=True, measured=[measured.cx, measured.cy], sigma=[measured.sigma_x, measured.sigma_y])
     return Intrinsics(k.fx, k.fy, cx, cy, k.width, k.height), note

@@ -45,6 +45,7 @@ import cv2
 import numpy as np
 
 from ..camera import Intrinsics, pad_transform, resize_transform
+from ..cues.chromatic import ChromaticCentre, chromatic_centre
 from ..cues.crop_position import (
     CropLines,
     LocatedPrincipalPoint,
@@ -284,7 +285,8 @@ def with_known_enlargement(estimate: Intrinsics, original: Intrinsics, trace: Re
 
 def locate_crop_principal_point(pixels: np.ndarray, original: Intrinsics, trace: ResamplingTrace, *,
                                 field_centre: tuple[float, float] | None = None, seed: int = 0,
-                                lines: CropLines | None = None) -> LocatedPrincipalPoint | None:
+                                lines: CropLines | None = None,
+                                chromatic: ChromaticCentre | None | bool = True) -> LocatedPrincipalPoint | None:
     """Case 1: where the principal point of an enlarged and cropped photo lies, from its
     vanishing points at the original's known focal, in the photo's pixels, with its sigma
     (:func:`wildcam.cues.crop_position.locate_principal_point` on the photo's segments mapped
@@ -292,13 +294,16 @@ def locate_crop_principal_point(pixels: np.ndarray, original: Intrinsics, trace:
     principal point ``field_centre`` (photo pixels) when given
     (:func:`~wildcam.cues.crop_position.with_field_centre`). ``lines``: the photo's
     :func:`~wildcam.cues.crop_position.crop_lines` when already found (the calibration's
-    ``crop_lines``); else they are found here.
+    ``crop_lines``); else they are found here. ``chromatic``: the photo's
+    :func:`~wildcam.cues.chromatic.chromatic_centre`, a further measurement: True (the default)
+    finds it here, None or False leaves it out.
 
     None when an axis shows no enlargement (placing such photos too, with that axis's factor 1,
     measured worse: 12 photos of ``bench_restore.py --max-per-source 30``, mean IoU 0.659 ->
     0.615), when the crop has no room to move (the photo is the whole enlarged original, e.g. an
     upscale by 5 read as such: the known original's size decides what a trace beyond 2x means),
-    or when the scene has no usable Manhattan frame and no ``field_centre`` is given.
+    or when the scene has no usable Manhattan frame, no ``field_centre`` is given and no chromatic
+    aberration shows.
     """
     if not (trace.x.detected and trace.y.detected):
         return None
@@ -308,10 +313,10 @@ def locate_crop_principal_point(pixels: np.ndarray, original: Intrinsics, trace:
         return None
     if lines is None:
         lines = crop_lines(pixels, trace, seed=seed)
-    if lines is None:
-        return None
-    located = locate_principal_point(lines, math.sqrt(original.fx * original.fy))
-    return with_field_centre(located, field_centre, size)
+    located = None if lines is None else locate_principal_point(lines, math.sqrt(original.fx * original.fy))
+    if chromatic is True:
+        chromatic = chromatic_centre(pixels)
+    return with_field_centre(located, field_centre, size, chromatic or None)
 
 
 def restore_known(estimate: Intrinsics, original: Intrinsics, *, scale_tol: float = SCALE_TOL,
@@ -453,7 +458,8 @@ def restore_photo(image: LoadedImage, calibrate: Callable[..., Any], original: I
     calibration = calibrate(image, camera_used, method=method, trace=trace, seed=seed)
     located = (None if original is None
                else locate_crop_principal_point(image.pixels, original, trace, seed=seed, lines=calibration.crop_lines,
-                                                field_centre=calibration.field_principal_point))
+                                                field_centre=calibration.field_principal_point,
+                                                chromatic=calibration.chromatic if calibration.crop_lines else True))
     result = restore(calibration.intrinsics, original, trace=trace, principal_point=located, **tolerances)
     return PhotoRestoration(result, calibration, trace)
 

@@ -22,7 +22,9 @@ original's). :func:`place_in_interval` combines
 that normal likelihood with the uniform prior: the answer is the posterior mean, a truncated
 normal's, which stays inside the interval and tends to its middle where the vanishing points are
 vague. The learned field's own principal point (its 4-DoF solve) is a second, vaguer
-measurement (:func:`with_field_centre`).
+measurement, and the photo's lateral chromatic aberration, which is centred on the lens's
+optical axis and moves with the crop (:mod:`wildcam.cues.chromatic`), a third where it shows
+(:func:`with_field_centre`).
 
 Measured on the paper's edits (``bench_calibration.py`` sampling, 30 photos per benchmark folder, the
 122 traced on both axes), as the worse axis's error in half the side, mean over folders: the
@@ -39,6 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .chromatic import ChromaticCentre
 from .lines import detect_line_segments
 from .resampling import ResamplingTrace, undone_geometry
 from .vanishing import VanishingPointResult, estimate_from_segments, principal_point_given_focal
@@ -183,11 +186,14 @@ def locate_principal_point(lines: CropLines, focal: float, focal_sigma: float | 
 
 
 def with_field_centre(
-    located: LocatedPrincipalPoint | None, field_centre: tuple[float, float] | None, size: tuple[int, int]
+    located: LocatedPrincipalPoint | None, field_centre: tuple[float, float] | None, size: tuple[int, int],
+    chromatic: ChromaticCentre | None = None,
 ) -> LocatedPrincipalPoint | None:
     """The vanishing points' principal point combined with the learned field's (its 4-DoF solve,
-    photo pixels), each axis the inverse-variance mean; the field's sigma is
-    :data:`FIELD_CENTRE_SIGMA` half-sides of ``size = (width, height)``. Either may be None.
+    photo pixels) and the photo's lateral chromatic aberration's
+    (:func:`~wildcam.cues.chromatic.chromatic_centre`), each axis the inverse-variance mean; the
+    field's sigma is :data:`FIELD_CENTRE_SIGMA` half-sides of ``size = (width, height)``, the
+    others carry their own. Any may be None.
     """
     measurements = []
     if located is not None:
@@ -195,6 +201,8 @@ def with_field_centre(
     if field_centre is not None and all(math.isfinite(c) for c in field_centre):
         half = np.array(size, dtype=np.float64) / 2.0
         measurements.append((np.array(field_centre, dtype=np.float64), FIELD_CENTRE_SIGMA * half))
+    if chromatic is not None:
+        measurements.append((np.array([chromatic.cx, chromatic.cy]), np.array([chromatic.sigma_x, chromatic.sigma_y])))
     if not measurements:
         return None
     weights = [1.0 / sigma**2 for _, sigma in measurements]
