@@ -23,7 +23,9 @@ EXIF focal when it has one (``--method vp``, the ``vp`` row, does not): of the f
 ``exif_consumer`` keeps EXIF, and its ground truth *is* its EXIF focal, so its fused rows show
 what EXIF gives when the fusion keeps it (photos whose EXIF was stripped get the other cues).
 Edited photos carry no EXIF; ``--edit-interpolation`` picks the kernel of their enlargement
-(OpenCV; bilinear by default).
+(OpenCV; bilinear by default). As the calibrator does, a photo whose crop is placed uses its
+chromatic centre there, and ``f-full`` merges it into the principal point of a 4-DoF answer
+whose crop was not placed (``--camera full`` measures every photo's).
 """
 
 from __future__ import annotations
@@ -47,6 +49,7 @@ import torch
 from wildcam.calibrator import (
     Calibrator,
     choose_camera_model,
+    chromatic_merged,
     crop_principal_point,
     field_answers_alone,
     fuse_intrinsics,
@@ -198,6 +201,25 @@ UNDONE_VARIANT = {"simple": "f-simple", "auto": "fused", "full": "f-full"}
 
 
 def variant(rec: dict, name: str, params: dict, place: bool = True) -> tuple[Intrinsics, bool]:
+    """``(K, field_failed)`` of one variant (:func:`plain_variant`); with ``place``, ``f-full``'s
+    4-DoF answer whose crop was not placed gets the photo's chromatic centre merged into its
+    principal point, as :func:`wildcam.calibrator.finish_photo` does for ``--camera full``."""
+    k, failed = plain_variant(rec, name, params, place)
+    if name == "f-full" and place and rec.get("chromatic") is not None and merges_chromatic(rec, params):
+        k = chromatic_merged(k, rec["chromatic"])
+    return k, failed
+
+
+def merges_chromatic(rec: dict, params: dict) -> bool:
+    """Whether ``f-full`` of ``rec`` is a 4-DoF answer whose crop the calibrator did not place."""
+    if rec.get("undone") is not None and undoes_enlargement(rec["trace"], "full"):
+        camera = undone_camera(rec["trace"], "full")
+        placed = whole_photo(rec, camera, params) is None and rec.get("crop_lines") is not None
+        return not placed
+    return rec["solves"][params["solver_threshold"]]["full"] is not None
+
+
+def plain_variant(rec: dict, name: str, params: dict, place: bool = True) -> tuple[Intrinsics, bool]:
     """``(K, field_failed)`` of one variant; a failed field solve is scored as the FoV-60 guess.
     ``fused`` and ``vp`` are what :meth:`Calibrator.calibrate_with_field` answers with those
     parameters (``vp``: ``method="vp"``, the prior and the vanishing points). ``fused`` and
@@ -451,7 +473,7 @@ def main() -> None:
     weights_file = Path(args.weights) if args.weights else DEFAULT_WEIGHTS
     key = {"weights_sha256": sha256_of(weights_file), "max_per_source": args.max_per_source, "seed": args.seed,
            "records": "exif, frame check, simple from full, trace v12 (threshold 12.8, EXIF frame rule, exactness, "
-                      "uniform), crop lines, chromatic centre, "
+                      "uniform), crop lines, chromatic centre of every photo, "
                       "own-frame EXIF of copies, turned field",
            **({"long_side": args.long_side} if args.long_side else {}),
            **({"edit_interpolation": args.edit_interpolation} if args.edit_interpolation != "bilinear" else {}),
@@ -504,7 +526,7 @@ def traced(cal: Calibrator, item: LoadedImage, rec: dict, seed: int) -> dict:
     the shrunk-back copy (``undone``; its prior and EXIF refer to the photo's frame) and the
     copy-to-photo pixel map (``to_photo``), as :meth:`Calibrator.calibrate_batch` uses them."""
     trace = trace_for_calibration(item, detect_resampling(item.pixels))
-    out = {**rec, "trace": trace, "undone": None}
+    out = {**rec, "trace": trace, "undone": None, "chromatic": chromatic_centre(item.pixels)}
     if trace.detected:
         copy, to_photo = undone_copy(item, trace)
         undone = collect(cal, copy, rec["truth"], seed)
@@ -516,7 +538,6 @@ def traced(cal: Calibrator, item: LoadedImage, rec: dict, seed: int) -> dict:
         out["undone"] = undone
         out["to_photo"] = to_photo
         out["crop_lines"] = None if trace.beyond_2x else crop_lines(item.pixels, trace, seed=seed)
-        out["chromatic"] = None if out["crop_lines"] is None else chromatic_centre(item.pixels)
     return out
 
 

@@ -207,3 +207,43 @@ def test_an_enlarged_crop_is_placed_by_its_aberration_alone():
     assert abs(placed.cy - truth[1]) < abs(centred.cy - truth[1]) - 20
     for c, (low, high) in ((placed.cx, note["interval_x"]), (placed.cy, note["interval_y"])):
         assert low <= c <= high
+
+
+def test_camera_full_merges_the_chromatic_centre_into_an_unplaced_principal_point():
+    """A crop without an enlargement (no resampling trace): with ``camera="full"`` staging
+    measures the chromatic centre and the 4-DoF answer's principal point is drawn towards it;
+    the default camera does not pay for it."""
+    from wildcam.calibrator import Calibration, stage_photo, with_chromatic_centre
+    from wildcam.camera import Intrinsics
+    from wildcam.io import LoadedImage
+
+    w, h = 800, 600
+    original = aberrated(scene(w, h, seed=10), ((w - 1) / 2, (h - 1) / 2), -9e-4, -3e-4, noise=0.3)
+    crop = LoadedImage(pixels=np.ascontiguousarray(original[120:, 200:]), path=None)  # 600 x 480
+    truth = ((w - 1) / 2 - 200, (h - 1) / 2 - 120)
+    work, _ = stage_photo(crop, "full", undo_resampling=False)
+    assert work.chromatic is not None and work.to_photo is None
+    assert stage_photo(crop, "auto", undo_resampling=False)[0].chromatic is None
+    assert stage_photo(crop, "full", method="field", undo_resampling=False)[0].chromatic is None
+    centred = Intrinsics(500.0, 500.0, 299.5, 239.5, 600, 480)
+    result = Calibration(centred, "full", "full", 0.5, None, None, None, None, "fused")
+    merged = with_chromatic_centre(result, work.chromatic)
+    for before, after, true in ((centred.cx, merged.intrinsics.cx, truth[0]),
+                                (centred.cy, merged.intrinsics.cy, truth[1])):
+        assert abs(after - true) < abs(before - true) - 20
+    note = merged.evidence["principal_point"]
+    assert note["used"] and note["before"] == [299.5, 239.5] and merged.chromatic is work.chromatic
+    assert (merged.intrinsics.fx, merged.intrinsics.fy) == (500.0, 500.0)
+
+
+def test_the_calibrator_reports_the_merge(shipped_weights):
+    from wildcam.calibrator import Calibrator
+
+    w, h = 800, 600
+    original = aberrated(scene(w, h, seed=11), ((w - 1) / 2, (h - 1) / 2), -9e-4, -3e-4, noise=0.3)
+    crop = np.ascontiguousarray(original[120:, 200:])
+    result = Calibrator().calibrate(crop, "full", undo_resampling=False)
+    assert result.camera_model == "full"
+    note = result.evidence["principal_point"]
+    assert note["used"] and note["chromatic"]["blocks"][0] > 0 and result.chromatic is not None
+    json.dumps(result.to_dict())

@@ -73,6 +73,10 @@ __all__ = [
     "fuse_intrinsics",
     "mapped_calibration",
     "placed_principal_point",
+    "FUSED_CENTRE_SIGMA",
+    "chromatic_merged",
+    "wants_chromatic",
+    "with_chromatic_centre",
     "quarter_turn_check",
     "judged_edited_by_aspect",
     "departures_from_simple",
@@ -931,9 +935,17 @@ def stage_photo(
         undone, to_photo = undone_copy(item, found)
         whole = found.beyond_2x  # an upscaled whole photo (see finish_photo): no crop to place
         lines = crop_lines(item.pixels, found, seed=seed) if camera != "simple" and not whole else None
-        chromatic = chromatic_centre(item.pixels) if lines is not None else None
+        chromatic = chromatic_centre(item.pixels) if lines is not None or wants_chromatic(camera, method) else None
         return PhotoWork(item.size, item.exif, undone.size, to_photo, found, lines, chromatic=chromatic), undone.pixels
-    return PhotoWork(item.size, item.exif, item.size, None, found), item.pixels
+    chromatic = chromatic_centre(item.pixels) if wants_chromatic(camera, method) else None
+    return PhotoWork(item.size, item.exif, item.size, None, found, chromatic=chromatic), item.pixels
+
+
+def wants_chromatic(camera: str, method: str) -> bool:
+    """Whether :func:`stage_photo` measures every photo's chromatic centre: with ``camera="full"``
+    and the fused method, where a principal point is asked for (:func:`with_chromatic_centre`);
+    otherwise only photos whose crop is placed pay for it."""
+    return camera == "full" and method == "fused"
 
 
 def photo_bars(item: LoadedImage, *, use_exif: bool = True) -> Borders | None:
@@ -1046,6 +1058,9 @@ def finish_photo(
         if reading is not None:
             note = {"whole_photo": whole, "log_odds_whole_photo": reading[1]}
             result = dataclasses.replace(result, evidence={**(result.evidence or {}), "reading": note})
+    if (work.chromatic is not None and method == "fused" and result.camera_model == "full"
+            and "principal_point" not in (result.evidence or {})):
+        result = with_chromatic_centre(result, work.chromatic)
     if work.trace is not None:
         evidence = {**(result.evidence or {}), "resampling": work.trace.as_dict()}
         result = dataclasses.replace(result, evidence=evidence)
@@ -1053,6 +1068,47 @@ def finish_photo(
         assert work.framed_size is not None
         result = framed_calibration(result, work.bars, work.framed_size)
     return result
+
+
+#: the standard deviation, in half-sides, given to a fused 4-DoF answer's principal point (the
+#: field's, drawn half-way to the centre) when the photo's chromatic centre is merged with it
+#: (:func:`with_chromatic_centre`). That answer errs by about 0.33 half-sides on the paper's edits
+#: without a trace and 0.10 on genuine photos (``bench_calibration.py``, ``f-full`` e_b); on the
+#: measurement of MODEL.md (session 19) 0.2 / 0.3 / 0.4 / 0.6 gave edited e_b 0.248 / 0.245 /
+#: 0.246 / 0.249 after a quality-90 JPEG re-save
+FUSED_CENTRE_SIGMA = 0.3
+
+
+def with_chromatic_centre(result: Calibration, chromatic: ChromaticCentre,
+                          sigma: float = FUSED_CENTRE_SIGMA) -> Calibration:
+    """``result`` (a fused 4-DoF calibration whose crop was not placed) with its principal point
+    merged with the photo's :func:`~wildcam.cues.chromatic.chromatic_centre` by
+    :func:`chromatic_merged`. ``evidence["principal_point"]`` says how."""
+    k = result.intrinsics
+    note = {"chromatic": chromatic.as_dict(), "used": True, "before": [k.cx, k.cy],
+            "sigma_before": [sigma * k.width / 2.0, sigma * k.height / 2.0]}
+    evidence = {**(result.evidence or {}), "principal_point": note}
+    return dataclasses.replace(result, intrinsics=chromatic_merged(k, chromatic, sigma), evidence=evidence,
+                               chromatic=chromatic)
+
+
+def chromatic_merged(intrinsics: Intrinsics, chromatic: ChromaticCentre, sigma: float = FUSED_CENTRE_SIGMA
+                     ) -> Intrinsics:
+    """``intrinsics`` with its principal point and the chromatic centre (same pixels) merged, each
+    axis the inverse-variance mean; the principal point has ``sigma`` half-sides.
+
+    >>> from wildcam.cues.chromatic import ChromaticCentre
+    >>> k = Intrinsics(500.0, 500.0, 100.0, 100.0, 200, 200)
+    >>> c = ChromaticCentre(130.0, 70.0, 30.0, 30.0, -4e-4, -1e-4, (0.0, 0.0), (900, 900))
+    >>> merged = chromatic_merged(k, c, sigma=0.3)   # both sigmas 30 px: half-way
+    >>> round(merged.cx, 6), round(merged.cy, 6), merged.fx
+    (115.0, 85.0, 500.0)
+    """
+    own = np.array([intrinsics.cx, intrinsics.cy])
+    own_weight = 1.0 / (sigma * np.array(intrinsics.size, dtype=np.float64) / 2.0) ** 2
+    weight = 1.0 / np.array([chromatic.sigma_x, chromatic.sigma_y]) ** 2
+    centre = (own_weight * own + weight * np.array([chromatic.cx, chromatic.cy])) / (own_weight + weight)
+    return dataclasses.replace(intrinsics, cx=float(centre[0]), cy=float(centre[1]))
 
 
 def placed_principal_point(result: Calibration, lines: CropLines, to_photo: np.ndarray, *,
