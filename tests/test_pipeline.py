@@ -69,6 +69,20 @@ def test_in_process_batch_of_one_gives_exactly_the_calibrators_answers(calibrato
         assert not outcomes[5].result.evidence["quarter_turn"]["stretch_kept"]
 
 
+def test_camera_full_gives_the_calibrators_answers_chromatic_centre_included(calibrator, photos):
+    """With ``camera="full"`` step 1 also measures each photo's chromatic centre (in the
+    workers), and step 3 merges it as the calibrator does."""
+    from test_chromatic import aberrated, scene
+
+    fringed = aberrated(scene(800, 600, seed=12), (399.5, 299.5), -9e-4, -3e-4, noise=0.3)[120:, 200:]
+    images = [*photos, np.ascontiguousarray(fringed)]
+    expected = one_by_one(calibrator, images, camera="full")
+    outcomes = list(calibrate_many(images, calibrator, "full", batch_size=1))
+    for outcome, truth in zip(outcomes, expected, strict=True):
+        assert (outcome.result is None) if truth is None else (outcome.result.intrinsics == truth)
+    assert outcomes[-1].result.evidence["principal_point"]["chromatic"] is not None
+
+
 def test_network_batches_change_only_rounding(calibrator, photos):
     expected = one_by_one(calibrator, photos)
     for outcome, truth in zip(calibrate_many(photos, calibrator, batch_size=3), expected, strict=True):
