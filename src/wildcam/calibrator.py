@@ -26,6 +26,7 @@ from .camera import Intrinsics
 from .cues.chromatic import ChromaticCentre, chromatic_centre
 from .cues.crop_position import (
     CropLines,
+    LocatedPrincipalPoint,
     crop_lines,
     locate_principal_point,
     place_principal_point,
@@ -1025,6 +1026,7 @@ def finish_photo(
     a genuine photo of the photo's own size: :func:`undone_camera`, ``fusion_undone``), with the
     trace in ``evidence["resampling"]``. ``field``, ``vanishing_points`` and ``turned_field`` are
     those of the staged image."""
+    placed = False  # whether the crop's principal point was placed (then the chromatic centre is in it)
     if work.to_photo is None:
         result = calibrate_from_field(
             settings, work.size, work.exif, field, cell_to_pixel, camera, method=method, use_exif=use_exif,
@@ -1052,14 +1054,14 @@ def finish_photo(
         reading = whole_photo_reading(work.trace, frame, scene_evidence) if method == "fused" else None
         whole = reading is not None and reading[0]
         result = mapped_calibration(undone(None if whole else frame), work.to_photo, work.size, camera)
-        if not whole and work.crop_lines is not None and method != "field" and result.camera_model == "full":
+        placed = not whole and work.crop_lines is not None and method != "field" and result.camera_model == "full"
+        if placed:
             result = placed_principal_point(result, work.crop_lines, work.to_photo, chromatic=work.chromatic,
                                             threshold=settings.solver_threshold, seed=seed)
         if reading is not None:
             note = {"whole_photo": whole, "log_odds_whole_photo": reading[1]}
             result = dataclasses.replace(result, evidence={**(result.evidence or {}), "reading": note})
-    if (work.chromatic is not None and method == "fused" and result.camera_model == "full"
-            and "principal_point" not in (result.evidence or {})):
+    if work.chromatic is not None and method == "fused" and result.camera_model == "full" and not placed:
         result = with_chromatic_centre(result, work.chromatic)
     if work.trace is not None:
         evidence = {**(result.evidence or {}), "resampling": work.trace.as_dict()}
@@ -1104,11 +1106,11 @@ def chromatic_merged(intrinsics: Intrinsics, chromatic: ChromaticCentre, sigma: 
     >>> round(merged.cx, 6), round(merged.cy, 6), merged.fx
     (115.0, 85.0, 500.0)
     """
-    own = np.array([intrinsics.cx, intrinsics.cy])
-    own_weight = 1.0 / (sigma * np.array(intrinsics.size, dtype=np.float64) / 2.0) ** 2
-    weight = 1.0 / np.array([chromatic.sigma_x, chromatic.sigma_y]) ** 2
-    centre = (own_weight * own + weight * np.array([chromatic.cx, chromatic.cy])) / (own_weight + weight)
-    return dataclasses.replace(intrinsics, cx=float(centre[0]), cy=float(centre[1]))
+    own = LocatedPrincipalPoint(intrinsics.cx, intrinsics.cy, sigma * intrinsics.width / 2.0,
+                                sigma * intrinsics.height / 2.0)
+    merged = with_field_centre(own, None, intrinsics.size, chromatic)
+    assert merged is not None
+    return dataclasses.replace(intrinsics, cx=merged.cx, cy=merged.cy)
 
 
 def placed_principal_point(result: Calibration, lines: CropLines, to_photo: np.ndarray, *,
