@@ -14,7 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from wildcam.cues.chromatic import block_shifts, chromatic_centre, fit_radial_shift
+from wildcam.cues.chromatic import block_shifts, cancellation, chromatic_centre, fit_radial_shift
 from wildcam.cues.crop_position import LocatedPrincipalPoint, with_field_centre
 from wildcam.io import load_image
 
@@ -56,15 +56,26 @@ def aberrated(grey: np.ndarray, centre: tuple[float, float], alpha_red: float, a
 
 def test_the_centre_and_the_scales_are_recovered():
     grey = scene(640, 480, seed=1)
-    photo = aberrated(grey, (250.0, 300.0), -8e-4, 4e-4)
+    photo = aberrated(grey, (250.0, 300.0), -8e-4, -4e-4)
     found = chromatic_centre(photo)
     assert found is not None
     assert abs(found.cx - 250.0) < 8 and abs(found.cy - 300.0) < 8
     # the scales come out up to a third too large (central differences soften a sharp edge's
     # gradient, which lengthens every block's shift alike); the centre is their ratio
     assert found.alpha_red == pytest.approx(-8e-4, rel=0.4)
-    assert found.alpha_blue == pytest.approx(4e-4, rel=0.4)
+    assert found.alpha_blue == pytest.approx(-4e-4, rel=0.4)
     assert abs(found.cx - 250.0) < 3 * found.sigma_x and abs(found.cy - 300.0) < 3 * found.sigma_y
+
+
+def test_red_and_blue_scaled_in_opposite_directions_give_no_answer():
+    # the Kinect-type webcams' pattern, whose centres were all wrong: the sum the centre rests on
+    # is a small difference of two large scales
+    grey = scene(640, 480, seed=1)
+    assert chromatic_centre(aberrated(grey, (250.0, 300.0), -8e-4, 4e-4)) is None  # 2/3 cancels
+    assert chromatic_centre(aberrated(grey, (250.0, 300.0), -8e-4, 0.0)) is not None  # blue neutral
+    assert cancellation(-8e-4, 4e-4) == pytest.approx(2 / 3)
+    assert cancellation(-8e-4, -4e-4) == cancellation(0.0, 0.0) == 0.0
+    assert cancellation(3e-4, -3e-4) == pytest.approx(1.0)
 
 
 def test_opposite_constant_shifts_do_not_move_the_centre():
@@ -94,8 +105,11 @@ def test_recovery_over_centres_and_scales(u, v, magnitude, sign, blue_ratio):
     centre = (u * w, v * h)
     photo = aberrated(scene(w, h, seed=4), centre, sign * magnitude, sign * magnitude * blue_ratio)
     found = chromatic_centre(photo)
-    if found is None:  # red and blue nearly cancel (alpha_r + alpha_b small): no answer is right
-        assert abs(1 + blue_ratio) * magnitude < 4e-4
+    if blue_ratio < -0.35:  # opposite scales, over half of them cancelling: never an answer
+        assert found is None
+        return
+    if found is None:  # near the opposite-scale rule, or alpha_r + alpha_b within noise of 0
+        assert blue_ratio < 0 or abs(1 + blue_ratio) * magnitude < 4e-4
         return
     assert max(abs(found.cx - centre[0]) / (w / 2), abs(found.cy - centre[1]) / (h / 2)) < 0.1
 

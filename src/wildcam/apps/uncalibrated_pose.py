@@ -59,7 +59,12 @@ ONE_CAMERA_NOT_REFINED = (
 #: the note for two photos of one size that nothing ties to one camera: the default treats them as
 #: two cameras, whose independent focal errors look like a zoom to the essential matrix. Measured
 #: on the Strecha pairs of ``bench_pose.py`` (AUC@20): each its own camera, refined with the matches
-#: 81.4; one camera 92.1 (a known K serving both: true K 95.5)
+#: 81.4; one camera 92.1 (a known K serving both: true K 95.5). Deciding "one camera" from the
+#: photos themselves was measured and not adopted (session 20): the calibrations' focal sigmas
+#: (0.18-0.37) are too wide for a test of the two estimates to reject even a 0.55x zoom, and a
+#: test on the matches (pool when the focal ratio 1 costs under 0.5 of the refinement's tempered
+#: log-likelihood) gave 86.0 on those pairs but 81.8 instead of 83.9 on pairs whose second photo
+#: was zoomed 0.88-0.97x (0.7-0.95x: 75.6 vs 76.0), where pooling one focal is wrong.
 ONE_CAMERA_HINT = (
     "the photos have one size but nothing says one camera took both, so each has its own K; if one camera at one "
     "zoom did, say so (--same-camera; same_camera=True in Python): its pose is more accurate"

@@ -30,7 +30,10 @@ The fit (:func:`chromatic_centre`):
    plus :data:`OFFSET_SIGMA` over ``alpha_r + alpha_b`` for a constant shift the model misses.
    The red-only centre of the Strecha photos was off by 50-130 px in y, the joint one by 0-60.
    No answer when ``alpha_r + alpha_b`` is within :data:`MIN_ALPHA_Z` standard errors of zero
-   (a corrected lens, a monochrome photo, a small one).
+   (a corrected lens, a monochrome photo, a small one), nor when red and blue scale in opposite
+   directions (more than :data:`MAX_CANCELLATION` of ``|alpha_r| + |alpha_b|`` cancels in the
+   sum): then the centre rests on a small difference of two large scales, and every measured
+   case of it was wrong (below).
 
 Measured on the genuine photos of ``shared/data`` (12 per folder; the worse axis's error in
 half-sides, against the calibrated principal point; MODEL.md, session 19):
@@ -39,10 +42,14 @@ half-sides, against the calibrated principal point; MODEL.md, session 19):
   0.053), sigma about 65 px;
 - eth3d_office (640 px, a downsized DSLR): 8 of 8, 0.24; exif_consumer: 4 of 12, 0.16;
 - hololens, KITTI (grey), phone_fox, the 640-px OpenCV webcam: none;
-- **the Kinect-type cameras of the TUM and SLAM-book folders mislead**: 2-6 of 12 answer, off
-  by 0.5-1.4 half-sides at about twice their sigma (red and blue of opposite signs, a constant
-  shift the model does not describe). On their *edited* copies (enlarged, blurred) the cue
-  rarely answers (2 of 72 over three draws).
+- **the Kinect-type cameras of the TUM and SLAM-book folders misled** before the opposite-scale
+  rule: 2-6 of 12 answered, off by 0.4-1.7 half-sides at about twice their sigma. All 10 of those
+  answers had red and blue scaled in opposite directions (red about -6e-4, blue +1e-4 to +8e-4),
+  with 35-71 % of ``|alpha_r| + |alpha_b|`` cancelling in their sum for 9 of them (one SLAM-book
+  photo: 20 %). The 24 right answers above had one sign, but the *enlarged* copies of the Strecha
+  photos, whose centres are still right (0.03-0.3 half-sides), cancel up to 30 % (their blue
+  scale, near 0, turns slightly positive), so the rule's bound, a third, lies between the two
+  groups (session 20).
 
 It costs about 45 ms on a 640 x 480 photo and 150-280 ms at 1600 x 1067 on the 2-core CPU;
 photos of more than :data:`MAX_BLOCKS` blocks are sampled by rows of blocks (10.7 MP: 0.3 s, no
@@ -57,18 +64,24 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = [
+    "MAX_CANCELLATION",
     "MIN_ALPHA_Z",
     "SIGMA_INFLATION",
     "OFFSET_SIGMA",
     "ChromaticCentre",
     "RadialShift",
     "block_shifts",
+    "cancellation",
     "chromatic_centre",
     "fit_radial_shift",
 ]
 
 #: a channel's radial scale must be this many standard errors from zero for its centre to count
 MIN_ALPHA_Z = 6.0
+#: no answer when more than this share of ``|alpha_r| + |alpha_b|`` cancels in ``alpha_r + alpha_b``
+#: (red and blue scaled in opposite directions; see the module docstring: the misleading answers
+#: measured 0.35-0.71 but for one at 0.20, right answers up to 0.30 on enlarged copies)
+MAX_CANCELLATION = 1.0 / 3.0
 #: the centre's standard deviations are widened by this factor. On ``bench_restore.py`` (30 per
 #: folder, seeds 0 / 1; mIoU of Case 1) 0.7 / 1 / 1.4 measured 0.739 / 0.736 / 0.733 and
 #: 0.700 / 0.696 / 0.693 (without the cue 0.723 / 0.671): flat, so 1
@@ -278,6 +291,17 @@ def fit_radial_shift(centres: np.ndarray, shifts: np.ndarray, information: np.nd
     return RadialShift(units @ theta, units @ covariance @ units, len(p))
 
 
+def cancellation(alpha_red: float, alpha_blue: float) -> float:
+    """The share of ``|alpha_red| + |alpha_blue|`` that cancels in ``alpha_red + alpha_blue``, in
+    ``[0, 1]``: 0 when both scale one way, 1 when they are opposite and equal (0 for two zeros).
+
+    >>> cancellation(-4e-4, -1e-4), round(cancellation(-6e-4, 2e-4), 3)
+    (0.0, 0.5)
+    """
+    total = abs(alpha_red) + abs(alpha_blue)
+    return 0.0 if total == 0 else 1.0 - abs(alpha_red + alpha_blue) / total
+
+
 def chromatic_centre(pixels: np.ndarray, block: int = BLOCK) -> ChromaticCentre | None:
     """The principal point of ``pixels`` (``(H, W, 3)`` uint8 RGB) from its lateral chromatic
     aberration, or None when the photo shows no significant one (see the module docstring).
@@ -288,7 +312,8 @@ def chromatic_centre(pixels: np.ndarray, block: int = BLOCK) -> ChromaticCentre 
     ``d_blue = alpha_b (p - c) - delta``. The two channels' fits
     (``d = alpha (p - o) + beta`` each) then give ``c = o - (beta_r + beta_b) / (alpha_r + alpha_b)``.
     A constant shift the model misses moves that by itself over ``alpha_r + alpha_b``, so that
-    term (:data:`OFFSET_SIGMA`) is part of the sigma.
+    term (:data:`OFFSET_SIGMA`) is part of the sigma, and red and blue scaled in opposite
+    directions (:func:`cancellation` over :data:`MAX_CANCELLATION`) give no answer.
 
     >>> chromatic_centre(np.zeros((64, 64, 3), np.uint8)) is None
     True
@@ -313,6 +338,8 @@ def chromatic_centre(pixels: np.ndarray, block: int = BLOCK) -> ChromaticCentre 
     beta = red.parameters[1:] + blue.parameters[1:]
     alpha_sigma = math.sqrt(red.covariance[0, 0] + blue.covariance[0, 0])
     if not (alpha_sigma > 0 and abs(alpha) >= MIN_ALPHA_Z * alpha_sigma):
+        return None
+    if cancellation(red.parameters[0], blue.parameters[0]) > MAX_CANCELLATION:
         return None
     centre = origin - beta / alpha
     # delta method on (theta_red, theta_blue): c = o - beta / alpha
