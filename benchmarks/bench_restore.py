@@ -118,7 +118,7 @@ def evaluate_source(name: str, records: list[ImageRecord], calibrator: Calibrato
         field = None if full is None or not args.field_centre else (full.cx, full.cy)
         located = (None if trace is None or not args.locate
                    else locate_crop_principal_point(image, intr, trace, field_centre=field, seed=args.seed,
-                                                    chromatic=args.chromatic,
+                                                    chromatic="find" if args.chromatic else None,
                                                     lines=lines))
         if edited:
             if estimate is None:

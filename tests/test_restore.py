@@ -556,3 +556,24 @@ def test_case1_calls_a_genuine_photo_genuine_given_its_own_k(name: str, capsys) 
     assert code == 0, err
     record = json.loads(out)
     assert record["case"] == 1 and record["edited"] is False, record["reasons"]
+
+
+def test_case1_measures_the_chromatic_centre_only_when_asked(monkeypatch):
+    """``chromatic="find"`` (the default) measures the photo's chromatic centre, None leaves it out,
+    a given one is used as it is (no second measurement), anything else is a TypeError."""
+    import wildcam.apps.restore as restore_module
+    from wildcam.cues.chromatic import ChromaticCentre
+
+    original = Intrinsics(520.0, 520.0, 319.5, 239.5, 640, 480)
+    trace = _trace(1.5, 1.4)
+    photo = np.zeros((480, 640, 3), np.uint8)  # no lines: the chromatic centre is all there is
+    centre = ChromaticCentre(300.0, 200.0, 10.0, 12.0, -4e-4, -1e-4, (0.0, 0.0), (100, 100))
+    calls = []
+    monkeypatch.setattr(restore_module, "chromatic_centre", lambda pixels: calls.append(1) or centre)
+    found = locate_crop_principal_point(photo, original, trace)
+    assert calls == [1] and found is not None and (found.cx, found.cy, found.sigma_x) == (300.0, 200.0, 10.0)
+    assert locate_crop_principal_point(photo, original, trace, chromatic=None) is None and calls == [1]
+    given = locate_crop_principal_point(photo, original, trace, chromatic=centre)
+    assert given == found and calls == [1]
+    with pytest.raises(TypeError, match="chromatic"):
+        locate_crop_principal_point(photo, original, trace, chromatic=True)  # type: ignore[arg-type]

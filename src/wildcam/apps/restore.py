@@ -39,7 +39,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import cv2
 import numpy as np
@@ -286,7 +286,8 @@ def with_known_enlargement(estimate: Intrinsics, original: Intrinsics, trace: Re
 def locate_crop_principal_point(pixels: np.ndarray, original: Intrinsics, trace: ResamplingTrace, *,
                                 field_centre: tuple[float, float] | None = None, seed: int = 0,
                                 lines: CropLines | None = None,
-                                chromatic: ChromaticCentre | None | bool = True) -> LocatedPrincipalPoint | None:
+                                chromatic: ChromaticCentre | Literal["find"] | None = "find"
+                                ) -> LocatedPrincipalPoint | None:
     """Case 1: where the principal point of an enlarged and cropped photo lies, from its
     vanishing points at the original's known focal, in the photo's pixels, with its sigma
     (:func:`wildcam.cues.crop_position.locate_principal_point` on the photo's segments mapped
@@ -295,8 +296,9 @@ def locate_crop_principal_point(pixels: np.ndarray, original: Intrinsics, trace:
     (:func:`~wildcam.cues.crop_position.with_field_centre`). ``lines``: the photo's
     :func:`~wildcam.cues.crop_position.crop_lines` when already found (the calibration's
     ``crop_lines``); else they are found here. ``chromatic``: the photo's
-    :func:`~wildcam.cues.chromatic.chromatic_centre`, a further measurement: True (the default)
-    finds it here, None or False leaves it out.
+    :func:`~wildcam.cues.chromatic.chromatic_centre`, a further measurement: ``"find"`` (the
+    default) measures it here, None leaves it out, a value is used as it is (the calibration's
+    ``chromatic``, already measured).
 
     None when an axis shows no enlargement (placing such photos too, with that axis's factor 1,
     measured worse: 12 photos of ``bench_restore.py --max-per-source 30``, mean IoU 0.659 ->
@@ -314,9 +316,11 @@ def locate_crop_principal_point(pixels: np.ndarray, original: Intrinsics, trace:
     if lines is None:
         lines = crop_lines(pixels, trace, seed=seed)
     located = None if lines is None else locate_principal_point(lines, math.sqrt(original.fx * original.fy))
-    if chromatic is True:
+    if chromatic == "find":
         chromatic = chromatic_centre(pixels)
-    return with_field_centre(located, field_centre, size, chromatic or None)
+    elif chromatic is not None and not isinstance(chromatic, ChromaticCentre):
+        raise TypeError(f'chromatic must be a ChromaticCentre, "find" or None, got {chromatic!r}')
+    return with_field_centre(located, field_centre, size, chromatic)
 
 
 def restore_known(estimate: Intrinsics, original: Intrinsics, *, scale_tol: float = SCALE_TOL,
@@ -459,7 +463,7 @@ def restore_photo(image: LoadedImage, calibrate: Callable[..., Any], original: I
     located = (None if original is None
                else locate_crop_principal_point(image.pixels, original, trace, seed=seed, lines=calibration.crop_lines,
                                                 field_centre=calibration.field_principal_point,
-                                                chromatic=calibration.chromatic if calibration.crop_lines else True))
+                                                chromatic=calibration.chromatic if calibration.crop_lines else "find"))
     result = restore(calibration.intrinsics, original, trace=trace, principal_point=located, **tolerances)
     return PhotoRestoration(result, calibration, trace)
 
