@@ -43,7 +43,7 @@ def add_parser(subparsers: Any) -> None:
         choices=("simple", "full", "auto"),
         default="simple",
         help="camera model for the calibration: simple (default; fx = fy, centred principal point), "
-        "full (4-DoF) or auto",
+        "full (4-DoF; for photos cropped off-centre) or auto",
     )
     p.add_argument(
         "--same-camera",
