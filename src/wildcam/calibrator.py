@@ -128,9 +128,11 @@ class Calibration:
             else None.
         log_evidence: the fusion's :attr:`~wildcam.fusion.FusedFocal.log_evidence` (NaN when the
             field answered alone).
-        chromatic: with ``crop_lines``, the principal point the photo's lateral chromatic
-            aberration shows (:func:`~wildcam.cues.chromatic.chromatic_centre`), a further
-            measurement of the crop's place; None when it shows none.
+        chromatic: the principal point the photo's lateral chromatic aberration shows
+            (:func:`~wildcam.cues.chromatic.chromatic_centre`) where it entered the answer: with
+            ``crop_lines`` a further measurement of the crop's place (None when it shows none),
+            or merged into an unplaced 4-DoF principal point (:func:`with_chromatic_centre`);
+            else None.
     """
 
     intrinsics: Intrinsics
@@ -887,8 +889,9 @@ class PhotoWork:
         bars: the uniform bars trimmed off the photo as given (:func:`photo_bars`); then
             ``size`` and everything above are the trimmed photo's, and ``framed_size`` is the
             ``(width, height)`` of the photo as given. None when nothing was trimmed.
-        chromatic: with ``crop_lines``, the photo's :func:`~wildcam.cues.chromatic.chromatic_centre`
-            (None when it shows no lateral chromatic aberration).
+        chromatic: the photo's :func:`~wildcam.cues.chromatic.chromatic_centre`, measured with
+            ``crop_lines`` and for every photo when :func:`wants_chromatic`; None when not measured
+            or when it shows no lateral chromatic aberration.
     """
 
     size: tuple[int, int]
