@@ -456,7 +456,7 @@ def test_restore_photo_calibrates_as_the_command_does():
     def calibrate(photo, camera, *, method, trace, seed):
         calls.append((camera, method, trace.detected, seed))
         return SimpleNamespace(intrinsics=Intrinsics(1.45 * 400, 1.3 * 400, 300.0, 200.0, *photo.size), full=None,
-                               crop_lines=None, field_principal_point=None)
+                               crop_lines=None, field_principal_point=None, chromatic=None)
 
     restored = restore_photo(enlarged, calibrate, seed=3)
     assert calls == [("full", "fused", True, 3)]  # traced: the fused calibration of the shrunk-back copy
@@ -470,6 +470,37 @@ def test_restore_photo_calibrates_as_the_command_does():
     assert calls[-1] == ("simple", "fused", False, 5)  # Case 1 without a trace: the fused simple camera
     restore_photo(enlarged, calibrate, original, seed=5)
     assert calls[-1] == ("full", "fused", True, 5)  # Case 1 with one: the shrunk-back copy, as in Case 2
+
+
+def test_restore_photo_reuses_the_calibrations_chromatic_centre(monkeypatch):
+    """A calibration that measured the chromatic centre (``--camera full`` merges it even where no
+    crop lines were found) is not measured again for placing the crop; one that did not is."""
+    from types import SimpleNamespace
+
+    import wildcam.apps.restore as restore_module
+    from wildcam.apps.restore import restore_photo
+    from wildcam.cues.chromatic import ChromaticCentre
+
+    image = np.asarray(Image.open(DATA / "hololens.jpg").convert("RGB"))
+    h, w = image.shape[:2]
+    big = np.asarray(Image.fromarray(image).resize((round(w * 1.45), round(h * 1.3)), Image.BILINEAR))
+    enlarged = LoadedImage(pixels=np.ascontiguousarray(big[20 : 20 + h, 60 : 60 + w]), path=None)
+    original = Intrinsics(400.0, 400.0, (w - 1) / 2, (h - 1) / 2, w, h)
+    centre = ChromaticCentre(250.0, 190.0, 5.0, 5.0, 1e-3, 1e-3, (0.0, 0.0), (40, 40))
+    measured = []
+    monkeypatch.setattr(restore_module, "chromatic_centre", lambda pixels: measured.append(1) or None)
+
+    def calibrate_with(chromatic):
+        def calibrate(photo, camera, *, method, trace, seed):
+            return SimpleNamespace(intrinsics=Intrinsics(580.0, 520.0, 300.0, 200.0, *photo.size), full=None,
+                                   crop_lines=None, field_principal_point=None, chromatic=chromatic)
+        return calibrate
+
+    placed = restore_photo(enlarged, calibrate_with(centre), original)
+    assert measured == []  # the calibration's centre is used as it is ...
+    assert placed.result.box is not None
+    restore_photo(enlarged, calibrate_with(None), original)
+    assert measured == [1]  # ... and a calibration without one has it measured here
 
 
 def test_case1_places_the_crop_at_a_given_principal_point_inside_the_enlarged_frame():

@@ -147,3 +147,58 @@ def test_network_options_may_only_add_modules(tmp_path):
     path = save_network(IncidenceNet(pretrained=False, stride=4), tmp_path / "base.pt")
     with pytest.raises(ValueError, match="change modules"):
         initial_network(TrainConfig(init_weights=str(path), network_options={"head_channels": 32}))
+
+
+def _write_panorama(path, width):
+    from PIL import Image
+
+    Image.new("RGB", (width, width // 2), (90, 120, 150)).save(path)
+    return path
+
+
+def _view_fovs(stream, n=3000, long_side=320):
+    import math
+    from dataclasses import replace as dc_replace
+
+    from wildcam.data.panorama import sample_view_params
+
+    rng = np.random.default_rng(5)
+    out = []
+    for _ in range(n):
+        min_side = stream._min_view_long_side(long_side)
+        config = dc_replace(stream.view_config, long_side=long_side, min_long_side=min_side)
+        k, focal = stream._panorama_for(rng, config)
+        spec = sample_view_params(rng, int(stream.panorama_widths()[k]), config, focal=focal)
+        fov = math.degrees(2 * math.atan(0.5 * max(spec.intr.width, spec.intr.height) / spec.intr.fx))
+        out.append((k, fov))
+    return out
+
+
+def test_matching_panoramas_to_the_focal_keeps_narrow_views(tmp_path):
+    """A coarse panorama redraws narrow views wider; drawing the focal first and rendering it from a
+    panorama fine enough keeps the narrow end of ``fov_range`` (and only the fine panorama gives it)."""
+    from wildcam.train import TrainingStream
+
+    panoramas = [_write_panorama(tmp_path / "coarse.png", 1024), _write_panorama(tmp_path / "fine.png", 4096)]
+    options = {"p_stretch": 0.0, "p_offcentre": 0.0}
+    plain = TrainingStream(TrainConfig(max_view_upsampling=1.15, view_options=options), panoramas, [])
+    matched = TrainingStream(
+        TrainConfig(max_view_upsampling=1.15, match_panorama_to_fov=True, view_options=options), panoramas, []
+    )
+    assert matched.panorama_widths().tolist() == [1024.0, 4096.0]
+    plain_fovs, matched_fovs = _view_fovs(plain), _view_fovs(matched)
+    narrow = lambda views: np.mean([fov < 40 for _, fov in views])  # noqa: E731
+    # log-uniform focal over 25-120 degrees: 24 % of the views under 40 degrees
+    assert narrow(matched_fovs) > 0.2 > 0.15 > narrow(plain_fovs)
+    assert all(k == 1 for k, fov in matched_fovs if fov < 60)  # 1024 px cannot render them at 279 px
+    assert _view_fovs(matched, n=50) == matched_fovs[:50]  # deterministic given the seed
+
+
+def test_a_predrawn_focal_is_used_as_drawn(tmp_path):
+    from wildcam.data.panorama import ViewConfig, draw_focal_per_side, sample_view_params
+
+    config = ViewConfig(p_stretch=0.0, p_offcentre=0.0)
+    focal = draw_focal_per_side(np.random.default_rng(1), config)
+    spec = sample_view_params(np.random.default_rng(2), 8192, config, focal=focal)
+    side = spec.intr.width if spec.intr.width >= spec.intr.height else spec.intr.height
+    assert spec.intr.fx == pytest.approx(focal * side)

@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 import torch
 import torch.nn.functional as F
+from PIL import Image
 
 from .camera import Intrinsics
 from .data.augment import (
@@ -47,7 +48,17 @@ from .data.augment import (
     undistort,
 )
 from .data.datasets import ImageRecord, load_image, load_shared_sources
-from .data.panorama import Equirect, ViewConfig, load_equirect, panorama_paths, render_view, sample_view_params
+from .data.panorama import (
+    Equirect,
+    ViewConfig,
+    decoded_size,
+    draw_focal_per_side,
+    load_equirect,
+    min_panorama_width,
+    panorama_paths,
+    render_view,
+    sample_view_params,
+)
 from .incidence import incidence_field
 from .metrics import e_b, e_f
 from .model.network import IncidenceNet
@@ -107,6 +118,12 @@ class TrainConfig:
     # ViewConfig fields over its defaults (e.g. ``p_stretch``, ``stretch_range``, ``p_offcentre``,
     # ``max_offcentre``): the distribution of the rendered views
     view_options: dict[str, Any] = field(default_factory=dict)
+    # Draw a view's focal first and render it from a panorama fine enough for it. False (the
+    # runs up to session 20): a random panorama, whose resolution then redraws narrow views wider
+    # under ``max_view_upsampling`` -- with this folder's panoramas (most 1024-2048 px) 68 % of
+    # the views were wider than 80 degrees and 5 % narrower than 40; matched, 38 % and 21 %
+    # (a log-uniform focal over 25-120 degrees: 35 % and 24 %; MODEL.md, session 21).
+    match_panorama_to_fov: bool = False
     val_every: int = 400
     val_images_per_source: int = 4
     val_views: int = 48
@@ -162,7 +179,31 @@ class TrainingStream:
         self.view_config = view_config(cfg.view_options)
         self._pano_cache: dict[int, Equirect] = {}
         self._image_cache: dict[int, tuple[np.ndarray, Intrinsics]] = {}
+        self._pano_widths: np.ndarray | None = None
         self.photometric = PhotometricConfig()
+
+    def panorama_widths(self) -> np.ndarray:
+        """``(n,)`` width of each panorama as :meth:`panorama` decodes it (from the file headers)."""
+        if self._pano_widths is None:
+            widths = []
+            for path in self.panoramas:
+                with Image.open(path) as im:
+                    widths.append(decoded_size(im.width, im.height, self.cfg.pano_max_width)[0])
+            self._pano_widths = np.asarray(widths, dtype=np.float64)
+        return self._pano_widths
+
+    def _panorama_for(self, rng: np.random.Generator, config: ViewConfig) -> tuple[int, float | None]:
+        """``(panorama index, pre-drawn normalised focal or None)`` of the next view: with
+        ``match_panorama_to_fov`` the focal is drawn first and the panorama uniformly among those
+        fine enough for it (the finest when none is), else a uniformly random panorama."""
+        if not self.cfg.match_panorama_to_fov:
+            return int(rng.integers(len(self.panoramas))), None
+        focal = draw_focal_per_side(rng, config)
+        widths = self.panorama_widths()
+        fine = np.flatnonzero(widths >= min_panorama_width(focal, config))
+        if fine.size == 0:
+            fine = np.flatnonzero(widths == widths.max())
+        return int(fine[rng.integers(fine.size)]), focal
 
     def panorama(self, k: int) -> Equirect:
         if k not in self._pano_cache:
@@ -183,8 +224,6 @@ class TrainingStream:
         return max(16, min(long_side, math.ceil(long_side / self.cfg.max_view_upsampling)))
 
     def _view(self, rng: np.random.Generator, long_side: int, aspect: float) -> tuple[np.ndarray, Intrinsics]:
-        k = int(rng.integers(len(self.panoramas)))
-        pano = self.panorama(k)
         config = replace(
             self.view_config,
             long_side=long_side,
@@ -193,7 +232,9 @@ class TrainingStream:
             p_aspect_continuous=0.0,
             min_long_side=self._min_view_long_side(long_side),
         )
-        spec = sample_view_params(rng, pano.width, config)
+        k, focal = self._panorama_for(rng, config)
+        pano = self.panorama(k)
+        spec = sample_view_params(rng, pano.width, config, focal=focal)
         image = render_view(pano, spec.intr, spec.R)
         if self.cfg.soften_wide_views > 0:
             intr = spec.intr

@@ -460,10 +460,12 @@ def restore_photo(image: LoadedImage, calibrate: Callable[..., Any], original: I
     else:
         camera_used, method = camera, "field"
     calibration = calibrate(image, camera_used, method=method, trace=trace, seed=seed)
+    # the calibration measured the chromatic centre when it found crop lines or when it has one
+    measured = calibration.crop_lines is not None or calibration.chromatic is not None
     located = (None if original is None
                else locate_crop_principal_point(image.pixels, original, trace, seed=seed, lines=calibration.crop_lines,
                                                 field_centre=calibration.field_principal_point,
-                                                chromatic=calibration.chromatic if calibration.crop_lines else "find"))
+                                                chromatic=calibration.chromatic if measured else "find"))
     result = restore(calibration.intrinsics, original, trace=trace, principal_point=located, **tolerances)
     return PhotoRestoration(result, calibration, trace)
 

@@ -50,8 +50,10 @@ __all__ = [
     "ViewSpec",
     "PanoramaViews",
     "decoded_size",
+    "draw_focal_per_side",
     "equirect_to_rays",
     "load_equirect",
+    "min_panorama_width",
     "panorama_paths",
     "rays_to_equirect",
     "render_view",
@@ -360,14 +362,18 @@ def _round_to(x: float, multiple: int) -> int:
     return max(multiple, int(round(x / multiple)) * multiple)
 
 
-def sample_view_params(rng: np.random.Generator, pano_width: int, config: ViewConfig | None = None) -> ViewSpec:
+def sample_view_params(
+    rng: np.random.Generator, pano_width: int, config: ViewConfig | None = None, *, focal: float | None = None
+) -> ViewSpec:
     """Draw a random view of a panorama of ``pano_width`` pixels (the width actually sampled).
 
     Order of draws (all from ``rng``, so the result is a function of its state): aspect,
     normalised focal, stretch, principal-point shift, yaw, pitch, roll. When the drawn focal
     needs a finer panorama than available (see ``ViewConfig.min_pixel_ratio``) the long side is
     reduced, down to ``min_long_side``; if that is not enough, the focal is redrawn log-uniformly
-    over the feasible part of the range (a wider FoV).
+    over the feasible part of the range (a wider FoV). ``focal``: the normalised focal (per
+    pixel of the FoV axis, :func:`draw_focal_per_side`) drawn beforehand, used instead of a draw
+    of its own (the feasibility rule still applies).
     """
     cfg = config or ViewConfig()
     if rng.random() < cfg.p_aspect_continuous:
@@ -380,8 +386,8 @@ def sample_view_params(rng: np.random.Generator, pano_width: int, config: ViewCo
     def focal_of(fov: float) -> float:
         return 0.5 / math.tan(math.radians(fov) / 2.0)
 
-    fn_lo, fn_hi = focal_of(cfg.fov_range[1]), focal_of(cfg.fov_range[0])
-    fn = _log_uniform(rng, fn_lo, fn_hi)
+    fn_lo = focal_of(cfg.fov_range[1])
+    fn = draw_focal_per_side(rng, cfg) if focal is None else float(focal)
     stretch = _log_uniform(rng, *cfg.stretch_range) if rng.random() < cfg.p_stretch else 1.0
     fov_along_x = cfg.fov_axis == "x" or aspect >= 1.0
     # (FoV-axis side) / (long side): 1, except for the width of a portrait view with fov_axis="x".
@@ -414,6 +420,20 @@ def sample_view_params(rng: np.random.Generator, pano_width: int, config: ViewCo
     roll = _clipped_normal(rng, cfg.roll_sigma, cfg.max_roll, cfg.p_wide_roll)
     intr = Intrinsics(fx, fy, cx, cy, w, h)
     return ViewSpec(intr, rotation_from_ypr(yaw, pitch, roll), (yaw, pitch, roll))
+
+
+def draw_focal_per_side(rng: np.random.Generator, config: ViewConfig) -> float:
+    """A normalised focal (focal over the FoV axis's side) log-uniform over ``config.fov_range``,
+    the draw :func:`sample_view_params` makes (one value from ``rng``)."""
+    lo, hi = (0.5 / math.tan(math.radians(fov) / 2.0) for fov in (config.fov_range[1], config.fov_range[0]))
+    return _log_uniform(rng, lo, hi)
+
+
+def min_panorama_width(focal: float, config: ViewConfig) -> float:
+    """The narrowest panorama (pixels across 360 degrees) that renders a view of normalised
+    ``focal`` at ``config.min_long_side`` without a redraw to a wider FoV (unstretched views;
+    see ``ViewConfig.min_pixel_ratio``)."""
+    return 2.0 * math.pi * config.min_pixel_ratio * focal * config.min_long_side
 
 
 # ---------------------------------------------------------------------------------------- dataset
