@@ -348,6 +348,11 @@ class ViewSpec:
     ypr: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
+def _focal_per_side(fov_deg: float) -> float:
+    """The focal over the side that a field of view of ``fov_deg`` spans."""
+    return 0.5 / math.tan(math.radians(fov_deg) / 2.0)
+
+
 def _log_uniform(rng: np.random.Generator, lo: float, hi: float) -> float:
     return float(math.exp(rng.uniform(math.log(lo), math.log(hi))))
 
@@ -383,10 +388,7 @@ def sample_view_params(
         aspect = float(cfg.aspects[rng.choice(len(cfg.aspects), p=weights / weights.sum())])
 
     # Focal per pixel of the FoV axis, log-uniform; the wide end has the small focal.
-    def focal_of(fov: float) -> float:
-        return 0.5 / math.tan(math.radians(fov) / 2.0)
-
-    fn_lo = focal_of(cfg.fov_range[1])
+    fn_lo = _focal_per_side(cfg.fov_range[1])
     fn = draw_focal_per_side(rng, cfg) if focal is None else float(focal)
     stretch = _log_uniform(rng, *cfg.stretch_range) if rng.random() < cfg.p_stretch else 1.0
     fov_along_x = cfg.fov_axis == "x" or aspect >= 1.0
@@ -425,8 +427,7 @@ def sample_view_params(
 def draw_focal_per_side(rng: np.random.Generator, config: ViewConfig) -> float:
     """A normalised focal (focal over the FoV axis's side) log-uniform over ``config.fov_range``,
     the draw :func:`sample_view_params` makes (one value from ``rng``)."""
-    lo, hi = (0.5 / math.tan(math.radians(fov) / 2.0) for fov in (config.fov_range[1], config.fov_range[0]))
-    return _log_uniform(rng, lo, hi)
+    return _log_uniform(rng, _focal_per_side(config.fov_range[1]), _focal_per_side(config.fov_range[0]))
 
 
 def min_panorama_width(focal: float, config: ViewConfig) -> float:
