@@ -476,6 +476,7 @@ def main() -> None:
                       "uniform), crop lines, chromatic centre of every photo, "
                       "own-frame EXIF of copies, turned field",
            **({"long_side": args.long_side} if args.long_side else {}),
+           **({"field_offset": cal.field_offset.to_card()} if cal.field_offset is not None else {}),
            **({"edit_interpolation": args.edit_interpolation} if args.edit_interpolation != "bilinear" else {}),
            **({"edit_jpeg_quality": args.edit_jpeg_quality} if args.edit_jpeg_quality else {}),
            "sources": sorted(sources)}

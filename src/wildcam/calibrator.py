@@ -43,6 +43,7 @@ from .cues.vanishing import VanishingPointResult, estimate_from_vanishing_points
 from .exif import exif_describes_frame, focal_from_exif
 from .fusion import FocalEvidence, FusedFocal, FusionSettings, exif_evidence, fuse_focal
 from .io import ImageLoadError, LoadedImage, load_image
+from .model.field_offset import FieldOffset
 from .model.inference import fold_batchnorm
 from .model.network import IncidenceNet
 from .model.preprocess import (
@@ -437,6 +438,8 @@ class Calibrator:
         default_long_side = int(meta.get("long_side", 320))
         self.long_side = int(long_side or default_long_side)
         self.stride = int(network.stride)
+        # the network's own shift of its field, undone on every prediction (None: not measured)
+        self.field_offset = FieldOffset.from_card(meta)
 
     # -------------------------------------------------------------- the network
     def predict_fields(self, images: Sequence[np.ndarray]) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -487,6 +490,10 @@ class Calibrator:
     def _crop_valid(self, rays: np.ndarray, layout: ImageLayout) -> tuple[np.ndarray, np.ndarray]:
         wo, ho = valid_output_size(layout, self.stride)
         cell_to_pixel = np.linalg.inv(output_grid_transform(layout, self.stride))
+        if self.field_offset is not None:
+            cell_to_pixel = self.field_offset.corrected_cell_to_pixel(
+                cell_to_pixel, layout.resized_size, layout.scale, self.long_side
+            )
         return np.ascontiguousarray(rays[:ho, :wo]), cell_to_pixel
 
     # -------------------------------------------------------------- the solvers
