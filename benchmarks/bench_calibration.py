@@ -117,7 +117,8 @@ def collect(cal: Calibrator, item: LoadedImage, truth: Intrinsics, seed: int) ->
         solves = out["solves"].setdefault(threshold, {"full": None, "simple": None})
         for camera in ("full", "simple"):
             try:
-                _, full, simple = Calibrator.solve_field(field, c2p, (w, h), camera, seed=seed, threshold=threshold)
+                _, full, simple = Calibrator.solve_field(field, c2p, (w, h), camera, seed=seed, threshold=threshold,
+                                                         field_offset=cal.field_offset, long_side=cal.long_side)
             except CalibrationError:
                 continue
             solves[camera] = full if camera == "full" else simple
@@ -476,7 +477,8 @@ def main() -> None:
                       "uniform), crop lines, chromatic centre of every photo, "
                       "own-frame EXIF of copies, turned field",
            **({"long_side": args.long_side} if args.long_side else {}),
-           **({"field_offset": cal.field_offset.to_card()} if cal.field_offset is not None else {}),
+           **({"field_offset": cal.field_offset.to_card(), "field_offset_on": "4-DoF"}
+              if cal.field_offset is not None else {}),
            **({"edit_interpolation": args.edit_interpolation} if args.edit_interpolation != "bilinear" else {}),
            **({"edit_jpeg_quality": args.edit_jpeg_quality} if args.edit_jpeg_quality else {}),
            "sources": sorted(sources)}

@@ -43,47 +43,43 @@ def measure_field_offset(
     aspects: tuple[float, ...] = ASPECTS,
     seed: int = 0,
 ) -> tuple[FieldOffset, dict[str, list[float]]]:
-    """The median principal-point shift of ``calibrator``'s raw field (its own correction is
-    switched off while measuring) on views of ``panoramas``; returns the table and, per aspect,
-    the spread (``dx_sd``, ``dy_sd``, network pixels) and the number of views solved (``n``)."""
-    own, calibrator.field_offset = calibrator.field_offset, None
+    """The median principal-point shift of ``calibrator``'s raw field (its 4-DoF solve without
+    the card's correction) on views of ``panoramas``; returns the table and, per aspect, the
+    spread (``dx_sd``, ``dy_sd``, network pixels) and the number of views solved (``n``)."""
     rng = np.random.default_rng(seed)
     loaded: dict[int, Equirect] = {}
     dx, dy, spread = [], [], {"dx_sd": [], "dy_sd": [], "n": []}
-    try:
-        for aspect in aspects:
-            long_side = VIEW_LONG_SIDE
-            w, h = (long_side, round(long_side / aspect)) if aspect >= 1 else (round(long_side * aspect), long_side)
-            shifts = []
-            for _ in range(views_per_aspect):
-                k = int(rng.integers(len(panoramas)))
-                if k not in loaded:
-                    loaded[k] = load_equirect(panoramas[k], max_width=2048)
-                fov = math.exp(rng.uniform(math.log(40.0), math.log(90.0)))
-                f = 0.5 * max(w, h) / math.tan(math.radians(fov) / 2)
-                truth = Intrinsics(f, f, (w - 1) / 2, (h - 1) / 2, w, h)
-                R = rotation_from_ypr(rng.uniform(-180, 180), rng.uniform(-15, 15), rng.uniform(-5, 5))
-                image = render_view(loaded[k], truth, R)
-                field, cell_to_pixel = calibrator.predict_fields([image])[0]
-                try:
-                    _, full, _ = calibrator.solve_field(
-                        field, cell_to_pixel, (w, h), "full", seed=seed, threshold=calibrator.solver_threshold
-                    )
-                except CalibrationError:
-                    continue
-                assert full is not None
-                scale = calibrator.long_side / max(w, h)  # network pixels per view pixel
-                shifts.append(((full.intrinsics.cx - truth.cx) * scale, (full.intrinsics.cy - truth.cy) * scale))
-            if not shifts:
-                raise RuntimeError(f"no view of aspect {aspect:.2f} could be solved")
-            values = np.asarray(shifts)
-            dx.append(float(np.median(values[:, 0])))
-            dy.append(float(np.median(values[:, 1])))
-            spread["dx_sd"].append(float(values[:, 0].std()))
-            spread["dy_sd"].append(float(values[:, 1].std()))
-            spread["n"].append(len(values))
-    finally:
-        calibrator.field_offset = own
+    for aspect in aspects:
+        long_side = VIEW_LONG_SIDE
+        w, h = (long_side, round(long_side / aspect)) if aspect >= 1 else (round(long_side * aspect), long_side)
+        shifts = []
+        for _ in range(views_per_aspect):
+            k = int(rng.integers(len(panoramas)))
+            if k not in loaded:
+                loaded[k] = load_equirect(panoramas[k], max_width=2048)
+            fov = math.exp(rng.uniform(math.log(40.0), math.log(90.0)))
+            f = 0.5 * max(w, h) / math.tan(math.radians(fov) / 2)
+            truth = Intrinsics(f, f, (w - 1) / 2, (h - 1) / 2, w, h)
+            R = rotation_from_ypr(rng.uniform(-180, 180), rng.uniform(-15, 15), rng.uniform(-5, 5))
+            image = render_view(loaded[k], truth, R)
+            field, cell_to_pixel = calibrator.predict_fields([image])[0]
+            try:
+                _, full, _ = calibrator.solve_field(
+                    field, cell_to_pixel, (w, h), "full", seed=seed, threshold=calibrator.solver_threshold
+                )
+            except CalibrationError:
+                continue
+            assert full is not None
+            scale = calibrator.long_side / max(w, h)  # network pixels per view pixel
+            shifts.append(((full.intrinsics.cx - truth.cx) * scale, (full.intrinsics.cy - truth.cy) * scale))
+        if not shifts:
+            raise RuntimeError(f"no view of aspect {aspect:.2f} could be solved")
+        values = np.asarray(shifts)
+        dx.append(float(np.median(values[:, 0])))
+        dy.append(float(np.median(values[:, 1])))
+        spread["dx_sd"].append(float(values[:, 0].std()))
+        spread["dy_sd"].append(float(values[:, 1].std()))
+        spread["n"].append(len(values))
     return FieldOffset(calibrator.long_side, tuple(aspects), tuple(dx), tuple(dy)), spread
 
 
@@ -95,6 +91,8 @@ def main() -> None:
     parser.add_argument("--views-per-aspect", type=int, default=40)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--axes", choices=("x", "xy"), default="xy",
+                        help="which shifts the table undoes (default xy; the measured dy is recorded either way)")
     parser.add_argument("--write-card", action="store_true", help="write the table into the weights' card")
     args = parser.parse_args()
 
@@ -109,7 +107,11 @@ def main() -> None:
     for i, aspect in enumerate(table.aspects):
         print(f"aspect {aspect:5.2f}: dx {table.dx[i]:+6.1f} (sd {spread['dx_sd'][i]:4.1f})  "
               f"dy {table.dy[i]:+6.1f} (sd {spread['dy_sd'][i]:4.1f})  network px, {spread['n'][i]} views")
-    entry = {**table.to_card(), "views_per_aspect": args.views_per_aspect, "seed": args.seed,
+    measured_dy = list(table.dy)
+    if args.axes == "x":  # the vertical shift left alone (it mixes with where the horizon lies)
+        table = FieldOffset(table.long_side, table.aspects, table.dx, tuple(0.0 for _ in table.dy))
+    entry = {**table.to_card(), "axes": args.axes, "dy_measured": measured_dy,
+             "views_per_aspect": args.views_per_aspect, "seed": args.seed,
              "measured_on": "views of the training panoramas, centred principal point "
                             "(scripts/measure_field_offset.py)"}
     if args.write_card:

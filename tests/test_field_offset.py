@@ -1,4 +1,5 @@
-"""The network's field shift (wildcam.model.field_offset): the table, and the calibrator undoing it."""
+"""The network's field shift (wildcam.model.field_offset): the table, and the calibrator undoing it
+on the 4-DoF solve."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from wildcam.camera import Intrinsics
 from wildcam.model.field_offset import FieldOffset
 from wildcam.model.preprocess import image_layout
 from wildcam.model.weights import load_network
+from wildcam.solvers import SolverResult
 
 
 def test_the_table_interpolates_in_log_aspect_and_holds_past_its_ends():
@@ -41,14 +43,17 @@ def test_malformed_tables_are_refused(aspects, dx, dy):
         FieldOffset(320, aspects, dx, dy)
 
 
-def test_the_cells_move_by_minus_the_shift_in_photo_pixels_at_the_measured_long_side_only():
+def test_a_4dof_solve_moves_by_minus_the_shift_in_photo_pixels_at_the_measured_long_side_only():
     table = FieldOffset(320, (4 / 3,), (16.0,), (-8.0,))
-    cell_to_pixel = np.diag([4.0, 4.0, 1.0])
-    cell_to_pixel[:2, 2] = 1.5
-    moved = table.corrected_cell_to_pixel(cell_to_pixel, (320, 240), (0.5, 0.5), 320)
-    assert moved[0, 2] == pytest.approx(1.5 - 32.0) and moved[1, 2] == pytest.approx(1.5 + 16.0)
-    assert np.array_equal(moved[:2, :2], cell_to_pixel[:2, :2]) and cell_to_pixel[0, 2] == 1.5  # a copy
-    assert table.corrected_cell_to_pixel(cell_to_pixel, (448, 336), (0.7, 0.7), 448) is cell_to_pixel
+    assert table.photo_shift((640, 480), 320) == pytest.approx((32.0, -16.0))
+    assert table.photo_shift((640, 480), 448) == (0.0, 0.0)
+    k = Intrinsics(500.0, 520.0, 330.0, 250.0, 640, 480)
+    solve = SolverResult(k, "full", 0.8, 0.7, 100.0, 64, 0.01, 0.01, 0.001, extra={"valid_fraction": 1.0})
+    moved = table.shifted(solve, 320)
+    assert moved.intrinsics == Intrinsics(500.0, 520.0, 298.0, 266.0, 640, 480)
+    assert moved.extra == {"valid_fraction": 1.0, "field_offset": pytest.approx((32.0, -16.0))}
+    assert moved.inlier_ratio_x == solve.inlier_ratio_x and solve.intrinsics == k
+    assert table.shifted(solve, 448) is solve
 
 
 @pytest.mark.parametrize("size", [(640, 480), (1241, 376), (900, 1600)])
@@ -62,7 +67,23 @@ def test_a_network_that_shifts_its_field_gives_exact_k_once_the_shift_is_undone(
     image = np.zeros((h, w, 3), np.uint8)
     assert cal.calibrate(image, "full", method="field").intrinsics.K == pytest.approx(shifted.K, rel=1e-5)
     cal.field_offset = FieldOffset(320, (1.0,), (shift[0],), (shift[1],))
-    assert cal.calibrate(image, "full", method="field").intrinsics.K == pytest.approx(truth.K, rel=1e-5)
+    # max(w, h) / 320 photo pixels per network pixel, as the table is measured; exact up to rounding
+    result = cal.calibrate(image, "full", method="field")
+    assert result.intrinsics.K == pytest.approx(truth.K, rel=1e-5, abs=0.01 * max(w, h) / 320)
+
+
+def test_the_1dof_solve_keeps_the_field_as_predicted():
+    w, h = 640, 480
+    truth = Intrinsics(560.0, 560.0, (w - 1) / 2, (h - 1) / 2, w, h)
+    shifted = Intrinsics(560.0, 560.0, truth.cx + 3.0, truth.cy - 2.0, w, h)  # small enough for a 1-DoF fit
+    cal = Calibrator(network=PerfectNet(shifted, 320), long_side=320)
+    cal.field_offset = FieldOffset(320, (1.0,), (1.5,), (-1.0,))
+    field, cell_to_pixel = cal.predict_fields([np.zeros((h, w, 3), np.uint8)])[0]
+    _, full, simple = cal.solve_field(field, cell_to_pixel, (w, h), "auto", **cal._solver_options())
+    _, raw_full, raw_simple = Calibrator.solve_field(field, cell_to_pixel, (w, h), "auto")
+    assert simple is not None and raw_simple is not None and simple.intrinsics == raw_simple.intrinsics
+    assert (full.intrinsics.cx, full.intrinsics.cy) == pytest.approx((truth.cx, truth.cy), abs=1e-3)
+    assert (raw_full.intrinsics.cx, raw_full.intrinsics.cy) == pytest.approx((shifted.cx, shifted.cy), abs=1e-3)
 
 
 def test_the_shipped_card_carries_a_measured_table_that_the_calibrator_loads():
@@ -90,7 +111,7 @@ class _ShiftingNet(PerfectNet):
                                              truth.cy + self.shift[1] / sy, truth.width, truth.height)
 
 
-def test_the_measuring_script_finds_a_networks_shift_and_leaves_the_calibrators_table_alone(monkeypatch):
+def test_the_measuring_script_finds_a_networks_shift(monkeypatch):
     import importlib.util
 
     from conftest import REPO, SHARED_DATA
@@ -111,10 +132,8 @@ def test_the_measuring_script_finds_a_networks_shift_and_leaves_the_calibrators_
 
     monkeypatch.setattr(script, "render_view", aimed_render)
     cal = Calibrator(network=net, long_side=320)
-    own = FieldOffset(320, (1.0,), (1.0,), (1.0,))
-    cal.field_offset = own
+    cal.field_offset = FieldOffset(320, (1.0,), (1.0,), (1.0,))  # the raw field is measured, not this
     table, spread = script.measure_field_offset(cal, panoramas, views_per_aspect=2, aspects=(0.75, 16 / 9))
     assert table.long_side == 320 and table.aspects == (0.75, 16 / 9)
     assert table.dx == pytest.approx((9.0, 9.0), abs=1e-3) and table.dy == pytest.approx((-5.0, -5.0), abs=1e-3)
     assert spread["n"] == [2, 2]
-    assert cal.field_offset is own

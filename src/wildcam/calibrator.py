@@ -438,7 +438,8 @@ class Calibrator:
         default_long_side = int(meta.get("long_side", 320))
         self.long_side = int(long_side or default_long_side)
         self.stride = int(network.stride)
-        # the network's own shift of its field, undone on every prediction (None: not measured)
+        # the network's own shift of its field's principal point, undone on its 4-DoF solves
+        # (None: not measured; see wildcam.model.field_offset)
         self.field_offset = FieldOffset.from_card(meta)
 
     # -------------------------------------------------------------- the network
@@ -490,10 +491,6 @@ class Calibrator:
     def _crop_valid(self, rays: np.ndarray, layout: ImageLayout) -> tuple[np.ndarray, np.ndarray]:
         wo, ho = valid_output_size(layout, self.stride)
         cell_to_pixel = np.linalg.inv(output_grid_transform(layout, self.stride))
-        if self.field_offset is not None:
-            cell_to_pixel = self.field_offset.corrected_cell_to_pixel(
-                cell_to_pixel, layout.resized_size, layout.scale, self.long_side
-            )
         return np.ascontiguousarray(rays[:ho, :wo]), cell_to_pixel
 
     # -------------------------------------------------------------- the solvers
@@ -521,11 +518,15 @@ class Calibrator:
         seed: int = 0,
         threshold: float = 0.02,
         auto_thresholds: dict[str, float] | None = None,
+        field_offset: FieldOffset | None = None,
+        long_side: int | None = None,
     ) -> tuple[str, SolverResult | None, SolverResult | None]:
         """Run the solvers a ``camera`` choice needs; returns ``(chosen model, full, simple)``.
 
         ``threshold`` is the solvers' inlier threshold on tangents; ``auto_thresholds`` are the
-        keyword arguments of :func:`choose_camera_model`. With ``camera="simple"``, a field that
+        keyword arguments of :func:`choose_camera_model`. ``field_offset`` (with the network's
+        input ``long_side``) moves the 4-DoF solve's principal point by minus the network's own
+        shift (:meth:`FieldOffset.shifted`); the 1-DoF solve is left as it is. With ``camera="simple"``, a field that
         no 1-DoF camera fits gets the simple camera of its 4-DoF fit (:func:`simple_from_full`;
         measured on the held-out folders this answers the wide KITTI frames whose field has its
         principal point off centre).
@@ -558,6 +559,8 @@ class Calibrator:
                 errors.append(f"4-DoF: {exc}")
         if full is None and simple is None:
             raise CalibrationError("; ".join(errors))
+        if full is not None and field_offset is not None and long_side is not None:
+            full = field_offset.shifted(full, long_side)  # a translation: aspect and focal are kept
         chosen = choose_camera_model(full, simple, **(auto_thresholds or {})) if camera == "auto" else camera
         return chosen, full, simple
 
@@ -777,7 +780,8 @@ class Calibrator:
     def settings(self) -> CalibrationSettings:
         """This calibrator's settings besides the network (a picklable copy, for worker processes)."""
         return CalibrationSettings(
-            self.fusion, self.fusion_undone, self.full_focal, self.solver_threshold, dict(self.auto_thresholds)
+            self.fusion, self.fusion_undone, self.full_focal, self.solver_threshold, dict(self.auto_thresholds),
+            self.field_offset, self.long_side,
         )
 
 
@@ -792,10 +796,13 @@ class CalibrationSettings:
     full_focal: str
     solver_threshold: float
     auto_thresholds: dict[str, float]
+    field_offset: FieldOffset | None = None
+    long_side: int | None = None
 
     def solver_options(self) -> dict[str, Any]:
         """The keyword arguments of :meth:`Calibrator.solve_field` besides the field."""
-        return {"threshold": self.solver_threshold, "auto_thresholds": self.auto_thresholds}
+        return {"threshold": self.solver_threshold, "auto_thresholds": self.auto_thresholds,
+                "field_offset": self.field_offset, "long_side": self.long_side}
 
 
 def calibrate_from_field(

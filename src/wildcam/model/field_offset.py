@@ -11,18 +11,28 @@ their mirror images alike, so it is the network's, not the scenes'.
 The shift behaves as a translation of the field: the ray the network puts at network pixel ``x``
 belongs at ``x - dx``. :class:`FieldOffset` holds it as a table over the input's aspect ratio
 ``w_r / h_r`` at one network long side (measured by ``scripts/measure_field_offset.py`` on the
-training panoramas only, and kept on the weights' card as ``meta["field_offset"]``);
-:meth:`FieldOffset.corrected_cell_to_pixel` moves the output cells' pixel positions by it, so
-every solver sees the corrected field. At any other long side no correction is made.
+training panoramas only, and kept on the weights' card as ``meta["field_offset"]``). At any other
+long side no correction is made.
+
+Only the 4-DoF solve's principal point is corrected (:meth:`FieldOffset.shifted`, applied by
+:meth:`wildcam.calibrator.Calibrator.solve_field`). The 1-DoF solve keeps the field as predicted:
+measured (``bench_calibration.py``, MODEL.md "Session 22"), moving the field's cells for every
+solver left its 1-DoF focal about where it was (median log error within 0.01 on five of seven
+folders, +0.04 on two) but raised its inlier ratios, which the fusion reads as confidence, and
+the default's genuine e_f went from 0.067 to 0.078.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+
+from ..camera import Intrinsics
+from ..solvers import SolverResult
 
 __all__ = ["FieldOffset"]
 
@@ -80,16 +90,23 @@ class FieldOffset:
         grid = np.log(np.asarray(self.aspects))
         return float(np.interp(log_aspect, grid, self.dx)), float(np.interp(log_aspect, grid, self.dy))
 
-    def corrected_cell_to_pixel(
-        self, cell_to_pixel: np.ndarray, resized_size: tuple[int, int], scale: tuple[float, float], long_side: int
-    ) -> np.ndarray:
-        """``cell_to_pixel`` (3x3, output cell -> photo pixel) with the cells moved by minus the
-        shift, converted to photo pixels by the layout's per-axis ``scale`` (network pixels per
-        photo pixel); unchanged when ``long_side`` is not the one measured."""
+    def photo_shift(self, image_size: tuple[int, int], long_side: int) -> tuple[float, float]:
+        """``(dx, dy)`` in the photo's pixels for a photo of ``image_size = (width, height)`` run
+        at network input ``long_side`` (``(0, 0)`` at a long side other than the measured one)."""
         if long_side != self.long_side:
-            return cell_to_pixel
-        dx, dy = self.at(resized_size)
-        corrected = np.array(cell_to_pixel, dtype=np.float64, copy=True)
-        corrected[0, 2] -= dx / scale[0]
-        corrected[1, 2] -= dy / scale[1]
-        return corrected
+            return 0.0, 0.0
+        w, h = image_size
+        dx, dy = self.at((w, h))
+        per_network_pixel = max(w, h) / long_side
+        return dx * per_network_pixel, dy * per_network_pixel
+
+    def shifted(self, solve: SolverResult, long_side: int) -> SolverResult:
+        """A 4-DoF solve with its principal point moved by minus :meth:`photo_shift` (recorded
+        in ``extra["field_offset"]``). The 4-DoF fit is a line per axis with a free offset, so
+        this is exactly the solve of the field with its cells moved by minus the shift."""
+        k = solve.intrinsics
+        dx, dy = self.photo_shift(k.size, long_side)
+        if dx == 0.0 and dy == 0.0:
+            return solve
+        moved = Intrinsics(k.fx, k.fy, k.cx - dx, k.cy - dy, k.width, k.height)
+        return dataclasses.replace(solve, intrinsics=moved, extra={**solve.extra, "field_offset": (dx, dy)})
