@@ -92,7 +92,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--axes", choices=("x", "xy"), default="xy",
-                        help="which shifts the table undoes (default xy; the measured dy is recorded either way)")
+                        help="which shifts the table undoes (default xy; x keeps the measured dy as dy_measured)")
     parser.add_argument("--write-card", action="store_true", help="write the table into the weights' card")
     args = parser.parse_args()
 
@@ -107,10 +107,11 @@ def main() -> None:
     for i, aspect in enumerate(table.aspects):
         print(f"aspect {aspect:5.2f}: dx {table.dx[i]:+6.1f} (sd {spread['dx_sd'][i]:4.1f})  "
               f"dy {table.dy[i]:+6.1f} (sd {spread['dy_sd'][i]:4.1f})  network px, {spread['n'][i]} views")
-    measured_dy = list(table.dy)
+    kept: dict[str, list[float]] = {}
     if args.axes == "x":  # the vertical shift left alone (it mixes with where the horizon lies)
+        kept["dy_measured"] = list(table.dy)
         table = FieldOffset(table.long_side, table.aspects, table.dx, tuple(0.0 for _ in table.dy))
-    entry = {**table.to_card(), "axes": args.axes, "dy_measured": measured_dy,
+    entry = {**table.to_card(), "axes": args.axes, **kept,
              "views_per_aspect": args.views_per_aspect, "seed": args.seed,
              "measured_on": "views of the training panoramas, centred principal point "
                             "(scripts/measure_field_offset.py)"}

@@ -2,10 +2,10 @@
 
 A network trained on exact fields still reads the principal point off by an amount that depends
 on the shape of its input, not on the photo: on views rendered from its own training panoramas
-with a centred principal point, the shipped network's 4-DoF solve puts ``cx`` 8-28 network
-pixels right of the centre on landscape inputs and 8-14 left on portrait ones, and ``cy`` 27-40
-below it on portrait and square inputs, 14-22 above it at 2:1-3.3:1 (at a long side of 320; at
-224 the shift has the other sign, at 448 it is twice as large). It also shows on real photos and
+with a centred principal point, the shipped network's 4-DoF solve puts ``cx`` 13-31 network
+pixels right of the centre on landscape inputs and 4-23 left on portrait ones, and ``cy`` 28-38
+below it on portrait and square inputs, 7-23 above it at 16:9-3.3:1 (at a long side of 320; at
+224 the 4:3 shift has the other sign, at 448 it is over twice as large). It also shows on real photos and
 their mirror images alike, so it is the network's, not the scenes'.
 
 The shift behaves as a translation of the field: the ray the network puts at network pixel ``x``
@@ -83,9 +83,10 @@ class FieldOffset:
     def to_card(self) -> dict[str, Any]:
         return {"long_side": self.long_side, "aspects": list(self.aspects), "dx": list(self.dx), "dy": list(self.dy)}
 
-    def at(self, resized_size: tuple[int, int]) -> tuple[float, float]:
-        """``(dx, dy)`` in network pixels for a network input of ``resized_size = (w_r, h_r)``."""
-        w, h = resized_size
+    def at(self, size: tuple[int, int]) -> tuple[float, float]:
+        """``(dx, dy)`` in network pixels for an input of the aspect of ``size = (width, height)``
+        (the photo's or the network input's: only their ratio is used)."""
+        w, h = size
         log_aspect = math.log(w / h)
         grid = np.log(np.asarray(self.aspects))
         return float(np.interp(log_aspect, grid, self.dx)), float(np.interp(log_aspect, grid, self.dy))
