@@ -139,6 +139,51 @@ def test_global_slope_starts_as_no_change_and_draws_a_centred_linear_field(tmp_p
     assert torch.allclose(added[0, 1], 0.3 * rows[:, None].expand(16, 24), atol=1e-5)
 
 
+def test_global_slope_centres_on_the_valid_image_not_the_padding():
+    from wildcam.model import IncidenceNet
+
+    net = IncidenceNet(pretrained=False, stride=4, global_slope=True).eval()
+    with torch.no_grad():
+        net.slope[-1].bias.copy_(torch.tensor([0.0, 1.0]))
+        x = torch.randn(1, 3, 64, 96)
+        plain = IncidenceNet(pretrained=False, stride=4).eval()
+        plain.load_state_dict({k: v for k, v in net.state_dict().items() if not k.startswith("slope.")})
+        added = net.forward_tangents(x, torch.tensor([[96.0, 40.0]])) - plain.forward_tangents(x)
+    # a 96x40 image padded to 96x64: its centre row is y = 19.5, not the padded 31.5
+    rows = ((torch.arange(16) + 0.5) * 4 - 0.5 - 19.5) / 48
+    assert torch.allclose(added[0, 1], rows[:, None].expand(16, 24), atol=1e-5)
+
+
+def test_coord_channels_start_as_no_change_and_then_see_the_valid_image(tmp_path):
+    from wildcam.model import IncidenceNet
+    from wildcam.model.weights import save_network
+    from wildcam.train import initial_network
+
+    base = IncidenceNet(pretrained=False, stride=4).eval()
+    path = save_network(base, tmp_path / "base.pt")
+    net = initial_network(TrainConfig(init_weights=str(path), network_options={"coord_channels": True})).eval()
+    x = torch.randn(2, 3, 64, 96)
+    valid = torch.tensor([[96.0, 64.0], [96.0, 40.0]])
+    with torch.no_grad():
+        assert torch.allclose(net.forward_tangents(x, valid), base.forward_tangents(x), atol=1e-5)
+        for conv in net.coords:
+            conv.weight.normal_()
+        net.head[-1].weight.normal_(std=0.1)  # trained-size outputs (they start near zero)
+        same_pixels = torch.cat([x[:1], x[:1]])
+        out = net.forward_tangents(same_pixels, valid)
+    # the same pixels with another valid size: the coordinates differ, so does the field
+    assert not torch.allclose(out[0], out[1], atol=1e-4)
+
+
+def test_cell_coordinates_are_zero_at_the_centre_and_one_at_the_long_side_ends():
+    from wildcam.model.network import cell_coordinates
+
+    uv = cell_coordinates(torch.tensor([[8.0, 4.0]]), (2, 8), 1)  # the top two rows of an 8x4 image
+    assert uv.shape == (1, 2, 2, 8)
+    assert torch.allclose(uv[0, 0, 0], (torch.arange(8) - 3.5) / 4)
+    assert torch.allclose(uv[0, 1, :, 0], (torch.arange(2) - 1.5) / 4)
+
+
 def test_network_options_may_only_add_modules(tmp_path):
     from wildcam.model import IncidenceNet
     from wildcam.model.weights import save_network

@@ -467,13 +467,23 @@ class Calibrator:
             for indices in groups.values():
                 batch = stack_prepared([prepared[i] for i in indices]).to(self.device)
                 batch = batch.contiguous(memory_format=torch.channels_last)
-                rays = self.network(batch).permute(0, 2, 3, 1).float().cpu().numpy()
+                rays = self._network_rays(batch, [prepared[i].resized_size for i in indices])
                 for row, index in enumerate(indices):
                     out[index] = self._crop_valid(rays[row], prepared[index].layout)
         finally:
             if was_training:
                 self.network.train()
         return out  # type: ignore[return-value]
+
+    def _network_rays(self, batch: torch.Tensor, valid_sizes: list[tuple[int, int]]) -> np.ndarray:
+        """``(B, h, w, 3)`` rays of a ``(B, 3, Hp, Wp)`` batch whose images' unpadded parts are
+        ``valid_sizes`` (``(w, h)`` each; given to networks whose output depends on them)."""
+        if getattr(self.network, "uses_valid_size", False):
+            valid = torch.tensor(valid_sizes, dtype=torch.float32, device=self.device)
+            rays = self.network(batch, valid)
+        else:
+            rays = self.network(batch)
+        return rays.permute(0, 2, 3, 1).float().cpu().numpy()
 
     def turned_field(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`predict_fields` of ``image`` (RGB uint8) turned by 90 degrees

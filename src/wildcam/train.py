@@ -62,7 +62,7 @@ from .data.panorama import (
 from .incidence import incidence_field
 from .metrics import e_b, e_f
 from .model.network import IncidenceNet
-from .model.preprocess import output_grid_intrinsics, output_size, prepare_image, valid_output_size
+from .model.preprocess import image_layout, output_grid_intrinsics, output_size, prepare_image, valid_output_size
 from .model.weights import load_network, save_network
 from .solvers import CalibrationError
 
@@ -303,6 +303,13 @@ def make_batch(
         mask[i, :, :hv, :wv] = 1.0
         grid_k[i] = torch.tensor([grid.fx, grid.fy, grid.cx, grid.cy], dtype=torch.float64)
     return images, tangents, mask, grid_k
+
+
+def batch_valid_size(samples: list[tuple[np.ndarray, Intrinsics]], long_side: int) -> torch.Tensor:
+    """``(B, 2)`` width and height, in network-input pixels, of each sample's unpadded part in
+    :func:`make_batch`'s images (what :meth:`IncidenceNet.forward_tangents` takes as ``valid_size``)."""
+    sizes = [image_layout(image.shape[1], image.shape[0], long_side).resized_size for image, _ in samples]
+    return torch.tensor(sizes, dtype=torch.float32)
 
 
 # ------------------------------------------------------------------------------------------ loss
@@ -606,7 +613,7 @@ def train(cfg: TrainConfig) -> Path:
         for group, base in zip(optimizer.param_groups, base_lrs, strict=True):
             group["lr"] = base * _lr_factor(step, cfg)
         _set_train_mode(network, cfg.freeze_encoder_bn)
-        pred = network.forward_tangents(images)
+        pred = network.forward_tangents(images, batch_valid_size(samples, long_side).to(device))
         loss, parts = field_loss(pred, tangents, mask, grid_k, cfg)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()

@@ -23,7 +23,7 @@ from torch import nn
 
 from .efficientnet_lite import EfficientNetLite0, load_imagenet_weights
 
-__all__ = ["IncidenceNet", "default_conf", "tangents_to_rays"]
+__all__ = ["IncidenceNet", "cell_coordinates", "default_conf", "tangents_to_rays"]
 
 #: Architecture options of :class:`IncidenceNet`; ``config`` records them all.
 default_conf: dict[str, Any] = {
@@ -39,6 +39,11 @@ default_conf: dict[str, Any] = {
     # features, with ``(u, v)`` the cell centres relative to the input's centre over half its
     # long side: a direct path to a pinhole-shaped field whose slope is the field of view
     "global_slope": False,
+    # add each cell's position ``(u, v)`` (as for ``global_slope``) to every FPN level through a
+    # 1x1 convolution, so that the network need not infer where it is from the border padding
+    # (the shipped weights shift their principal point by the input's shape; MODEL.md,
+    # session 22). Zero-initialised: added to a trained network, it keeps its output
+    "coord_channels": False,
 }
 
 
@@ -118,6 +123,9 @@ class IncidenceNet(nn.Module):
             self.context = nn.Sequential(nn.Conv2d(enc_channels[-1], c, 1), nn.ReLU(inplace=True))
         h = int(config["head_channels"])
         self.head = nn.Sequential(_SepConv(c, h), nn.Conv2d(h, 2, 1))
+        self.coords: nn.ModuleList | None = None
+        if config["coord_channels"]:
+            self.coords = nn.ModuleList(nn.Conv2d(2, c, 1, bias=False) for _ in enc_channels)
         self.slope: nn.Module | None = None
         if config["global_slope"]:
             self.slope = nn.Sequential(nn.Linear(enc_channels[-1], h), nn.ReLU(inplace=True), nn.Linear(h, 2))
@@ -131,7 +139,7 @@ class IncidenceNet(nn.Module):
         return cls(pretrained=pretrained, stride=stride, **conf)
 
     def _init_decoder(self) -> None:
-        for module in (self.laterals, self.refine, self.context, self.head, self.slope):
+        for module in (self.laterals, self.refine, self.context, self.head, self.slope, self.coords):
             if module is None:
                 continue
             for m in module.modules():
@@ -149,37 +157,77 @@ class IncidenceNet(nn.Module):
         if self.slope is not None:  # starts as no change: added to a trained network, it keeps its output
             nn.init.zeros_(self.slope[-1].weight)
             nn.init.zeros_(self.slope[-1].bias)
+        if self.coords is not None:  # likewise
+            for conv in self.coords:
+                nn.init.zeros_(conv.weight)
 
-    def forward_tangents(self, x: torch.Tensor) -> torch.Tensor:
-        """``(B, 3, H, W)`` normalised images -> ``(B, 2, H / stride, W / stride)`` tangents."""
+    @property
+    def uses_valid_size(self) -> bool:
+        """Whether the output depends on ``valid_size`` (``coord_channels`` or ``global_slope``)."""
+        return self.coords is not None or self.slope is not None
+
+    def forward_tangents(self, x: torch.Tensor, valid_size: torch.Tensor | None = None) -> torch.Tensor:
+        """``(B, 3, H, W)`` normalised images -> ``(B, 2, H / stride, W / stride)`` tangents.
+
+        ``valid_size``: ``(B, 2)`` width and height in input pixels of each image's unpadded part
+        (the top-left block, :attr:`~wildcam.model.preprocess.ImageLayout.resized_size`); None:
+        the whole input. Only ``coord_channels`` and ``global_slope`` read it.
+        """
         if x.ndim != 4 or x.shape[1] != 3:
             raise ValueError(f"expected (B, 3, H, W) images, got shape {tuple(x.shape)}")
         if x.shape[-2] % 32 or x.shape[-1] % 32:
             raise ValueError(f"image height and width must be multiples of 32, got {tuple(x.shape[-2:])}")
+        if valid_size is None:
+            valid_size = torch.tensor([[x.shape[-1], x.shape[-2]]] * x.shape[0], dtype=torch.float32)
+        valid_size = torch.as_tensor(valid_size, dtype=torch.float32, device=x.device).reshape(x.shape[0], 2)
         features = self.encoder(x)[self._first_level :]
         y = self.laterals[-1](features[-1])
         if self.context is not None:
             y = y + self.context(features[-1].mean(dim=(2, 3), keepdim=True))
+        y = self._with_coordinates(y, len(features) - 1, x.shape[-1], valid_size)
         for level in range(len(features) - 2, -1, -1):
             lateral = self.laterals[level](features[level])
             y = lateral + F.interpolate(y, size=lateral.shape[-2:], mode="bilinear", align_corners=False)
-            y = self.refine[level](y)
+            y = self.refine[level](self._with_coordinates(y, level, x.shape[-1], valid_size))
         tangents = self.head(y)
         if self.slope is not None:
-            tangents = tangents + self._linear_field(self.slope(features[-1].mean(dim=(2, 3))), x.shape[-2:])
+            uv = cell_coordinates(valid_size, tangents.shape[-2:], self.stride).to(tangents.dtype)
+            tangents = tangents + self.slope(features[-1].mean(dim=(2, 3)))[:, :, None, None] * uv
         return tangents
 
-    def _linear_field(self, slopes: torch.Tensor, input_size: tuple[int, int]) -> torch.Tensor:
-        """``(B, 2)`` slopes -> ``(B, 2, h, w)`` field ``(sx * u, sy * v)`` on the output grid; ``u, v``
-        are the output cells' input-pixel centres minus the input's centre, over half its long side."""
-        height, width = int(input_size[0]), int(input_size[1])
-        s, half = self.stride, 0.5 * max(height, width)
-        xs = ((torch.arange(width // s, device=slopes.device) + 0.5) * s - 0.5 - (width - 1) / 2) / half
-        ys = ((torch.arange(height // s, device=slopes.device) + 0.5) * s - 0.5 - (height - 1) / 2) / half
-        fx = slopes[:, 0, None, None] * xs.to(slopes.dtype)[None, None, :]
-        fy = slopes[:, 1, None, None] * ys.to(slopes.dtype)[None, :, None]
-        return torch.stack([fx.expand(-1, len(ys), -1), fy.expand(-1, -1, len(xs))], dim=1)
+    def _with_coordinates(self, y: torch.Tensor, level: int, width: int, valid_size: torch.Tensor) -> torch.Tensor:
+        """``y`` plus the level's projection of its cells' coordinates (``coord_channels``)."""
+        if self.coords is None:
+            return y
+        stride = width // y.shape[-1]  # input pixels per cell of this level
+        uv = cell_coordinates(valid_size, y.shape[-2:], stride).to(y.dtype)
+        return y + self.coords[level](uv.contiguous(memory_format=torch.channels_last))
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """``(B, 3, H, W)`` normalised images -> ``(B, 3, H / stride, W / stride)`` unit rays, ``z > 0``."""
-        return tangents_to_rays(self.forward_tangents(x))
+    def forward(self, x: torch.Tensor, valid_size: torch.Tensor | None = None) -> torch.Tensor:
+        """``(B, 3, H, W)`` normalised images -> ``(B, 3, H / stride, W / stride)`` unit rays, ``z > 0``
+        (``valid_size`` as for :meth:`forward_tangents`)."""
+        return tangents_to_rays(self.forward_tangents(x, valid_size))
+
+
+def cell_coordinates(valid_size: torch.Tensor, grid_size: tuple[int, int], stride: int) -> torch.Tensor:
+    """Positions of a stride-``stride`` grid's cells relative to each image's centre.
+
+    Args:
+        valid_size: ``(B, 2)`` width and height of each image's unpadded part, input pixels.
+        grid_size: ``(h, w)`` cells of the grid (the padded input over ``stride``).
+        stride: input pixels per cell.
+
+    Returns:
+        ``(B, 2, h, w)``: ``u = (x - (W - 1) / 2) / (max(W, H) / 2)`` and likewise ``v`` with
+        ``(W - 1) / 2`` replaced by ``(H - 1) / 2``, where cell ``(i, j)`` stands for input pixel
+        ``x = (j + 0.5) stride - 0.5``, ``y = (i + 0.5) stride - 0.5`` and ``W, H`` is the image's
+        valid size: 0 at the image's centre, +-1 at the ends of its long side.
+    """
+    h, w = int(grid_size[0]), int(grid_size[1])
+    valid = valid_size.to(torch.float32)
+    half = 0.5 * valid.amax(dim=1)  # (B,)
+    xs = (torch.arange(w, device=valid.device, dtype=torch.float32) + 0.5) * stride - 0.5
+    ys = (torch.arange(h, device=valid.device, dtype=torch.float32) + 0.5) * stride - 0.5
+    u = (xs[None, :] - (valid[:, :1] - 1) / 2) / half[:, None]  # (B, w)
+    v = (ys[None, :] - (valid[:, 1:] - 1) / 2) / half[:, None]  # (B, h)
+    return torch.stack([u[:, None, :].expand(-1, h, -1), v[:, :, None].expand(-1, -1, w)], dim=1)
