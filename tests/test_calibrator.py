@@ -286,3 +286,25 @@ def test_simple_camera_falls_back_to_the_4dof_fit_when_no_centred_camera_fits():
     assert result.simple.extra["from_full"] and "1-DoF" in result.simple.extra["simple_error"]
     assert result.intrinsics.fx == result.intrinsics.fy == pytest.approx(math.sqrt(700.0 * 760.0), rel=1e-4)
     assert (result.intrinsics.cx, result.intrinsics.cy) == ((w - 1) / 2, (h - 1) / 2)
+
+
+def test_a_position_aware_network_is_given_each_image_s_unpadded_size():
+    from wildcam.model import IncidenceNet
+    from wildcam.model.preprocess import prepare_image
+
+    torch.manual_seed(0)
+    net = IncidenceNet(pretrained=False, stride=4, coord_channels=True).eval()
+    with torch.no_grad():
+        for conv in net.coords:
+            conv.weight.normal_()
+        net.head[-1].weight.normal_(std=0.1)
+    cal = Calibrator(network=net, long_side=128)
+    image = np.random.default_rng(0).integers(0, 255, (90, 160, 3), dtype=np.uint8)
+    rays, _ = cal.predict_fields([image])[0]
+    prep = prepare_image(image, 128)  # 128x72, padded to 128x96
+    with torch.no_grad():
+        expected = net(prep.tensor[None], torch.tensor([[128.0, 72.0]]))[0].permute(1, 2, 0).numpy()
+        padded_as_image = net(prep.tensor[None])[0].permute(1, 2, 0).numpy()
+    assert rays.shape == (18, 32, 3)
+    assert np.allclose(rays, expected[:18], atol=1e-5)
+    assert not np.allclose(rays, padded_as_image[:18], atol=1e-3)
