@@ -247,3 +247,25 @@ def test_a_predrawn_focal_is_used_as_drawn(tmp_path):
     spec = sample_view_params(np.random.default_rng(2), 8192, config, focal=focal)
     side = spec.intr.width if spec.intr.width >= spec.intr.height else spec.intr.height
     assert spec.intr.fx == pytest.approx(focal * side)
+
+
+def test_frozen_decoder_batch_norms_train_the_field_that_inference_computes():
+    from wildcam.model import IncidenceNet
+    from wildcam.train import _set_train_mode
+
+    torch.manual_seed(0)
+    net = IncidenceNet(pretrained=False, stride=4)
+    with torch.no_grad():  # running statistics unlike any one batch's
+        for module in net.modules():
+            if isinstance(module, torch.nn.BatchNorm2d):
+                module.running_mean.normal_(std=0.5)
+    x = torch.randn(2, 3, 64, 96)
+    with torch.no_grad():
+        inference = net.eval().forward_tangents(x)
+        _set_train_mode(net, freeze_encoder_bn=True, freeze_decoder_bn=True)
+        frozen = net.forward_tangents(x)
+        _set_train_mode(net, freeze_encoder_bn=True)
+        batch_statistics = net.forward_tangents(x)
+    assert net.training
+    assert torch.allclose(frozen, inference, atol=1e-6)
+    assert not torch.allclose(batch_statistics, inference, atol=1e-3)

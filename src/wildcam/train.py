@@ -103,6 +103,13 @@ class TrainConfig:
     w_centre: float = 0.5
     w_cosine: float = 1.0
     freeze_encoder_bn: bool = True
+    # Normalise the decoder with its running statistics in training too (eval-mode batch norms).
+    # In train mode a decoder batch norm centres each batch by its own mean, and a batch has one
+    # input shape, so the network learns to lean on a per-shape centring that eval mode (one
+    # running mean for all shapes) does not give: the shipped weights' principal point moves by
+    # the input's aspect at inference and not in training (MODEL.md, session 23). Frozen, the
+    # loss sees the field that inference computes.
+    freeze_decoder_bn: bool = False
     ema_decay: float = 0.998  # exponential moving average of the weights, validated and shipped
     freeze_encoder_blocks: int = 3  # stem + first n MBConv blocks (strides 2-4) stay ImageNet: 1.7x faster
     pano_max_width: int = 4096
@@ -476,11 +483,13 @@ def _lr_factor(step: int, cfg: TrainConfig) -> float:
     return cfg.min_lr_ratio + (1 - cfg.min_lr_ratio) * 0.5 * (1 + math.cos(math.pi * progress))
 
 
-def _set_train_mode(network: IncidenceNet, freeze_encoder_bn: bool) -> None:
+def _set_train_mode(network: IncidenceNet, freeze_encoder_bn: bool, freeze_decoder_bn: bool = False) -> None:
+    """``network.train()``, with the encoder's and/or the decoder's batch norms kept in eval mode."""
     network.train()
-    if freeze_encoder_bn:
-        for module in network.encoder.modules():
-            if isinstance(module, torch.nn.BatchNorm2d):
+    for name, module in network.named_modules():
+        if isinstance(module, torch.nn.BatchNorm2d):
+            in_encoder = name.startswith("encoder.")
+            if (freeze_encoder_bn and in_encoder) or (freeze_decoder_bn and not in_encoder):
                 module.eval()
 
 
@@ -612,7 +621,7 @@ def train(cfg: TrainConfig) -> Path:
         tangents, mask, grid_k = tangents.to(device), mask.to(device), grid_k.to(device)
         for group, base in zip(optimizer.param_groups, base_lrs, strict=True):
             group["lr"] = base * _lr_factor(step, cfg)
-        _set_train_mode(network, cfg.freeze_encoder_bn)
+        _set_train_mode(network, cfg.freeze_encoder_bn, cfg.freeze_decoder_bn)
         pred = network.forward_tangents(images, batch_valid_size(samples, long_side).to(device))
         loss, parts = field_loss(pred, tangents, mask, grid_k, cfg)
         optimizer.zero_grad(set_to_none=True)
