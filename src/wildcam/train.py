@@ -622,7 +622,8 @@ def train(cfg: TrainConfig) -> Path:
         for group, base in zip(optimizer.param_groups, base_lrs, strict=True):
             group["lr"] = base * _lr_factor(step, cfg)
         _set_train_mode(network, cfg.freeze_encoder_bn, cfg.freeze_decoder_bn)
-        pred = network.forward_tangents(images, batch_valid_size(samples, long_side).to(device))
+        valid = batch_valid_size(samples, long_side).to(device) if network.uses_valid_size else None
+        pred = network.forward_tangents(images, valid)
         loss, parts = field_loss(pred, tangents, mask, grid_k, cfg)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()

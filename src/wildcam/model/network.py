@@ -177,9 +177,10 @@ class IncidenceNet(nn.Module):
             raise ValueError(f"expected (B, 3, H, W) images, got shape {tuple(x.shape)}")
         if x.shape[-2] % 32 or x.shape[-1] % 32:
             raise ValueError(f"image height and width must be multiples of 32, got {tuple(x.shape[-2:])}")
-        if valid_size is None:
-            valid_size = torch.tensor([[x.shape[-1], x.shape[-2]]] * x.shape[0], dtype=torch.float32)
-        valid_size = torch.as_tensor(valid_size, dtype=torch.float32, device=x.device).reshape(x.shape[0], 2)
+        if self.uses_valid_size:  # the shipped network reads no positions: nothing to build
+            if valid_size is None:
+                valid_size = torch.tensor([[x.shape[-1], x.shape[-2]]] * x.shape[0], dtype=torch.float32)
+            valid_size = torch.as_tensor(valid_size, dtype=torch.float32, device=x.device).reshape(x.shape[0], 2)
         features = self.encoder(x)[self._first_level :]
         y = self.laterals[-1](features[-1])
         if self.context is not None:
@@ -190,14 +191,16 @@ class IncidenceNet(nn.Module):
             y = lateral + F.interpolate(y, size=lateral.shape[-2:], mode="bilinear", align_corners=False)
             y = self.refine[level](self._with_coordinates(y, level, x.shape[-1], valid_size))
         tangents = self.head(y)
-        if self.slope is not None:
+        if self.slope is not None and valid_size is not None:
             uv = cell_coordinates(valid_size, tangents.shape[-2:], self.stride).to(tangents.dtype)
             tangents = tangents + self.slope(features[-1].mean(dim=(2, 3)))[:, :, None, None] * uv
         return tangents
 
-    def _with_coordinates(self, y: torch.Tensor, level: int, width: int, valid_size: torch.Tensor) -> torch.Tensor:
+    def _with_coordinates(
+        self, y: torch.Tensor, level: int, width: int, valid_size: torch.Tensor | None
+    ) -> torch.Tensor:
         """``y`` plus the level's projection of its cells' coordinates (``coord_channels``)."""
-        if self.coords is None:
+        if self.coords is None or valid_size is None:
             return y
         stride = width // y.shape[-1]  # input pixels per cell of this level
         uv = cell_coordinates(valid_size, y.shape[-2:], stride).to(y.dtype)
