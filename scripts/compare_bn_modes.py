@@ -31,7 +31,7 @@ import torch
 
 from wildcam.data.panorama import panorama_paths
 from wildcam.model.weights import load_network
-from wildcam.train import TrainingStream, _axis_fit, _set_train_mode, load_config, make_batch
+from wildcam.train import TrainingStream, _set_train_mode, field_lines, load_config, make_batch
 
 REPO = Path(__file__).resolve().parents[1]
 ASPECT_BANDS = ((0.0, 0.9), (0.9, 1.2), (1.2, 1.6), (1.6, 2.5), (2.5, 99.0))
@@ -40,11 +40,7 @@ ASPECT_BANDS = ((0.0, 0.9), (0.9, 1.2), (1.2, 1.6), (1.6, 2.5), (2.5, 99.0))
 def principal_point_shift(tangents: torch.Tensor, mask: torch.Tensor, grid_k: torch.Tensor, stride: int) -> np.ndarray:
     """``(B, 2)`` shift of the least-squares principal point of ``(B, 2, h, w)`` tangents from the
     true one (``grid_k``: ``(fx, fy, cx, cy)`` in cells), in network-input pixels."""
-    b, _, h, w = tangents.shape
-    xs = torch.arange(w, dtype=tangents.dtype).view(1, 1, 1, w).expand(b, 1, h, w)
-    ys = torch.arange(h, dtype=tangents.dtype).view(1, 1, h, 1).expand(b, 1, h, w)
-    ax, bx = _axis_fit(xs, tangents[:, :1], mask)
-    ay, by = _axis_fit(ys, tangents[:, 1:], mask)
+    ax, bx, ay, by = field_lines(tangents, mask)
     cx, cy = grid_k[:, 2].to(tangents.dtype), grid_k[:, 3].to(tangents.dtype)
     return (torch.stack([-bx / ax - cx, -by / ay - cy], dim=1) * stride).numpy()
 

@@ -332,22 +332,31 @@ def _axis_fit(coord: torch.Tensor, t: torch.Tensor, mask: torch.Tensor) -> tuple
     return a, tm - a * cm
 
 
+def field_lines(
+    tangents: torch.Tensor, mask: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Per-image least-squares lines ``tx = ax * col + bx`` and ``ty = ay * row + by`` of
+    ``(B, 2, h, w)`` tangents over the masked cells (``col, row`` in cells); ``(B,)`` each."""
+    B, _, h, w = tangents.shape
+    xs = torch.arange(w, dtype=tangents.dtype, device=tangents.device).view(1, 1, 1, w).expand(B, 1, h, w)
+    ys = torch.arange(h, dtype=tangents.dtype, device=tangents.device).view(1, 1, h, 1).expand(B, 1, h, w)
+    ax, bx = _axis_fit(xs, tangents[:, :1], mask)
+    ay, by = _axis_fit(ys, tangents[:, 1:], mask)
+    return ax, bx, ay, by
+
+
 def field_loss(
     pred: torch.Tensor, true: torch.Tensor, mask: torch.Tensor, grid_k: torch.Tensor, cfg: TrainConfig
 ) -> tuple[torch.Tensor, dict[str, float]]:
     """Total loss and its parts; ``pred``/``true`` are ``(B, 2, h, w)`` tangents."""
-    B, _, h, w = pred.shape
     n = mask.sum().clamp_min(1.0)
     tangent = ((pred - true).abs() * mask).sum() / (2 * n)
     ones = torch.ones_like(pred[:, :1])
     pred_rays = F.normalize(torch.cat([pred, ones], 1), dim=1)
     true_rays = F.normalize(torch.cat([true, ones], 1), dim=1)
     cosine = ((1.0 - (pred_rays * true_rays).sum(1, keepdim=True)) * mask).sum() / n
-    xs = torch.arange(w, dtype=pred.dtype, device=pred.device).view(1, 1, 1, w).expand(B, 1, h, w)
-    ys = torch.arange(h, dtype=pred.dtype, device=pred.device).view(1, 1, h, 1).expand(B, 1, h, w)
     fx, fy, cx, cy = (grid_k[:, k].to(pred.dtype) for k in range(4))
-    ax, bx = _axis_fit(xs, pred[:, :1], mask)
-    ay, by = _axis_fit(ys, pred[:, 1:], mask)
+    ax, bx, ay, by = field_lines(pred, mask)
     focal = ((ax * fx - 1).abs() + (ay * fy - 1).abs()).mean() / 2
     # principal point: the fitted tangent at the true centre should be 0; times the true focal
     # that is the centre's shift in cells (to first order), here in e_b units (2 dc / size).
