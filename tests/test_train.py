@@ -4,6 +4,8 @@ tiny run that checkpoints and resumes."""
 from __future__ import annotations
 
 import json
+import os
+import signal
 from dataclasses import replace
 from pathlib import Path
 
@@ -11,10 +13,11 @@ import numpy as np
 import pytest
 import torch
 
+import wildcam.train as training
 from wildcam.camera import Intrinsics
 from wildcam.incidence import incidence_field
 from wildcam.model.preprocess import image_layout, output_grid_intrinsics
-from wildcam.train import TrainConfig, field_loss, load_config, make_batch, train
+from wildcam.train import TrainConfig, field_loss, load_config, make_batch, stop_on_signal, train
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 
@@ -88,6 +91,40 @@ def test_tiny_run_checkpoints_and_resumes(tmp_path):
     assert torch.load(checkpoint, weights_only=True)["step"] == 3
     log = [json.loads(line) for line in (tmp_path / "tiny" / "log.jsonl").read_text().splitlines()]
     assert all("images_seen" in record for record in log)
+
+
+def test_a_signal_inside_stop_on_signal_is_a_request_and_the_handler_comes_back():
+    before = signal.getsignal(signal.SIGTERM)
+    with stop_on_signal() as stop:
+        assert not stop.requested
+        os.kill(os.getpid(), signal.SIGTERM)
+        assert stop.requested and stop.signal_name == "SIGTERM"
+        # the first signal put the previous handler back: a second one would act at once
+        assert signal.getsignal(signal.SIGTERM) is before
+    assert signal.getsignal(signal.SIGTERM) is before
+
+
+def test_a_terminated_run_saves_its_step_and_resumes_from_it(tmp_path, monkeypatch):
+    torch.set_num_threads(2)
+    cfg = TrainConfig(
+        name="stopped", out_dir=str(tmp_path), panorama_root=str(SHARED / "panoramas"),
+        calibrated_root=str(SHARED / "calibrated"), steps=50, batch_size=1, long_sides=[96], val_every=10**6,
+        val_images_per_source=1, val_views=1, pano_max_width=512, inference_long_side=96,
+    )
+    loss = training.field_loss
+
+    def loss_then_terminate(*args, **kwargs):
+        os.kill(os.getpid(), signal.SIGTERM)  # arrives during the first step
+        return loss(*args, **kwargs)
+
+    monkeypatch.setattr(training, "field_loss", loss_then_terminate)
+    checkpoint = train(cfg)
+    state = torch.load(checkpoint, weights_only=True)
+    assert state["step"] == 1 and state["images_seen"] == 1
+    assert (tmp_path / "stopped" / "model.pt").exists()
+    monkeypatch.setattr(training, "field_loss", loss)
+    train(replace(cfg, steps=2))
+    assert torch.load(checkpoint, weights_only=True)["step"] == 2
 
 
 def test_wide_views_are_softened_and_keep_their_intrinsics():

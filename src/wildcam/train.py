@@ -19,14 +19,19 @@ Validation: rendered views of held-out panoramas, and real photos of every calib
 not used for training (whole cameras held out), e_f per source with the 1-DoF and 4-DoF
 solvers, logged with the number of images seen. Checkpoints every few minutes; a run resumes
 from its last checkpoint (the data stream is a function of the step, so resuming is exact).
+SIGTERM or Ctrl-C stops a run at the end of its current step with a checkpoint saved (a second
+one stops it at once); rerunning the same config resumes there.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import signal
+import threading
 import time
 from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -541,8 +546,51 @@ def _progress(step: int, total: int, images: int, rate: float, parts: dict[str, 
     return f"[{'#' * done}{'.' * (width - done)}] step {step}/{total} images {images} {rate:.1f} img/s {losses}"
 
 
+@dataclass
+class StopRequest:
+    """Set by :func:`stop_on_signal` when SIGTERM or SIGINT arrives."""
+
+    requested: bool = False
+    signal_name: str = ""
+
+
+@contextmanager
+def stop_on_signal() -> Iterator[StopRequest]:
+    """Within the block, the first SIGTERM / SIGINT sets ``requested`` instead of killing the
+    process, and puts the previous handlers back so that a second one acts at once. Handlers are
+    restored on exit. Outside the main thread (where Python cannot install handlers) nothing is
+    caught."""
+    request = StopRequest()
+    if threading.current_thread() is not threading.main_thread():
+        yield request
+        return
+    caught = (signal.SIGTERM, signal.SIGINT)
+    previous = {sig: signal.getsignal(sig) for sig in caught}
+
+    def restore() -> None:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+    def handle(signum: int, _frame: Any) -> None:
+        request.requested, request.signal_name = True, signal.Signals(signum).name
+        restore()
+
+    for sig in caught:
+        if previous[sig] is not signal.SIG_IGN:  # a background job's ignored SIGINT stays ignored
+            signal.signal(sig, handle)
+    try:
+        yield request
+    finally:
+        restore()
+
+
 def train(cfg: TrainConfig) -> Path:
     """Run (or resume) training; returns the path of the last checkpoint."""
+    with stop_on_signal() as stop:
+        return _train(cfg, stop)
+
+
+def _train(cfg: TrainConfig, stop: StopRequest) -> Path:
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)  # module init only; the data stream has its own generators
     device = torch.device(cfg.device)
@@ -621,6 +669,10 @@ def train(cfg: TrainConfig) -> Path:
     if step == 0:
         validate()
     while step < cfg.steps:
+        if stop.requested:
+            save()
+            print(f"{stop.signal_name}: stopped at step {step} ({images_seen} images seen), saved {checkpoint}")
+            return checkpoint
         if cfg.max_minutes is not None and time.time() - start > 60 * cfg.max_minutes:
             print(f"time budget of {cfg.max_minutes} min reached at step {step}")
             break
