@@ -5,7 +5,9 @@ Usage: ``python scripts/ship_weights.py runs/NAME/model.pt [--measured bench.jso
 ``bench.json`` is written by ``benchmarks/bench_calibration.py --json`` (its ``fusion`` entry:
 solver threshold, auto-choice thresholds and fusion sigmas, fitted on all held-out sources).
 ``python scripts/ship_weights.py --card-only --measured bench.json`` updates only the shipped
-card's measured settings (the weights file and its sha256 are untouched).
+card's measured settings (the weights file and its sha256 are untouched); with ``--card
+runs/NAME/model.json`` it updates that run's card instead, so the applications' benchmarks can
+be run on a candidate (``--weights runs/NAME/model.pt``) with its own fitted settings.
 """
 
 from __future__ import annotations
@@ -22,16 +24,19 @@ def main() -> None:
     parser.add_argument("weights", type=Path, nargs="?")
     parser.add_argument("--measured", type=Path, help="bench_calibration.py --json output")
     parser.add_argument("--card-only", action="store_true", help="only update the shipped card's measured settings")
+    parser.add_argument("--card", type=Path, help="with --card-only: the card to update (default: the shipped one)")
     args = parser.parse_args()
     if args.card_only:
         if not args.measured or args.weights:
             parser.error("--card-only takes --measured and no weights file")
-        card_path = DEFAULT_WEIGHTS.with_suffix(".json")
+        card_path = args.card or DEFAULT_WEIGHTS.with_suffix(".json")
         card = json.loads(card_path.read_text())
         _apply_measured(card["meta"], args.measured)
         card_path.write_text(json.dumps(card, indent=2) + "\n")
         print(f"updated {card_path} meta={json.dumps(card['meta'])}")
         return
+    if args.card:
+        parser.error("--card goes with --card-only")
     if args.weights is None:
         parser.error("a weights file is required")
     network, meta = load_network(args.weights)
