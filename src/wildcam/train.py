@@ -670,9 +670,8 @@ def _train(cfg: TrainConfig, stop: StopRequest) -> Path:
         validate()
     while step < cfg.steps:
         if stop.requested:
-            save()
-            print(f"{stop.signal_name}: stopped at step {step} ({images_seen} images seen), saved {checkpoint}")
-            return checkpoint
+            print(f"{stop.signal_name}: stopping at step {step} ({images_seen} images seen), saving {checkpoint}")
+            break
         if cfg.max_minutes is not None and time.time() - start > 60 * cfg.max_minutes:
             print(f"time budget of {cfg.max_minutes} min reached at step {step}")
             break
@@ -709,7 +708,8 @@ def _train(cfg: TrainConfig, stop: StopRequest) -> Path:
             save()
             last_ckpt = time.time()
     save()
-    validate()
+    if not stop.requested:  # a stopped run is left as it is, its validation to the resumed run
+        validate()
     return checkpoint
 
 
