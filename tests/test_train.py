@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from PIL import Image
 
 import wildcam.train as training
 from wildcam.camera import Intrinsics
@@ -306,3 +307,28 @@ def test_frozen_decoder_batch_norms_train_the_field_that_inference_computes():
     assert net.training
     assert torch.allclose(frozen, inference, atol=1e-6)
     assert not torch.allclose(batch_statistics, inference, atol=1e-3)
+
+
+@pytest.mark.parametrize("balance", [False, True])
+def test_balanced_sources_draw_each_camera_equally_often(tmp_path, monkeypatch, balance):
+    """With ``balance_sources`` a source of one photo is drawn as often as a source of nine."""
+    from wildcam.data.datasets import ImageRecord
+    from wildcam.train import TrainingStream
+
+    path = tmp_path / "grey.png"
+    Image.fromarray(np.full((60, 80, 3), 128, np.uint8)).save(path)
+    video = [ImageRecord(path, Intrinsics(100.0, 100.0, 39.5, 29.5, 80, 60), "video") for _ in range(9)]
+    single = [ImageRecord(path, Intrinsics(200.0, 200.0, 39.5, 29.5, 80, 60), "exif/one")]
+    drawn: list[float] = []
+
+    def spy(image, intr, rng, config):
+        drawn.append(intr.fx)
+        return image, intr, None
+
+    monkeypatch.setattr(training, "augment_image", spy)
+    cfg = TrainConfig(p_calibrated=1.0, balance_sources=balance, batch_size=8, long_sides=[64])
+    stream = TrainingStream(cfg, [], video + single)
+    for step in range(50):
+        stream.batch(step)
+    share = drawn.count(200.0) / len(drawn)
+    assert share == pytest.approx(0.5 if balance else 0.1, abs=0.07)

@@ -85,6 +85,10 @@ class TrainConfig:
     train_sources: list[str] = field(default_factory=lambda: ["cubefaces"])
     undistort_train_sources: bool = False  # also train on distorted sources, undistorted first
     p_calibrated: float = 0.1
+    # Draw a calibrated photo's source (top-level folder, i.e. camera or collection) uniformly
+    # first, then a photo of it, so that a long video of one camera does not outweigh the other
+    # cameras. False (the runs up to session 24): every photo equally likely.
+    balance_sources: bool = False
     holdout_every: int = 10  # every n-th panorama (sorted) is held out for validation
     init_weights: str | None = None  # start from these weights (e.g. the shipped model)
     # IncidenceNet options over the defaults (or over init_weights' architecture): a module
@@ -181,6 +185,23 @@ def view_config(options: dict[str, Any]) -> ViewConfig:
 
 
 # ------------------------------------------------------------------------------------ data stream
+def photos_by_source(records: list[ImageRecord]) -> list[list[int]]:
+    """Indices into ``records`` grouped by top-level source (``"exif_consumer/canon"`` ->
+    ``"exif_consumer"``), groups in sorted order of their names.
+
+    >>> from wildcam.camera import Intrinsics
+    >>> k = Intrinsics(100.0, 100.0, 49.5, 49.5, 100, 100)
+    >>> names = [("a", "kitti"), ("b", "exif/x"), ("c", "exif/y"), ("d", "kitti")]
+    >>> recs = [ImageRecord(Path(n), k, s) for n, s in names]
+    >>> photos_by_source(recs)
+    [[1, 2], [0, 3]]
+    """
+    groups: dict[str, list[int]] = {}
+    for k, record in enumerate(records):
+        groups.setdefault(record.source.split("/")[0], []).append(k)
+    return [groups[name] for name in sorted(groups)]
+
+
 class TrainingStream:
     """Deterministic batches: batch ``step`` depends only on ``(seed, step)``."""
 
@@ -191,6 +212,7 @@ class TrainingStream:
         self.view_config = view_config(cfg.view_options)
         self._pano_cache: dict[int, Equirect] = {}
         self._image_cache: dict[int, tuple[np.ndarray, Intrinsics]] = {}
+        self._by_source = photos_by_source(calibrated)
         self._pano_widths: np.ndarray | None = None
         self.photometric = PhotometricConfig()
 
@@ -257,7 +279,11 @@ class TrainingStream:
         return photometric_jitter(image, rng, self.photometric), intr
 
     def _photo(self, rng: np.random.Generator, long_side: int, aspect: float) -> tuple[np.ndarray, Intrinsics]:
-        k = int(rng.integers(len(self.calibrated)))
+        if self.cfg.balance_sources:
+            members = self._by_source[int(rng.integers(len(self._by_source)))]
+            k = members[int(rng.integers(len(members)))]
+        else:
+            k = int(rng.integers(len(self.calibrated)))
         if k not in self._image_cache:
             record = self.calibrated[k]
             image, intr = load_image(record.path), record.intr
