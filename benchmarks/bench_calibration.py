@@ -46,29 +46,17 @@ import cv2
 import numpy as np
 import torch
 
-from wildcam.calibrator import (
-    Calibrator,
-    choose_camera_model,
-    chromatic_merged,
-    crop_principal_point,
-    field_answers_alone,
-    fuse_intrinsics,
-    quarter_turned_choice,
-    simple_camera_of,
-    trace_for_calibration,
-    undoes_enlargement,
-    undone_camera,
-    undone_copy,
-    undone_frame_size,
-    whole_photo_reading,
-)
+from wildcam.calibrator import Calibrator, field_answers_alone, fuse_intrinsics, trace_for_calibration
 from wildcam.camera import Intrinsics
+from wildcam.camera_choice import choose_camera_model, quarter_turned_choice, simple_camera_of
+from wildcam.crop_placement import chromatic_merged, crop_principal_point
 from wildcam.cues.chromatic import chromatic_centre
 from wildcam.cues.crop_position import crop_lines
-from wildcam.cues.resampling import detect_resampling
+from wildcam.cues.resampling import detect_resampling, undoes_enlargement
 from wildcam.cues.vanishing import estimate_from_vanishing_points
 from wildcam.data.augment import random_resize_crop
 from wildcam.data.datasets import load_shared_sources
+from wildcam.enlargement import undone_camera, undone_copy, undone_frame_size, whole_photo_reading
 from wildcam.exif import exif_describes_frame, focal_from_exif
 from wildcam.fusion import FusionSettings
 from wildcam.io import LoadedImage, jpeg_round_trip, load_image
@@ -136,8 +124,8 @@ _TURNED: dict[tuple, tuple] = {}
 
 def auto_choice(rec: dict, params: dict) -> tuple[str, dict]:
     """``(camera, solves)`` that ``camera="auto"`` takes for one record: the choice of
-    :func:`~wildcam.calibrator.choose_camera_model`, then its quarter-turn check
-    (:func:`~wildcam.calibrator.quarter_turned_choice`, memoised), which may also give the simple
+    :func:`~wildcam.camera_choice.choose_camera_model`, then its quarter-turn check
+    (:func:`~wildcam.camera_choice.quarter_turned_choice`, memoised), which may also give the simple
     solve of the turned photo's field."""
     solves = rec["solves"][params["solver_threshold"]]
     thresholds = {k: params[k] for k in ("max_aspect_deviation", "max_centre_deviation")}
@@ -227,7 +215,7 @@ def plain_variant(rec: dict, name: str, params: dict, place: bool = True) -> tup
     ``f-full`` of a photo with a resampling trace are those of its undone copy, mapped back;
     ``fused-nt`` / ``f-full-nt`` ignore the trace. With ``place`` (the product's answer), a photo
     undone on both axes gets its crop's principal point placed
-    (:func:`wildcam.calibrator.crop_principal_point`; it changes no focal, so the fits skip it)."""
+    (:func:`wildcam.crop_placement.crop_principal_point`; it changes no focal, so the fits skip it)."""
     w, h = rec["size"]
     if name.endswith("-nt"):
         name = name[:-3]
@@ -274,7 +262,7 @@ def plain_variant(rec: dict, name: str, params: dict, place: bool = True) -> tup
 
 def whole_photo(rec: dict, camera: str, params: dict) -> Intrinsics | None:
     """The copy's K read as the whole photo enlarged, when the calibrator reads it so
-    (:func:`wildcam.calibrator.whole_photo_reading` on the vanishing points' and prior's evidence
+    (:func:`wildcam.enlargement.whole_photo_reading` on the vanishing points' and prior's evidence
     of the copy, as ``finish_photo`` asks it); else None."""
     undone = rec["undone"]
     if camera != "simple":

@@ -3,7 +3,7 @@
 A photo whose pixels are stored turned (a camera held sideways, then its EXIF orientation lost)
 reaches wildcam portrait-shaped, and the network reads a stretch of its own into portrait-shaped
 inputs: with ``camera="auto"`` such photos were judged edited (stretched) far more often than
-upright ones. The quarter-turn check (:func:`wildcam.calibrator.quarter_turned_choice`) keeps a
+upright ones. The quarter-turn check (:func:`wildcam.camera_choice.quarter_turned_choice`) keeps a
 stretch read from the field's aspect alone only when the photo turned by 90 degrees shows it too.
 
 For ``--per-source`` evenly spaced photos of each benchmark folder (cameras not used for training;

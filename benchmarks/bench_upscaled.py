@@ -8,7 +8,7 @@ brought to a long side of at most 800 px, each is enlarged as a whole by each of
 
 * ``default``: ``wildcam calibrate`` (the resampling trace finds the enlargement, and the
   shrunk-back copy is read as a crop of an enlargement or as the whole photo,
-  :func:`wildcam.calibrator.whole_photo_reading`);
+  :func:`wildcam.enlargement.whole_photo_reading`);
 * ``no trace``: ``--no-resampling`` (the photo as it is: right for a whole photo enlarged, since
   the field, the vanishing points and the FoV prior do not depend on the scale).
 

@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 import torch
 
-from wildcam.calibrator import Calibrator, choose_camera_model, quarter_turned_choice
+from wildcam.calibrator import Calibrator
 from wildcam.camera import Intrinsics
+from wildcam.camera_choice import choose_camera_model, quarter_turned_choice
 from wildcam.incidence import incidence_field
 from wildcam.model.preprocess import image_layout, output_grid_intrinsics
 from wildcam.model.weights import DEFAULT_WEIGHTS, WeightsError, load_network, save_network

@@ -191,8 +191,9 @@ def test_an_enlarged_crop_is_placed_by_its_aberration_alone():
     the calibration's staging keeps the photo's chromatic centre, and the crop's principal point
     is placed by it (inside the interval the crop allows), where without it the crop stays
     centred."""
-    from wildcam.calibrator import crop_principal_point, stage_photo
+    from wildcam.calibrator import stage_photo
     from wildcam.camera import Intrinsics
+    from wildcam.crop_placement import crop_principal_point
     from wildcam.cues.crop_position import crop_lines
     from wildcam.cues.resampling import AxisTrace, ResamplingTrace, undone_geometry
     from wildcam.io import LoadedImage
@@ -227,8 +228,9 @@ def test_camera_full_merges_the_chromatic_centre_into_an_unplaced_principal_poin
     """A crop without an enlargement (no resampling trace): with ``camera="full"`` staging
     measures the chromatic centre and the 4-DoF answer's principal point is drawn towards it;
     the default camera does not pay for it."""
-    from wildcam.calibrator import Calibration, stage_photo, with_chromatic_centre
+    from wildcam.calibrator import Calibration, stage_photo
     from wildcam.camera import Intrinsics
+    from wildcam.crop_placement import with_chromatic_centre
     from wildcam.io import LoadedImage
 
     w, h = 800, 600

@@ -1,6 +1,6 @@
 """Where the crop of an enlarged photo put its principal point: the interval a crop allows, the
 posterior mean inside it, and the vanishing points' measurement (``wildcam.cues.crop_position``,
-``wildcam.calibrator.crop_principal_point``)."""
+``wildcam.crop_placement.crop_principal_point``)."""
 
 from __future__ import annotations
 
@@ -14,8 +14,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 from test_vanishing import box_scene_segments, rotation
 
-from wildcam.calibrator import crop_principal_point
 from wildcam.camera import Intrinsics
+from wildcam.crop_placement import crop_principal_point
 from wildcam.cues.crop_position import (
     crop_interval,
     crop_lines,

@@ -14,11 +14,12 @@ from hypothesis import strategies as st
 from PIL import Image
 from test_calibrator import PerfectNet
 
-from wildcam.calibrator import WHOLE_PHOTO_LOG_ODDS, Calibrator
+from wildcam.calibrator import Calibrator
 from wildcam.camera import Intrinsics
 from wildcam.cues import resampling
 from wildcam.cues.resampling import axis_trace, detect_resampling, predictor_signal, undo_enlargement
 from wildcam.data.augment import random_resize_crop
+from wildcam.enlargement import WHOLE_PHOTO_LOG_ODDS
 from wildcam.io import load_image
 
 DATA = Path(__file__).parent / "data"
@@ -228,7 +229,7 @@ def test_second_axis_counts_from_a_lower_height_only_when_its_peak_is_clear():
         1.2, 9.0, False, 6.0
     )
     assert ResamplingTrace(strong, weak_clear).scale == (1.5, 1.0)  # the dataclass itself does not promote
-    from wildcam.calibrator import undone_camera
+    from wildcam.enlargement import undone_camera
 
     assert undone_camera(ResamplingTrace(strong, strong), "auto") == "simple"
     assert undone_camera(ResamplingTrace(strong, weak_noisy), "auto") == "auto"
@@ -428,8 +429,8 @@ def test_a_whole_photo_enlarged_uniformly_is_read_as_its_own_frame():
 
 
 def test_whole_photo_reading_compares_the_scene_evidence_of_the_two_priors():
-    from wildcam.calibrator import whole_photo_reading
     from wildcam.cues.resampling import AxisTrace, ResamplingTrace
+    from wildcam.enlargement import whole_photo_reading
 
     uniform = ResamplingTrace(AxisTrace(1.5, 30.0, True), AxisTrace(1.5, 30.0, True))
     stretch = ResamplingTrace(AxisTrace(1.6, 30.0, True), AxisTrace(1.2, 30.0, True))

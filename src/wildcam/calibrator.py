@@ -22,24 +22,27 @@ import numpy as np
 import torch
 
 from .borders import Borders, find_uniform_borders, symmetric_trim
+from .calibration import Calibration
 from .camera import Intrinsics
+from .camera_choice import choose_camera_model, quarter_turned_choice, simple_from_full
+from .crop_placement import placed_principal_point, with_chromatic_centre
 from .cues.chromatic import ChromaticCentre, chromatic_centre
-from .cues.crop_position import (
-    CropLines,
-    LocatedPrincipalPoint,
-    crop_lines,
-    locate_principal_point,
-    place_principal_point,
-    with_field_centre,
-)
+from .cues.crop_position import CropLines, crop_lines
 from .cues.resampling import (
     EXIF_FRAME_MIN_STRENGTH,
     ResamplingTrace,
     detect_resampling,
-    undo_enlargement,
     undoes_enlargement,
 )
 from .cues.vanishing import VanishingPointResult, estimate_from_vanishing_points
+from .enlargement import (
+    mapped_calibration,
+    transformed_calibration,
+    undone_camera,
+    undone_copy,
+    undone_frame_size,
+    whole_photo_reading,
+)
 from .exif import exif_describes_frame, focal_from_exif
 from .fusion import FocalEvidence, FusedFocal, FusionSettings, exif_evidence, fuse_focal
 from .io import ImageLoadError, LoadedImage, load_image
@@ -61,34 +64,18 @@ from .model.weights import load_network
 from .solvers import CalibrationError, SolverResult, solve_1dof, solve_4dof
 
 __all__ = [
-    "trace_for_calibration",
-    "MIN_IMAGE_SIDE",
-    "check_image_size",
-    "Calibrator",
-    "Calibration",
     "CAMERA_MODELS",
     "METHODS",
-    "choose_camera_model",
-    "crop_principal_point",
+    "MIN_IMAGE_SIDE",
+    "Calibration",
+    "CalibrationSettings",
+    "Calibrator",
+    "check_image_size",
     "field_answers_alone",
     "field_piece",
     "fuse_intrinsics",
-    "mapped_calibration",
-    "placed_principal_point",
-    "FUSED_CENTRE_SIGMA",
-    "chromatic_merged",
+    "trace_for_calibration",
     "wants_chromatic",
-    "with_chromatic_centre",
-    "quarter_turn_check",
-    "judged_edited_by_aspect",
-    "departures_from_simple",
-    "turned_simple_solve",
-    "quarter_turned_choice",
-    "simple_camera_of",
-    "undoes_enlargement",
-    "undone_camera",
-    "undone_copy",
-    "undone_frame_size",
 ]
 
 CAMERA_MODELS = ("auto", "simple", "full")
@@ -97,240 +84,6 @@ METHODS = ("fused", "field", "vp")
 MAX_SHARED_VP_EVIDENCE = 100
 #: the smallest image side (pixels) calibrated: below it there is no geometry to read
 MIN_IMAGE_SIDE = 16
-#: the camera model fitted to a photo whose enlargement was undone along both axes (a crop of a
-#: genuine photo: square pixels; its principal point is left at the centre, where a uniformly
-#: placed crop puts it on average)
-UNDONE_CAMERA = "simple"
-#: :func:`choose_camera_model`'s thresholds when the weights' card gives none
-DEFAULT_MAX_ASPECT_DEVIATION = 0.12
-DEFAULT_MAX_CENTRE_DEVIATION = 0.2
-
-
-@dataclass(frozen=True)
-class Calibration:
-    """The answer for one image.
-
-    Attributes:
-        intrinsics: K for the image as given (as displayed, for files: EXIF orientation applied).
-        camera_model: ``"simple"`` (fx = fy, centred principal point) or ``"full"`` (4-DoF).
-        requested: the ``camera`` argument (``"auto"``, ``"simple"`` or ``"full"``).
-        inlier_ratio: the chosen solve's smaller per-axis inlier ratio (threshold 0.02).
-        field: ``(h, w, 3)`` float32 predicted unit rays on the network's output grid.
-        cell_to_pixel: 3x3 map from grid cell ``(col, row)`` to image pixel.
-        full: the 4-DoF solve (None if it failed or the field was not used).
-        simple: the 1-DoF solve (None if it failed or was not asked for).
-        method: ``"fused"``, ``"field"`` or ``"vp"``.
-        evidence: each focal estimate considered (focal, sigma, trust, weight, used), by name.
-        focal_sigma: log-space standard deviation of the focal length (a confidence: 0.05 is
-            about +-5 %); NaN when unknown.
-        crop_lines: for a photo enlarged on both axes (undone by its resampling trace), the
-            line segments and Manhattan frame its crop's principal point was placed by, for
-            placing it again at another focal (``restore`` Case 1, :mod:`wildcam.apps.restore`);
-            else None.
-        log_evidence: the fusion's :attr:`~wildcam.fusion.FusedFocal.log_evidence` (NaN when the
-            field answered alone).
-        chromatic: the principal point the photo's lateral chromatic aberration shows
-            (:func:`~wildcam.cues.chromatic.chromatic_centre`) where it entered the answer: with
-            ``crop_lines`` a further measurement of the crop's place (None when it shows none),
-            or merged into an unplaced 4-DoF principal point (:func:`with_chromatic_centre`);
-            else None.
-    """
-
-    intrinsics: Intrinsics
-    camera_model: str
-    requested: str
-    inlier_ratio: float
-    field: np.ndarray | None
-    cell_to_pixel: np.ndarray | None
-    full: SolverResult | None
-    simple: SolverResult | None
-    method: str = "field"
-    evidence: dict[str, dict[str, Any]] | None = None
-    focal_sigma: float = math.nan
-    crop_lines: CropLines | None = None
-    log_evidence: float = math.nan
-    chromatic: ChromaticCentre | None = None
-
-    @property
-    def field_principal_point(self) -> tuple[float, float] | None:
-        """``(cx, cy)`` of the field's own 4-DoF solve (pixels of the image as given), the
-        learned field's measurement of the principal point; None without that solve."""
-        return None if self.full is None else (self.full.intrinsics.cx, self.full.intrinsics.cy)
-
-    def to_dict(self) -> dict[str, Any]:
-        """Flat JSON-ready summary (no field)."""
-        k = self.intrinsics
-        return {
-            "width": k.width,
-            "height": k.height,
-            "fx": k.fx,
-            "fy": k.fy,
-            "cx": k.cx,
-            "cy": k.cy,
-            "camera": self.camera_model,
-            "method": self.method,
-            "inlier_ratio": self.inlier_ratio,
-            "focal_sigma": self.focal_sigma,
-            "fov_x": k.fov_x,
-            "fov_y": k.fov_y,
-            "evidence": self.evidence or {},
-        }
-
-
-def choose_camera_model(
-    full: SolverResult | None,
-    simple: SolverResult | None,
-    *,
-    max_aspect_deviation: float = DEFAULT_MAX_ASPECT_DEVIATION,
-    max_centre_deviation: float = DEFAULT_MAX_CENTRE_DEVIATION,
-) -> str:
-    """Decide between the simple and the full camera from the two fits of one field.
-
-    A genuine photo has square pixels and a (nearly) centred principal point; an edited one
-    (non-uniform resize, off-centre crop) does not. The full fit is trusted only when it departs
-    from the simple camera by more than the learned field's typical error on genuine photos:
-    ``|log(fx / fy)| > max_aspect_deviation`` or a principal point more than
-    ``max_centre_deviation`` (in e_b units, ``2 |c - centre| / size``) off centre. Otherwise the
-    1-DoF answer, which is more accurate whenever its assumption holds, is chosen.
-    """
-    if simple is None:
-        return "full"
-    if full is None:
-        return "simple"
-    aspect, centre = departures_from_simple(full.intrinsics)
-    return "full" if aspect > max_aspect_deviation or centre > max_centre_deviation else "simple"
-
-
-def departures_from_simple(k: Intrinsics) -> tuple[float, float]:
-    """``(|log(fx / fy)|, centre offset)`` of ``k``: how far it is from a simple camera; the
-    offset is the principal point's in e_b units, ``max(2 |c - centre| / size)`` over the axes."""
-    aspect = abs(math.log(k.fx / k.fy))
-    centre = max(2 * abs(k.cx - (k.width - 1) / 2) / k.width, 2 * abs(k.cy - (k.height - 1) / 2) / k.height)
-    return aspect, centre
-
-
-def judged_edited_by_aspect(full: SolverResult, thresholds: dict[str, float]) -> bool:
-    """Whether the 4-DoF solve departs from a simple camera by its aspect alone: ``|log(fx /
-    fy)|`` over ``max_aspect_deviation``, the principal point within ``max_centre_deviation``
-    (the keyword arguments of :func:`choose_camera_model`)."""
-    aspect, centre = departures_from_simple(full.intrinsics)
-    return (aspect > thresholds.get("max_aspect_deviation", DEFAULT_MAX_ASPECT_DEVIATION)
-            and centre <= thresholds.get("max_centre_deviation", DEFAULT_MAX_CENTRE_DEVIATION))
-
-
-def quarter_turn_check(
-    aspect_threshold: float,
-    full: SolverResult,
-    turned: tuple[Any, np.ndarray],
-    turned_size: tuple[int, int],
-    *,
-    seed: int = 0,
-    threshold: float = 0.02,
-) -> tuple[dict[str, Any], SolverResult | None]:
-    """Whether a photo's stretched field (``full``, ``|log(fx / fy)|`` over ``aspect_threshold``)
-    is still stretched when the photo is turned by 90 degrees.
-
-    The network reads portrait-shaped photos with a stretch of their own: on the benchmark
-    folders' photos turned by 90 degrees its 4-DoF ``log(fx / fy)`` is a mean -0.30 (upright
-    +0.07), on 3:4 portrait crops of them -0.24, and on views rendered from held-out panoramas
-    -0.12 at 3:4 and -0.14 at 9:16 against -0.05 at 4:3 and +0.01 at 16:9; so a photo turned
-    without an EXIF orientation was judged edited on 25 of 79 photos (3 upright). A stretch that
-    the pixels have (a non-uniform resize) stays one when the photo is turned; one that the
-    network reads into the photo's shape need not.
-
-    ``turned``: ``(field, cell_to_pixel)`` of the photo turned by 90 degrees
-    (:meth:`Calibrator.turned_field`; the field may be a list of frames' fields, as in
-    :func:`~wildcam.solvers.solve_4dof`), ``turned_size`` its ``(width, height)``.
-
-    Returns ``(check, turned_full)``: ``check`` is ``{"aspect", "turned_aspect",
-    "stretch_kept"}``, the two ``|log(fx / fy)|`` (the turned one None when its 4-DoF solve
-    failed, which keeps the stretch) and whether the full camera stands; ``turned_full`` the
-    turned photo's 4-DoF solve (None when it failed).
-    """
-    aspect = departures_from_simple(full.intrinsics)[0]
-    try:
-        turned_full = solve_4dof(turned[0], seed=seed, cell_to_pixel=turned[1], image_size=turned_size,
-                                 threshold=threshold)
-    except CalibrationError:
-        return {"aspect": aspect, "turned_aspect": None, "stretch_kept": True}, None
-    turned_aspect = departures_from_simple(turned_full.intrinsics)[0]
-    check = {"aspect": aspect, "turned_aspect": turned_aspect, "stretch_kept": turned_aspect > aspect_threshold}
-    return check, turned_full
-
-
-def turned_simple_solve(turned: tuple[Any, np.ndarray], turned_full: SolverResult, size: tuple[int, int],
-                        *, seed: int = 0, threshold: float = 0.02) -> SolverResult:
-    """The simple camera of a photo of ``size = (width, height)`` from the field of the photo
-    turned by 90 degrees (``turned``: its field and cell-to-pixel map; ``turned_full``: its
-    4-DoF solve): its 1-DoF solve, or when no simple camera fits, the simple camera of
-    ``turned_full`` (as :func:`simple_from_full`), with the same focal and centred in the photo
-    (``extra["from_turned"]``)."""
-    width, height = size
-    try:
-        solve = solve_1dof(turned[0], seed=seed, cell_to_pixel=turned[1], image_size=(height, width),
-                           threshold=threshold)
-    except CalibrationError as exc:
-        solve = simple_from_full(turned_full, str(exc))
-    f = solve.intrinsics.fx
-    intrinsics = Intrinsics(f, f, (width - 1) / 2.0, (height - 1) / 2.0, width, height)
-    return dataclasses.replace(solve, intrinsics=intrinsics, extra={**solve.extra, "from_turned": True})
-
-
-def quarter_turned_choice(
-    chosen: str,
-    full: SolverResult | None,
-    simple: SolverResult | None,
-    turned_field: Callable[[], tuple[Any, np.ndarray]],
-    size: tuple[int, int],
-    auto_thresholds: dict[str, float],
-    *,
-    seed: int = 0,
-    threshold: float = 0.02,
-) -> tuple[str, SolverResult | None, dict[str, Any] | None]:
-    """The ``camera="auto"`` choice ``chosen`` of a photo of ``size = (width, height)`` after
-    :func:`quarter_turn_check`: for a portrait-shaped photo (taller than wide, where the network
-    reads a stretch of its own), a full camera chosen for the field's aspect alone
-    (:func:`judged_edited_by_aspect`) becomes the simple one unless the field of the photo turned
-    (``turned_field()``, called only then) is stretched too; a photo whose own field fits no
-    simple camera then gets the turned photo's (:func:`turned_simple_solve`).
-
-    Landscape photos are left alone: there the network's stretch is the one it was trained to
-    read (the benchmark's edited photos, all landscape, keep their choices), and turned to
-    portrait a real stretch of the pixels can fade under the network's own (a landscape photo
-    enlarged 1.6-1.8x in height read ``|log(fx / fy)|`` 0.40-0.48 as it is, 0.12-0.27 turned).
-
-    Returns ``(chosen, simple solve, check)``; ``check`` is None when no check was made.
-    """
-    width, height = size
-    if not (height > width and chosen == "full" and full is not None
-            and judged_edited_by_aspect(full, auto_thresholds)):
-        return chosen, simple, None
-    turned = turned_field()
-    aspect_threshold = auto_thresholds.get("max_aspect_deviation", DEFAULT_MAX_ASPECT_DEVIATION)
-    check, turned_full = quarter_turn_check(aspect_threshold, full, turned, (height, width), seed=seed,
-                                            threshold=threshold)
-    if check["stretch_kept"]:
-        return chosen, simple, check
-    assert turned_full is not None
-    if simple is None:  # no simple camera fits the photo's own field
-        simple = turned_simple_solve(turned, turned_full, size, seed=seed, threshold=threshold)
-    return "simple", simple, check
-
-
-def simple_camera_of(k: Intrinsics) -> Intrinsics:
-    """The simple camera of ``k``: ``f = sqrt(fx fy)``, centred principal point, same size."""
-    f = math.sqrt(k.fx * k.fy)
-    return Intrinsics(f, f, (k.width - 1) / 2.0, (k.height - 1) / 2.0, k.width, k.height)
-
-
-def simple_from_full(full: SolverResult, reason: str) -> SolverResult:
-    """The simple camera (:func:`simple_camera_of`) of a 4-DoF solve, for a field that no 1-DoF
-    camera fits; its inlier ratios and residuals are the 4-DoF fit's, and ``extra`` records
-    ``from_full`` and why the 1-DoF solve failed."""
-    return dataclasses.replace(
-        full, intrinsics=simple_camera_of(full.intrinsics), camera_model="simple",
-        extra={**full.extra, "from_full": True, "simple_error": reason},
-    )
 
 
 def field_answers_alone(method: str, chosen: str, full: SolverResult | None, full_focal: str) -> bool:
@@ -1097,214 +850,6 @@ def finish_photo(
         assert work.framed_size is not None
         result = framed_calibration(result, work.bars, work.framed_size)
     return result
-
-
-#: the standard deviation, in half-sides, given to a fused 4-DoF answer's principal point (the
-#: field's, drawn half-way to the centre) when the photo's chromatic centre is merged with it
-#: (:func:`with_chromatic_centre`). That answer errs by about 0.33 half-sides on the paper's edits
-#: without a trace and 0.10 on genuine photos (``bench_calibration.py``, ``f-full`` e_b); on the
-#: measurement of MODEL.md (session 19) 0.2 / 0.3 / 0.4 / 0.6 gave edited e_b 0.248 / 0.245 /
-#: 0.246 / 0.249 after a quality-90 JPEG re-save
-FUSED_CENTRE_SIGMA = 0.3
-
-
-def with_chromatic_centre(result: Calibration, chromatic: ChromaticCentre,
-                          sigma: float = FUSED_CENTRE_SIGMA) -> Calibration:
-    """``result`` (a fused 4-DoF calibration whose crop was not placed) with its principal point
-    merged with the photo's :func:`~wildcam.cues.chromatic.chromatic_centre` by
-    :func:`chromatic_merged`. ``evidence["principal_point"]`` says how."""
-    k = result.intrinsics
-    note = {"chromatic": chromatic.as_dict(), "used": True, "before": [k.cx, k.cy],
-            "sigma_before": [sigma * k.width / 2.0, sigma * k.height / 2.0]}
-    evidence = {**(result.evidence or {}), "principal_point": note}
-    return dataclasses.replace(result, intrinsics=chromatic_merged(k, chromatic, sigma), evidence=evidence,
-                               chromatic=chromatic)
-
-
-def chromatic_merged(intrinsics: Intrinsics, chromatic: ChromaticCentre, sigma: float = FUSED_CENTRE_SIGMA
-                     ) -> Intrinsics:
-    """``intrinsics`` with its principal point and the chromatic centre (same pixels) merged, each
-    axis the inverse-variance mean; the principal point has ``sigma`` half-sides.
-
-    >>> from wildcam.cues.chromatic import ChromaticCentre
-    >>> k = Intrinsics(500.0, 500.0, 100.0, 100.0, 200, 200)
-    >>> c = ChromaticCentre(130.0, 70.0, 30.0, 30.0, -4e-4, -1e-4, (0.0, 0.0), (900, 900))
-    >>> merged = chromatic_merged(k, c, sigma=0.3)   # both sigmas 30 px: half-way
-    >>> round(merged.cx, 6), round(merged.cy, 6), merged.fx
-    (115.0, 85.0, 500.0)
-    """
-    own = LocatedPrincipalPoint(intrinsics.cx, intrinsics.cy, sigma * intrinsics.width / 2.0,
-                                sigma * intrinsics.height / 2.0)
-    merged = with_field_centre(own, None, intrinsics.size, chromatic)
-    assert merged is not None
-    return dataclasses.replace(intrinsics, cx=merged.cx, cy=merged.cy)
-
-
-def placed_principal_point(result: Calibration, lines: CropLines, to_photo: np.ndarray, *,
-                           chromatic: ChromaticCentre | None = None, threshold: float = 0.02,
-                           seed: int = 0) -> Calibration:
-    """``result`` (a photo's calibration through its copy shrunk back on both axes, mapped back)
-    with its principal point placed by :func:`crop_principal_point` from the photo's ``lines``
-    (:func:`~wildcam.cues.crop_position.crop_lines`, kept as ``crop_lines``), the field's 4-DoF
-    solve (run here at the solvers' ``threshold`` and ``seed`` when the calibration had none: the
-    copy is calibrated as a simple camera; it is kept as ``full``) giving its second measurement.
-    The calibration's focal is estimated, so the placement refits it within ``focal_sigma``.
-    ``evidence["principal_point"]`` says how."""
-    full = result.full
-    if full is None and result.field is not None and result.cell_to_pixel is not None:
-        try:  # the mapped cell-to-pixel map gives the solve in the photo's pixels directly
-            full = solve_4dof(result.field, cell_to_pixel=result.cell_to_pixel, image_size=result.intrinsics.size,
-                              threshold=threshold, seed=seed)
-        except CalibrationError:
-            full = None
-    result = dataclasses.replace(result, full=full, crop_lines=lines, chromatic=chromatic)
-    field_centre = result.field_principal_point
-    intrinsics, note = crop_principal_point(result.intrinsics, lines, to_photo, field_centre=field_centre,
-                                            focal_sigma=result.focal_sigma, chromatic=chromatic)
-    evidence = {**(result.evidence or {}), "principal_point": note}
-    return dataclasses.replace(result, intrinsics=intrinsics, evidence=evidence)
-
-
-def crop_principal_point(
-    intrinsics: Intrinsics, lines: CropLines, to_photo: np.ndarray, *,
-    field_centre: tuple[float, float] | None = None, focal_sigma: float | None = None,
-    chromatic: ChromaticCentre | None = None,
-) -> tuple[Intrinsics, dict[str, Any]]:
-    """``(K, note)``: ``intrinsics`` of a photo enlarged on both axes (``to_photo``: its
-    shrunk-back copy's pixels to its own) with the principal point placed by the photo's
-    vanishing points at the copy's focal, inside the interval the crop allows
-    (:mod:`wildcam.cues.crop_position`; the genuine frame is taken to have the photo's size,
-    centred, as for the FoV prior). With neither a Manhattan frame nor ``field_centre`` it is
-    the interval's middle, the photo's centre. ``field_centre``: the learned field's principal
-    point (its 4-DoF solve, the photo's pixels), a second measurement
-    (:func:`~wildcam.cues.crop_position.with_field_centre`), and ``chromatic`` the photo's
-    :func:`~wildcam.cues.chromatic.chromatic_centre` a third. ``lines``:
-    :func:`~wildcam.cues.crop_position.crop_lines` of the photo. ``focal_sigma``: None (or not
-    a finite positive number, as a calibration without one reports) when ``intrinsics``' focal
-    is known (restore Case 1, the original's); else its log-space sigma,
-    and the vanishing points fit the focal too, with that prior, instead of bending the
-    principal point to a wrong focal (:func:`~wildcam.cues.vanishing.principal_point_given_focal`).
-    Measured with the calibration's own ``focal_sigma`` against a fixed focal, on the placed
-    photos of the paper's edits (worse-axis error in half the side, mean over folders): 12 per
-    folder seed 0 0.289 -> 0.274, seed 1 0.315 -> 0.309; 20 per folder seed 2 0.282 -> 0.270.
-
-    Measured on the paper's edits (30 photos per benchmark folder, the 122 traced on both axes),
-    worse-axis error in half the side, mean over folders: 0.361 centred, 0.319 placed by the
-    vanishing points, 0.301 with the field's principal point as well (0.305 through
-    :meth:`Calibrator.calibrate`). It costs about 120 ms on the 2-core CPU (the photo's line
-    segments 25 ms, their Manhattan frame 24 ms, the fit 69 ms).
-    """
-    k = intrinsics
-    if focal_sigma is not None and not (math.isfinite(focal_sigma) and focal_sigma > 0):
-        focal_sigma = None
-    sx, sy = float(to_photo[0, 0]), float(to_photo[1, 1])
-    focal = math.sqrt(k.fx / sx * k.fy / sy)  # the copy's: square pixels
-    located = locate_principal_point(lines, focal, focal_sigma)
-    measured = with_field_centre(located, field_centre, k.size, chromatic)
-    centre = ((k.width - 1) / 2.0, (k.height - 1) / 2.0)
-    (cx, cy), (interval_x, interval_y) = place_principal_point(measured, (sx, sy), k.size, k.size, centre)
-    note: dict[str, Any] = {"vanishing_points": located is not None, "field": field_centre is not None,
-                            "chromatic": None if chromatic is None else chromatic.as_dict(),
-                            "interval_x": list(interval_x), "interval_y": list(interval_y)}
-    if measured is None:
-        note.update(used=False,
-                    reason="no Manhattan frame, field or chromatic aberration: the crop is taken as centred")
-    else:
-        note.update(used=True, measured=[measured.cx, measured.cy], sigma=[measured.sigma_x, measured.sigma_y])
-    return Intrinsics(k.fx, k.fy, cx, cy, k.width, k.height), note
-
-
-def undone_copy(item: LoadedImage, trace: ResamplingTrace) -> tuple[LoadedImage, np.ndarray]:
-    """``(undone, to_photo)``: the photo shrunk back by its trace's factors
-    (:func:`~wildcam.cues.resampling.undo_enlargement`; its EXIF and path kept) and the 3x3 map
-    from the copy's pixels to the photo's (``K_photo = to_photo @ K_copy``)."""
-    pixels, to_undone = undo_enlargement(item.pixels, trace.scale)
-    return dataclasses.replace(item, pixels=pixels), np.linalg.inv(to_undone)
-
-
-def undone_frame_size(trace: ResamplingTrace, photo_size: tuple[int, int]) -> tuple[int, int] | None:
-    """The genuine frame (``(width, height)`` in the copy's pixels) that the FoV prior and the
-    EXIF focal of a photo shrunk back by ``trace`` refer to; None: the copy's own.
-
-    The paper's edit enlarges by up to 2 and crops back to the photo's size, so the copy is a
-    crop of a genuine frame of ``photo_size``. An enlargement by more than 2 (4.3-9, see
-    :data:`~wildcam.cues.resampling.ALIAS_READINGS`) cropped back would show 1/19-1/81 of that
-    frame; an upscaled whole photo is the likelier origin, so the copy is its own frame."""
-    return None if trace.beyond_2x else photo_size
-
-
-#: log odds (vanishing points and FoV priors) that a uniformly enlarged photo must reach to be read
-#: as a whole photo enlarged rather than a crop of an enlargement (the paper's edit, a digital zoom)
-WHOLE_PHOTO_LOG_ODDS = 0.5
-
-
-def whole_photo_reading(
-    trace: ResamplingTrace,
-    frame: tuple[int, int] | None,
-    log_evidence: Callable[[tuple[int, int] | None], float],
-    min_log_odds: float = WHOLE_PHOTO_LOG_ODDS,
-) -> tuple[bool, float] | None:
-    """Is a photo with a uniform enlargement's trace a crop of an enlargement, or the whole
-    photo enlarged? ``(whole, log odds)``, or None when the question does not arise (a stretch,
-    or a reading already taken as a whole photo, ``frame`` None).
-
-    The paper's edit (and a digital zoom) crops an enlargement back to the photo's size, so the
-    shrunk-back copy is a crop of a genuine frame of the photo's size (the FoV prior of
-    ``frame``); an upscaled whole photo (a video frame scaled to a larger format, a photo resized
-    for display) makes the copy that genuine frame (the prior of the copy's own size). The two
-    readings differ only in that prior, so the ratio of the evidence of the copy's vanishing
-    points under each (``log_evidence(frame)``: the log evidence of the prior of that frame and
-    the vanishing points, EXIF and the field left out) says which the scene supports. The field
-    is left out because it reads any view as a typical one, a crop included, so it would always
-    vote for the whole photo. The whole photo needs ``min_log_odds``: the two priors are only
-    ``log s`` apart, the vanishing points of a crop are weak, and most such photos measured here
-    are crops (see MODEL.md, session 16).
-    """
-    if frame is None or not trace.uniform:
-        return None
-    log_odds = log_evidence(None) - log_evidence(frame)
-    if not math.isfinite(log_odds):
-        return None
-    return log_odds > min_log_odds, float(log_odds)
-
-
-def undone_camera(trace: ResamplingTrace, requested: str) -> str:
-    """The camera model for a photo shrunk back by its resampling trace: :data:`UNDONE_CAMERA`
-    when both axes showed their enlargement, else ``requested`` (``"auto"`` / ``"full"``: the
-    axis without a trace may still be stretched, which the field then has to judge)."""
-    return UNDONE_CAMERA if trace.x.detected and trace.y.detected else requested
-
-
-def mapped_calibration(result: Calibration, to_photo: np.ndarray, size: tuple[int, int], requested: str) -> Calibration:
-    """``result`` (a calibration of a resized copy) for the photo: K, the solves and the field's
-    cell-to-pixel map go through ``to_photo`` (3x3, copy pixels -> photo pixels); the photo is
-    ``size = (width, height)``. The camera model is ``"full"`` (the resize makes fx != fy),
-    except for ``requested="simple"``: then K is the simple camera of the mapped one
-    (``f = sqrt(fx fy)``, centred)."""
-    mapped = transformed_calibration(result, to_photo, size)
-    intrinsics, model = mapped.intrinsics, "full"
-    if requested == "simple":
-        intrinsics, model = simple_camera_of(intrinsics), "simple"
-    return dataclasses.replace(mapped, intrinsics=intrinsics, camera_model=model, requested=requested)
-
-
-def transformed_calibration(result: Calibration, to_photo: np.ndarray, size: tuple[int, int]) -> Calibration:
-    """``result`` with K, the solves and the field's cell-to-pixel map taken through the affine
-    pixel map ``to_photo`` (3x3) to an image of ``size = (width, height)``; all else as it was."""
-    width, height = size
-
-    def solve(s: SolverResult | None) -> SolverResult | None:
-        if s is None:
-            return None
-        return dataclasses.replace(s, intrinsics=s.intrinsics.transformed(to_photo, width, height))
-
-    return dataclasses.replace(
-        result,
-        intrinsics=result.intrinsics.transformed(to_photo, width, height),
-        cell_to_pixel=None if result.cell_to_pixel is None else to_photo @ result.cell_to_pixel,
-        full=solve(result.full),
-        simple=solve(result.simple),
-    )
 
 
 def _as_loaded(image: Any) -> LoadedImage:

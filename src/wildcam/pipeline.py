@@ -12,7 +12,7 @@ each photo's calibration into its steps and runs them where they go fastest:
 3. in a worker process: the solvers and the fusion (:func:`~wildcam.calibrator.finish_photo`).
    A portrait-shaped photo whose field is judged stretched by its aspect alone needs the field
    of the photo turned by 90 degrees (the quarter-turn check of
-   :func:`~wildcam.calibrator.quarter_turned_choice`): step 3 then asks for it, this process
+   :func:`~wildcam.camera_choice.quarter_turned_choice`): step 3 then asks for it, this process
    runs the network on the photo's input turned, and step 3 runs again with it.
 
 The answers are the ones :meth:`Calibrator.calibrate` gives, photo by photo (the same seed for
