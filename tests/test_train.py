@@ -4,6 +4,7 @@ tiny run that checkpoints and resumes."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 from dataclasses import replace
@@ -332,3 +333,24 @@ def test_balanced_sources_draw_each_camera_equally_often(tmp_path, monkeypatch, 
         stream.batch(step)
     share = drawn.count(200.0) / len(drawn)
     assert share == pytest.approx(0.5 if balance else 0.1, abs=0.07)
+
+
+@pytest.mark.parametrize("p_edit", [0.0, 1.0])
+def test_real_edit_probability_decides_whether_a_photo_keeps_its_camera(tmp_path, p_edit):
+    """Unedited (``real_edit_probability`` 0), a photo keeps square pixels and its field of view
+    (the batch's aspect crop aside); edited (1, the paper), every photo is stretched by U(1, 2)."""
+    from wildcam.data.datasets import ImageRecord
+    from wildcam.train import TrainingStream
+
+    path = tmp_path / "photo.png"
+    Image.fromarray(np.random.default_rng(0).integers(0, 255, (240, 320, 3), dtype=np.uint8)).save(path)
+    camera = Intrinsics.from_fov(60.0, 320, 240)
+    cfg = TrainConfig(p_calibrated=1.0, real_edit_probability=p_edit, batch_size=4, long_sides=[160])
+    stream = TrainingStream(cfg, [], [ImageRecord(path, camera, "cam")])
+    samples = [s for step in range(5) for s in stream.batch(step)[1]]
+    aspects = [k.fy / k.fx for _, k in samples]
+    if p_edit == 0.0:
+        assert aspects == pytest.approx([1.0] * len(samples), abs=2e-3)  # rounding of the resize only
+        assert all(k.fx == pytest.approx(camera.fx * 160 / 320, rel=5e-3) for _, k in samples)
+    else:
+        assert np.median([abs(math.log(a)) for a in aspects]) > 0.05  # log U(1, 2) / U(1, 2): median ~0.2

@@ -89,6 +89,11 @@ class TrainConfig:
     # first, then a photo of it, so that a long video of one camera does not outweigh the other
     # cameras. False (the runs up to session 24): every photo equally likely.
     balance_sources: bool = False
+    # Probability that a calibrated photo gets the paper's edit (per-axis resize U(1, 2), cropped
+    # back). 1 (the paper; all runs up to session 24): a real photo is never seen as it was taken,
+    # only narrower than its camera and stretched, so "a real photo" itself becomes a cue to a
+    # narrow, stretched field (MODEL.md, session 25). Below 1 the rest are seen whole, K exact.
+    real_edit_probability: float = 1.0
     holdout_every: int = 10  # every n-th panorama (sorted) is held out for validation
     init_weights: str | None = None  # start from these weights (e.g. the shipped model)
     # IncidenceNet options over the defaults (or over init_weights' architecture): a module
@@ -291,7 +296,8 @@ class TrainingStream:
                 image, intr = undistort(image, intr, record.dist)
             self._image_cache[k] = (image, intr)
         image, intr = self._image_cache[k]
-        image, intr, _ = augment_image(image, intr, rng, AugmentConfig(long_side=long_side))
+        image, intr, _ = augment_image(
+            image, intr, rng, AugmentConfig(long_side=long_side, p_resize_crop=self.cfg.real_edit_probability))
         # crop to the batch's aspect ratio at a random offset (exact: a crop only shifts c)
         h, w = image.shape[:2]
         cw, ch = (w, max(8, round(w / aspect))) if w / h < aspect else (max(8, round(h * aspect)), h)
