@@ -218,3 +218,25 @@ def test_calibrate_reports_an_enlargement(capsys, tmp_path):
     assert record["fy"] / record["fx"] == pytest.approx(1.45 / 1.6, rel=0.02)
     code, records, err = run_cli(capsys, "calibrate", tmp_path / "enlarged.png", "--json", "--no-resampling")
     assert code == 0 and "resampling" not in records[0]["evidence"]
+
+
+def test_a_heic_photo_is_calibrated_like_its_jpeg(capsys, tmp_path):
+    """The iPhone's format end to end: the TUM photo saved as HEIC, turned by its EXIF orientation
+    and carrying a 35 mm focal, reports the displayed size, the orientation and the EXIF focal,
+    and gets the focal the same photo gets as JPEG."""
+    pillow_heif = pytest.importorskip("pillow_heif")
+    image = Image.open(TUM)
+    exif = image.getexif()
+    exif[0x0112] = 6
+    exif.get_ifd(0x8769)[0xA405] = 33  # 33 mm -> f = 33 * 800 / 43.27 = 610 px
+    heic, jpeg = tmp_path / "photo.heic", tmp_path / "photo.jpg"
+    # from the pixels alone: given the opened JPEG, pillow-heif reads its (edited) EXIF orientation
+    # as already applied and writes a file that displays unturned
+    pillow_heif.from_pillow(Image.fromarray(np.asarray(image))).save(heic, quality=95, exif=exif.tobytes())
+    image.save(jpeg, exif=exif.tobytes(), quality=95)
+    code, records, err = run_cli(capsys, "calibrate", heic, jpeg, "--json")
+    assert code == 0, err
+    from_heic, from_jpeg = records
+    assert (from_heic["width"], from_heic["height"], from_heic["exif_orientation"]) == (480, 640, 6)
+    assert from_heic["evidence"]["exif"]["focal"] == pytest.approx(33 * 800 / 43.2666, rel=1e-3)
+    assert from_heic["fx"] == pytest.approx(from_jpeg["fx"], rel=0.03)

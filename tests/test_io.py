@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from wildcam.io import ImageLoadError, load_image
+from wildcam.io import ImageLoadError, displayed_size, load_image
 
 
 def write_jpeg(path, array, orientation=None):
@@ -98,3 +98,45 @@ def test_same_camera_from_exif_needs_every_field_to_agree(tmp_path):
     assert same_camera_from_exif(plain, size, {**plain, "model": "iPhone 7"}, size) is None
     assert same_camera_from_exif(plain, size, {**plain, "focal_length_35mm": 52.0}, size) is None
     assert same_camera_from_exif({}, size, {}, size) is None  # no EXIF: never tied
+
+
+def write_heic(path, array, orientation=None, focal_35mm=None):
+    """``array`` saved as HEIC by pillow-heif, with an EXIF orientation and 35 mm focal if given."""
+    pillow_heif = pytest.importorskip("pillow_heif")
+    exif = Image.Exif()
+    if orientation is not None:
+        exif[0x0112] = orientation
+    if focal_35mm is not None:
+        exif.get_ifd(0x8769)[0xA405] = focal_35mm
+    pillow_heif.from_pillow(Image.fromarray(array)).save(path, quality=95, exif=exif.tobytes())
+    return path
+
+
+def test_heic_photo_is_read_as_displayed_with_its_exif(tmp_path):
+    """A HEIC photo (the iPhone's format) stored 40x30 with orientation 6 displays as 30x40, with
+    the stored top-left corner at the top right, as the same photo saved as JPEG does; its EXIF
+    focal is read. The file's name does not matter: the format is read from its first bytes."""
+    array = np.zeros((30, 40, 3), np.uint8)
+    array[:8, :8] = 255
+    path = write_heic(tmp_path / "IMG_0001.jpg", array, orientation=6, focal_35mm=26)
+    loaded = load_image(path)
+    assert loaded.size == (30, 40) and loaded.stored_size == (40, 30) and loaded.orientation == 6
+    assert loaded.pixels[:5, -5:].mean() > 200 and loaded.pixels[:5, :5].mean() < 50
+    assert loaded.exif["focal_length_35mm"] == 26
+    assert displayed_size(path) == (30, 40) == displayed_size(write_jpeg(tmp_path / "r.jpg", array, orientation=6))
+    jpeg = load_image(write_jpeg(tmp_path / "same.jpg", array, orientation=6))
+    assert np.abs(loaded.pixels.astype(int) - jpeg.pixels.astype(int)).mean() < 8
+
+
+def test_heic_bad_files_raise_clear_errors(tmp_path, monkeypatch):
+    rng = np.random.default_rng(0)
+    path = write_heic(tmp_path / "t.heic", rng.integers(0, 255, (64, 64, 3), dtype=np.uint8))
+    with pytest.raises(ImageLoadError, match="over the limit"):
+        load_image(path, max_pixels=1000)
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+    with pytest.raises(ImageLoadError, match="cannot decode"):
+        load_image(path)
+    monkeypatch.setitem(__import__("sys").modules, "pillow_heif", None)  # as if not installed
+    with pytest.raises(ImageLoadError, match="needs pillow-heif"):
+        load_image(path)

@@ -3,6 +3,11 @@
 Intrinsics reported by wildcam are for the image *as displayed*: the EXIF orientation tag is
 applied (rotating/mirroring the stored pixels) before anything else, as ``cv2.imread`` and
 most viewers do. :class:`LoadedImage` records the tag and the stored size so callers can say so.
+
+Every format Pillow reads is read through it. HEIF/HEIC photos (the default format of iPhones
+since iOS 11) are decoded by ``pillow-heif`` (libheif), called directly rather than registered
+into Pillow, so loading a photo changes no global state; libheif applies the file's own rotation
+and mirroring, and the EXIF orientation it replaces is reported as the photo's ``orientation``.
 """
 
 from __future__ import annotations
@@ -18,7 +23,16 @@ from typing import Any
 import numpy as np
 from PIL import Image, ImageOps, UnidentifiedImageError
 
-__all__ = ["ImageLoadError", "LoadedImage", "jpeg_round_trip", "load_image", "write_bytes_atomic", "DEFAULT_MAX_PIXELS"]
+__all__ = [
+    "DEFAULT_MAX_PIXELS",
+    "ImageLoadError",
+    "displayed_size",
+    "LoadedImage",
+    "is_heif",
+    "jpeg_round_trip",
+    "load_image",
+    "write_bytes_atomic",
+]
 
 DEFAULT_MAX_PIXELS = 80_000_000
 """Images with more pixels than this are refused (decompression-bomb guard)."""
@@ -96,6 +110,67 @@ def _exif_metadata(image: Image.Image) -> dict[str, Any]:
     return out
 
 
+#: ISO-BMFF major brands of HEIF images coded with HEVC (and the generic image brands), which
+#: ``pillow-heif`` decodes; AVIF (``avif``, ``avis``) is left to Pillow
+_HEIF_BRANDS = frozenset({b"heic", b"heix", b"heim", b"heis", b"hevc", b"hevx", b"hevm", b"hevs", b"mif1", b"msf1"})
+
+
+def is_heif(path: str | Path) -> bool:
+    """Whether the file at ``path`` starts like a HEIF/HEIC image (an ISO-BMFF ``ftyp`` box
+    with a HEIF major brand), whatever its name."""
+    with open(path, "rb") as handle:
+        head = handle.read(12)
+    return len(head) == 12 and head[4:8] == b"ftyp" and head[8:12] in _HEIF_BRANDS
+
+
+def _open_heif_file(path: Path) -> Any:
+    """The ``pillow_heif.HeifFile`` of ``path``, its pixels not yet decoded.
+
+    Raises:
+        ImageLoadError: ``pillow-heif`` is not installed.
+    """
+    try:
+        import pillow_heif
+    except ImportError:
+        raise ImageLoadError(f"{path}: a HEIF/HEIC photo; reading it needs pillow-heif "
+                             "(pip install pillow-heif)") from None
+    return pillow_heif.open_heif(path, convert_hdr_to_8bit=True)
+
+
+def _open_heif(path: Path, max_pixels: int) -> tuple[Image.Image, int]:
+    """``(image as displayed, EXIF orientation it had)`` of a HEIF file, by ``pillow-heif``.
+
+    Raises:
+        ImageLoadError: ``pillow-heif`` is not installed, or the image is over ``max_pixels``.
+    """
+    heif = _open_heif_file(path)
+    _check_size(path, *heif.size, max_pixels)
+    image = heif.to_pillow()
+    return image, int(image.info.get("original_orientation") or 1)
+
+
+def displayed_size(path: str | Path) -> tuple[int, int]:
+    """``(width, height)`` of the image at ``path`` as displayed (EXIF orientation, or a HEIF
+    file's own rotation, applied), from its header only: no pixels are decoded."""
+    path = Path(path)
+    if is_heif(path):
+        heif = _open_heif_file(path)
+        return heif.size  # libheif's size is after the file's rotation
+    with Image.open(path) as image:
+        width, height = image.size
+        if image.getexif().get(_EXIF_ORIENTATION, 1) in (5, 6, 7, 8):
+            width, height = height, width
+    return width, height
+
+
+def _decode_heif(path: Path, max_pixels: int) -> tuple[np.ndarray, int, tuple[int, int], dict[str, Any]]:
+    """``(pixels, orientation, stored size, exif)`` of a HEIF file (see :func:`load_image`)."""
+    image, orientation = _open_heif(path, max_pixels)
+    width, height = image.size
+    stored = (height, width) if orientation in (5, 6, 7, 8) else (width, height)
+    return _to_rgb8(image), orientation, stored, _exif_metadata(image)
+
+
 def load_image(path: str | Path, *, max_pixels: int = DEFAULT_MAX_PIXELS) -> LoadedImage:
     """Decode ``path`` to RGB uint8 with its EXIF orientation applied.
 
@@ -111,22 +186,10 @@ def load_image(path: str | Path, *, max_pixels: int = DEFAULT_MAX_PIXELS) -> Loa
     if path.stat().st_size == 0:
         raise ImageLoadError(f"{path}: the file is empty")
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("error", Image.DecompressionBombWarning)
-            with Image.open(path) as image:
-                width, height = image.size
-                if width <= 0 or height <= 0:
-                    raise ImageLoadError(f"{path}: the image has zero size ({width}x{height})")
-                if width * height > max_pixels:
-                    raise ImageLoadError(
-                        f"{path}: {width}x{height} is {width * height / 1e6:.0f} MP, over the limit of "
-                        f"{max_pixels / 1e6:.0f} MP"
-                    )
-                image.load()
-                orientation = int(image.getexif().get(_EXIF_ORIENTATION, 1) or 1)
-                exif = _exif_metadata(image)
-                upright = ImageOps.exif_transpose(image)
-                pixels = _to_rgb8(upright)
+        if is_heif(path):
+            pixels, orientation, (width, height), exif = _decode_heif(path, max_pixels)
+        else:
+            pixels, orientation, (width, height), exif = _decode_with_pillow(path, max_pixels)
     except ImageLoadError:
         raise
     except (Image.DecompressionBombError, Image.DecompressionBombWarning):
@@ -135,11 +198,34 @@ def load_image(path: str | Path, *, max_pixels: int = DEFAULT_MAX_PIXELS) -> Loa
         raise ImageLoadError(f"{path}: not an image file (or an unsupported format)") from None
     except OSError as exc:
         raise ImageLoadError(f"{path}: cannot decode the image ({exc})") from None
-    except (ValueError, SyntaxError, MemoryError) as exc:
+    except (ValueError, SyntaxError, MemoryError, RuntimeError) as exc:
         raise ImageLoadError(f"{path}: cannot decode the image ({type(exc).__name__}: {exc})") from None
     if pixels.ndim != 3 or pixels.shape[0] == 0 or pixels.shape[1] == 0:
         raise ImageLoadError(f"{path}: decoded to an empty image")
     return LoadedImage(pixels=pixels, path=path, orientation=orientation, stored_size=(width, height), exif=exif)
+
+
+def _decode_with_pillow(path: Path, max_pixels: int) -> tuple[np.ndarray, int, tuple[int, int], dict[str, Any]]:
+    """``(pixels, orientation, stored size, exif)`` of a file Pillow reads (see :func:`load_image`)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", Image.DecompressionBombWarning)
+        with Image.open(path) as image:
+            width, height = image.size
+            _check_size(path, width, height, max_pixels)
+            image.load()
+            orientation = int(image.getexif().get(_EXIF_ORIENTATION, 1) or 1)
+            exif = _exif_metadata(image)
+            return _to_rgb8(ImageOps.exif_transpose(image)), orientation, (width, height), exif
+
+
+def _check_size(path: Path, width: int, height: int, max_pixels: int) -> None:
+    """Refuse, before decoding, an image of zero size or of more than ``max_pixels``."""
+    if width <= 0 or height <= 0:
+        raise ImageLoadError(f"{path}: the image has zero size ({width}x{height})")
+    if width * height > max_pixels:
+        raise ImageLoadError(
+            f"{path}: {width}x{height} is {width * height / 1e6:.0f} MP, over the limit of {max_pixels / 1e6:.0f} MP"
+        )
 
 
 def jpeg_round_trip(pixels: np.ndarray, quality: int) -> np.ndarray:

@@ -32,6 +32,7 @@ from PIL import Image
 from torch.utils.data import Dataset
 
 from ..camera import Intrinsics
+from ..io import displayed_size
 from ..io import load_image as read_image
 from .augment import AugmentConfig, augment_image, resize_long_side
 
@@ -82,11 +83,7 @@ def _nonzero_dist(values: Iterable[float] | None) -> tuple[float, ...] | None:
 
 def _image_size(path: Path) -> tuple[int, int]:
     """``(width, height)`` as displayed (EXIF orientation applied), from the header only."""
-    with Image.open(path) as im:
-        w, h = im.size
-        if im.getexif().get(0x0112, 1) in (5, 6, 7, 8):
-            w, h = h, w
-    return w, h
+    return displayed_size(path)
 
 
 def _slug(text: str) -> str:
