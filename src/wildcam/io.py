@@ -110,17 +110,39 @@ def _exif_metadata(image: Image.Image) -> dict[str, Any]:
     return out
 
 
-#: ISO-BMFF major brands of HEIF images coded with HEVC (and the generic image brands), which
-#: ``pillow-heif`` decodes; AVIF (``avif``, ``avis``) is left to Pillow
-_HEIF_BRANDS = frozenset({b"heic", b"heix", b"heim", b"heis", b"hevc", b"hevx", b"hevm", b"hevs", b"mif1", b"msf1"})
+#: ISO-BMFF brands of HEIF images coded with HEVC, which ``pillow-heif`` decodes
+_HEVC_BRANDS = frozenset({b"heic", b"heix", b"heim", b"heis", b"hevc", b"hevx", b"hevm", b"hevs"})
+#: generic image brands, used by HEIC and AVIF files alike: their compatible brands decide
+_GENERIC_BRANDS = frozenset({b"mif1", b"msf1"})
 
 
 def is_heif(path: str | Path) -> bool:
-    """Whether the file at ``path`` starts like a HEIF/HEIC image (an ISO-BMFF ``ftyp`` box
-    with a HEIF major brand), whatever its name."""
+    """Whether the file at ``path`` starts like a HEIF/HEIC image coded with HEVC (an ISO-BMFF
+    ``ftyp`` box with a HEVC brand as its major brand, or a generic image brand with a HEVC
+    brand among its compatible ones), whatever its name. AVIF files are left to Pillow.
+
+    >>> import tempfile, os
+    >>> def starts(major, *compatible):
+    ...     box = major + bytes(4) + b"".join(compatible)
+    ...     with tempfile.NamedTemporaryFile(delete=False) as f:
+    ...         f.write((8 + len(box)).to_bytes(4, "big") + b"ftyp" + box)
+    ...     try:
+    ...         return is_heif(f.name)
+    ...     finally:
+    ...         os.unlink(f.name)
+    >>> starts(b"heic", b"mif1"), starts(b"mif1", b"heic"), starts(b"mif1", b"avif"), starts(b"avif", b"mif1")
+    (True, True, False, False)
+    """
     with open(path, "rb") as handle:
-        head = handle.read(12)
-    return len(head) == 12 and head[4:8] == b"ftyp" and head[8:12] in _HEIF_BRANDS
+        head = handle.read(64)
+    if len(head) < 12 or head[4:8] != b"ftyp":
+        return False
+    major = head[8:12]
+    if major in _HEVC_BRANDS:
+        return True
+    box_end = min(int.from_bytes(head[:4], "big"), len(head))
+    compatible = {head[k:k + 4] for k in range(16, box_end - 3, 4)}
+    return major in _GENERIC_BRANDS and bool(compatible & _HEVC_BRANDS)
 
 
 def _open_heif_file(path: Path) -> Any:
