@@ -170,8 +170,8 @@ def test_case2_random_edits_restore_to_a_simple_camera_without_losing_content(rn
         f = rng.uniform(150, 1500)
         K = Intrinsics(f, f, (w - 1) / 2, (h - 1) / 2, w, h)
         _, K_edit, _ = random_resize_crop(np.zeros((h, w), np.uint8), K, rng)
-        result = restore_unknown(K_edit)
-        assert result.restored.is_simple(rtol=1e-9)
+        result = restore_unknown(K_edit, aspect_tol=0.0)  # every stretch an edit: the canvas is computed
+        assert result.edited and result.restored.is_simple(rtol=1e-9)
         assert result.restored.fx == pytest.approx(K_edit.fx) and result.restored.fy == pytest.approx(K_edit.fx)
         W, H = result.restored_size
         x0, y0, x1, y1 = result.footprint()
@@ -336,6 +336,15 @@ def test_cli_end_to_end_case1_and_case2(shipped_weights, tmp_path, capsys):
 
     code, out, err = run_cli(["restore", DATA / "tum_office.jpg"], capsys)
     assert code == 0 and out.startswith(str(DATA / "tum_office.jpg")) and "case 2" in out
+
+    # a genuine photo judged genuine is written as it is
+    code, out, err = run_cli(["restore", DATA / "tum_office.jpg", "--json", "-o", tmp_path / "same.png"], capsys)
+    assert code == 0, err
+    record = json.loads(out)
+    assert not record["edited"], record["reasons"]
+    assert record["restored_size"] == [640, 480] and record["delta_K"] == np.eye(3).tolist()
+    restored = np.asarray(Image.open(tmp_path / "same.png").convert("RGB"))
+    assert np.array_equal(restored, np.asarray(Image.open(DATA / "tum_office.jpg").convert("RGB")))
 
 
 def test_cli_detects_a_strong_edit(shipped_weights, tmp_path, capsys):
@@ -608,3 +617,27 @@ def test_case1_measures_the_chromatic_centre_only_when_asked(monkeypatch):
     assert given == found and calls == [1]
     with pytest.raises(TypeError, match="chromatic"):
         locate_crop_principal_point(photo, original, trace, chromatic=True)  # type: ignore[arg-type]
+
+
+def test_case2_leaves_a_photo_judged_genuine_as_it_is():
+    """A field estimate whose stretch and offset stay within the tolerances is noise, not an
+    edit: nothing is undone (delta_K the identity, the photo's own size, a simple camera), and
+    the written restoration is the photo itself."""
+    noisy = Intrinsics(500.0 * math.exp(0.8 * ASPECT_TOL), 500.0, 300.0, 260.0, 640, 480)
+    result = restore_unknown(noisy)
+    assert not result.edited and result.restored_size == (640, 480)
+    np.testing.assert_array_equal(result.delta_K, np.eye(3))
+    k = result.restored
+    assert k.fx == pytest.approx(k.fy) == pytest.approx(math.sqrt(noisy.fx * noisy.fy))
+    assert (k.cx, k.cy) == (319.5, 239.5)
+    photo = np.random.default_rng(0).integers(0, 255, (480, 640, 3), dtype=np.uint8)
+    np.testing.assert_array_equal(restore_image(photo, result), photo)
+
+
+def test_case1_writes_a_photo_judged_genuine_unchanged():
+    original = Intrinsics(500.0, 500.0, 319.5, 239.5, 640, 480)
+    estimate = Intrinsics(520.0, 515.0, 325.0, 236.0, 640, 480)  # within SCALE_TOL and SHIFT_TOL
+    result = restore_known(estimate, original)
+    assert not result.edited
+    photo = np.random.default_rng(1).integers(0, 255, (480, 640, 3), dtype=np.uint8)
+    np.testing.assert_array_equal(restore_image(photo, result), photo)

@@ -45,6 +45,7 @@ import cv2
 import numpy as np
 
 from ..camera import Intrinsics, pad_transform, resize_transform
+from ..camera_choice import simple_camera_of
 from ..cues.chromatic import ChromaticCentre, chromatic_centre
 from ..cues.crop_position import (
     CropLines,
@@ -375,8 +376,11 @@ def restore_unknown(estimate: Intrinsics, *, aspect_tol: float = ASPECT_TOL,
 
     Detected when ``|log(fx' / fy')| > aspect_tol`` or the principal point is off centre by more
     than ``centre_tol`` (e_b units, ``2 |c - (w - 1) / 2| / w``) on either axis, or when the
-    image's resampling ``trace`` shows an enlargement. The restoration is computed either way
-    (for a genuine photo it is close to the identity); see the module docstring for the canvas.
+    image's resampling ``trace`` shows an enlargement; see the module docstring for the canvas.
+    A photo with no edit detected is left as it is: ``delta_K`` is the identity, the restored
+    size the photo's, and the restored K the estimate's simple camera (square pixels, centred),
+    since the estimate's departures from one were judged noise. (Undoing them anyway stretched
+    and padded genuine photos by the field's 4-DoF error: the TUM test photo came out 646 x 591.)
     """
     w, h = estimate.size
     r = estimate.fx / estimate.fy
@@ -396,6 +400,12 @@ def restore_unknown(estimate: Intrinsics, *, aspect_tol: float = ASPECT_TOL,
         if trace.detected:
             reasons.append(f"resampling trace: enlarged by {sx:.3f} x {sy:.3f}")
 
+    tolerances = {"aspect_tol": aspect_tol, "centre_tol": centre_tol}
+    if not reasons:
+        return RestoreResult(
+            edited=False, delta_K=np.eye(3), box=None, restored_size=(w, h), case=2, estimate=estimate, reasons=(),
+            restored=simple_camera_of(estimate), original=None, measures=measures, tolerances=tolerances,
+        )
     # delta_K_f: scale y by r (square pixels); then pad to centre the principal point
     dK_f = resize_transform(1.0, r)
     bx, by = estimate.cx + 0.5, estimate.cy + 0.5  # pixel-corner coordinates (the appendix's)
@@ -408,7 +418,7 @@ def restore_unknown(estimate: Intrinsics, *, aspect_tol: float = ASPECT_TOL,
     return RestoreResult(
         edited=bool(reasons), delta_K=dK, box=None, restored_size=(width, height), case=2, estimate=estimate,
         reasons=tuple(reasons), restored=estimate.transformed(dK, width, height), original=None,
-        measures=measures, tolerances={"aspect_tol": aspect_tol, "centre_tol": centre_tol},
+        measures=measures, tolerances=tolerances,
     )
 
 
@@ -482,7 +492,9 @@ def restore_image(image: np.ndarray, result: RestoreResult, *, interpolation: in
         max_pixels: refuse larger outputs (an estimate far off can ask for a huge canvas).
 
     Returns:
-        ``(H, W[, C])`` with ``(W, H) = result.restored_size``; zeros outside the input.
+        ``(H, W[, C])`` with ``(W, H) = result.restored_size``; zeros outside the input. A photo
+        with no edit detected (``result.edited`` False) is returned as it is (a copy): in Case 1
+        its ``delta_K`` is the estimate's small departure from the original K, which is noise.
 
     Raises:
         ValueError: the image does not match the estimate's size, or the output is too large.
@@ -490,6 +502,8 @@ def restore_image(image: np.ndarray, result: RestoreResult, *, interpolation: in
     if image.shape[:2] != (result.estimate.height, result.estimate.width):
         raise ValueError(f"image of shape {image.shape} does not match the estimate's "
                          f"{result.estimate.width}x{result.estimate.height}")
+    if not result.edited:
+        return image.copy()
     width, height = result.restored_size
     if width * height > max_pixels or max(width, height) > _MAX_SIDE:
         raise ValueError(f"the restored image would be {width}x{height} pixels, too large (the estimate's "
