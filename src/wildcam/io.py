@@ -26,8 +26,8 @@ from PIL import Image, ImageOps, UnidentifiedImageError
 __all__ = [
     "DEFAULT_MAX_PIXELS",
     "ImageLoadError",
-    "displayed_size",
     "LoadedImage",
+    "displayed_size",
     "is_heif",
     "jpeg_round_trip",
     "load_image",
@@ -38,6 +38,8 @@ DEFAULT_MAX_PIXELS = 80_000_000
 """Images with more pixels than this are refused (decompression-bomb guard)."""
 
 _EXIF_ORIENTATION = 0x0112
+#: EXIF orientations that turn the image by a quarter: its displayed width is its stored height
+_SIDES_SWAPPED = frozenset({5, 6, 7, 8})
 _EXIF_IFD = 0x8769
 _EXIF_TAGS = {
     0x920A: "focal_length_mm",
@@ -159,18 +161,6 @@ def _open_heif_file(path: Path) -> Any:
     return pillow_heif.open_heif(path, convert_hdr_to_8bit=True)
 
 
-def _open_heif(path: Path, max_pixels: int) -> tuple[Image.Image, int]:
-    """``(image as displayed, EXIF orientation it had)`` of a HEIF file, by ``pillow-heif``.
-
-    Raises:
-        ImageLoadError: ``pillow-heif`` is not installed, or the image is over ``max_pixels``.
-    """
-    heif = _open_heif_file(path)
-    _check_size(path, *heif.size, max_pixels)
-    image = heif.to_pillow()
-    return image, int(image.info.get("original_orientation") or 1)
-
-
 def displayed_size(path: str | Path) -> tuple[int, int]:
     """``(width, height)`` of the image at ``path`` as displayed (EXIF orientation, or a HEIF
     file's own rotation, applied), from its header only: no pixels are decoded."""
@@ -180,16 +170,20 @@ def displayed_size(path: str | Path) -> tuple[int, int]:
         return heif.size  # libheif's size is after the file's rotation
     with Image.open(path) as image:
         width, height = image.size
-        if image.getexif().get(_EXIF_ORIENTATION, 1) in (5, 6, 7, 8):
+        if image.getexif().get(_EXIF_ORIENTATION, 1) in _SIDES_SWAPPED:
             width, height = height, width
     return width, height
 
 
 def _decode_heif(path: Path, max_pixels: int) -> tuple[np.ndarray, int, tuple[int, int], dict[str, Any]]:
-    """``(pixels, orientation, stored size, exif)`` of a HEIF file (see :func:`load_image`)."""
-    image, orientation = _open_heif(path, max_pixels)
+    """``(pixels, orientation, stored size, exif)`` of a HEIF file (see :func:`load_image`):
+    libheif applies the file's rotation, and ``orientation`` is the EXIF tag it replaced."""
+    heif = _open_heif_file(path)
+    _check_size(path, *heif.size, max_pixels)
+    image = heif.to_pillow()
+    orientation = int(image.info.get("original_orientation") or 1)
     width, height = image.size
-    stored = (height, width) if orientation in (5, 6, 7, 8) else (width, height)
+    stored = (height, width) if orientation in _SIDES_SWAPPED else (width, height)
     return _to_rgb8(image), orientation, stored, _exif_metadata(image)
 
 
