@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 import torch
+from conftest import faint_noise
 
 from wildcam.calibrator import Calibrator
 from wildcam.camera import Intrinsics
@@ -52,7 +53,7 @@ def test_perfect_field_gives_exact_k_in_original_pixels(size):
     w, h = size
     intr = Intrinsics(0.9 * w, 0.95 * w, 0.45 * w, 0.55 * h, w, h)
     cal = Calibrator(network=PerfectNet(intr, 320), long_side=320)
-    image = np.zeros((h, w, 3), np.uint8)
+    image = faint_noise(h, w)
     result = cal.calibrate(image, "full", method="field")
     assert result.intrinsics.K == pytest.approx(intr.K, rel=1e-5)
     assert result.camera_model == "full"
@@ -61,7 +62,7 @@ def test_perfect_field_gives_exact_k_in_original_pixels(size):
 def test_auto_picks_simple_for_a_genuine_camera_and_full_for_an_edited_one():
     genuine = Intrinsics.from_fov(60.0, 640, 480)
     edited = genuine.scaled(1.6, 1.1).cropped(150, 20, 640, 480)
-    image = np.zeros((480, 640, 3), np.uint8)
+    image = faint_noise(480, 640)
     for intr, expected in ((genuine, "simple"), (edited, "full")):
         cal = Calibrator(network=PerfectNet(intr, 320))
         assert cal.calibrate(image, "auto", method="field").camera_model == expected
@@ -73,7 +74,7 @@ def test_a_stretch_read_into_the_photos_shape_fails_the_quarter_turn_check():
     photo's focal (the network's stretch of a portrait-shaped input, see quarter_turn_check)."""
     genuine = Intrinsics.from_fov(60.0, 480, 640)
     stretched = genuine.scaled(1.0, 1.6).cropped(0, 192, 480, 640)  # a stretch the pixels have
-    image = np.zeros((640, 480, 3), np.uint8)
+    image = faint_noise(640, 480)
     kept = Calibrator(network=PerfectNet(stretched)).calibrate(image, "auto", method="field")
     assert kept.camera_model == "full" and kept.evidence["quarter_turn"]["stretch_kept"]
     assert kept.intrinsics.K == pytest.approx(stretched.K, rel=1e-5)
@@ -104,7 +105,7 @@ def test_a_stretch_read_into_the_photos_shape_fails_the_quarter_turn_check():
 def test_shared_frames_stretch_must_survive_a_quarter_turn_too():
     genuine = Intrinsics.from_fov(60.0, 480, 640)
     stretched = genuine.scaled(1.0, 1.6).cropped(0, 192, 480, 640)
-    frames = [np.full((640, 480, 3), v, np.uint8) for v in (0, 9)]
+    frames = [faint_noise(640, 480, seed=v) for v in (0, 1)]
     kept = Calibrator(network=PerfectNet(stretched)).calibrate_shared(frames, "auto", method="field")
     assert kept.camera_model == "full" and kept.evidence["quarter_turn"]["stretch_kept"]
     read_in = Calibrator(network=PerfectNet(stretched, turned=turned_camera(genuine)))
@@ -135,7 +136,7 @@ def test_choose_camera_model_thresholds():
 def test_batch_equals_single_calls():
     intr = Intrinsics.from_fov(70.0, 320, 240)
     cal = Calibrator(network=PerfectNet(intr, 320))
-    images = [np.zeros((240, 320, 3), np.uint8)] * 3
+    images = [faint_noise(240, 320)] * 3
     batch = cal.calibrate_batch(images, "simple", method="field")
     single = cal.calibrate(images[0], "simple", method="field")
     assert all(r.intrinsics == single.intrinsics for r in batch)
@@ -154,10 +155,10 @@ def test_the_network_predicts_in_eval_mode_and_keeps_its_own():
     intr = Intrinsics.from_fov(60.0, 64, 48)
     cal = Calibrator(network=Recording(intr, 64), long_side=64)
     cal.network.train()
-    cal.calibrate(np.zeros((48, 64, 3), np.uint8), "full", method="field")
+    cal.calibrate(faint_noise(48, 64), "full", method="field")
     assert seen == [False] and cal.network.training
     cal.network.eval()
-    cal.calibrate(np.zeros((48, 64, 3), np.uint8), "full", method="field")
+    cal.calibrate(faint_noise(48, 64), "full", method="field")
     assert seen == [False, False] and not cal.network.training
 
 
@@ -231,7 +232,7 @@ def test_shared_fused_calibration_pools_every_frames_vanishing_points():
 def test_edited_photo_keeps_the_fields_aspect_and_centre_when_its_focal_is_fused():
     genuine = Intrinsics.from_fov(60.0, 640, 480)
     edited = genuine.scaled(1.6, 1.1).cropped(150, 20, 640, 480)
-    image = np.zeros((480, 640, 3), np.uint8)  # no lines: the evidence is the field and the prior
+    image = faint_noise(480, 640)  # no lines: the evidence is the field and the prior
     cal = Calibrator(network=PerfectNet(edited, 320))
     as_field = cal.calibrate(image, "auto")
     assert as_field.camera_model == "full" and as_field.intrinsics.K == pytest.approx(edited.K, rel=1e-4)
@@ -282,7 +283,7 @@ def test_simple_camera_falls_back_to_the_4dof_fit_when_no_centred_camera_fits():
     w, h = 1241, 376
     off_centre = Intrinsics(700.0, 760.0, 0.25 * w, 0.5 * h, w, h)  # principal point far off centre
     cal = Calibrator(network=PerfectNet(off_centre, 320), long_side=320)
-    result = cal.calibrate(np.zeros((h, w, 3), np.uint8), "simple", method="field")
+    result = cal.calibrate(faint_noise(h, w), "simple", method="field")
     assert result.camera_model == "simple"
     assert result.simple.extra["from_full"] and "1-DoF" in result.simple.extra["simple_error"]
     assert result.intrinsics.fx == result.intrinsics.fy == pytest.approx(math.sqrt(700.0 * 760.0), rel=1e-4)

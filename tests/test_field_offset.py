@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 import pytest
+from conftest import faint_noise
 from test_calibrator import PerfectNet
 
 from wildcam.calibrator import Calibrator
@@ -64,7 +64,7 @@ def test_a_network_that_shifts_its_field_gives_exact_k_once_the_shift_is_undone(
     sx, sy = image_layout(w, h, 320).scale
     shifted = Intrinsics(truth.fx, truth.fy, truth.cx + shift[0] / sx, truth.cy + shift[1] / sy, w, h)
     cal = Calibrator(network=PerfectNet(shifted, 320), long_side=320)
-    image = np.zeros((h, w, 3), np.uint8)
+    image = faint_noise(h, w)
     assert cal.calibrate(image, "full", method="field").intrinsics.K == pytest.approx(shifted.K, rel=1e-5)
     cal.field_offset = FieldOffset(320, (1.0,), (shift[0],), (shift[1],))
     # max(w, h) / 320 photo pixels per network pixel, as the table is measured; exact up to rounding
@@ -78,7 +78,7 @@ def test_the_1dof_solve_keeps_the_field_as_predicted():
     shifted = Intrinsics(560.0, 560.0, truth.cx + 3.0, truth.cy - 2.0, w, h)  # small enough for a 1-DoF fit
     cal = Calibrator(network=PerfectNet(shifted, 320), long_side=320)
     cal.field_offset = FieldOffset(320, (1.0,), (1.5,), (-1.0,))
-    field, cell_to_pixel = cal.predict_fields([np.zeros((h, w, 3), np.uint8)])[0]
+    field, cell_to_pixel = cal.predict_fields([faint_noise(h, w)])[0]
     _, full, simple = cal.solve_field(field, cell_to_pixel, (w, h), "auto", **cal._solver_options())
     _, raw_full, raw_simple = Calibrator.solve_field(field, cell_to_pixel, (w, h), "auto")
     assert simple is not None and raw_simple is not None and simple.intrinsics == raw_simple.intrinsics

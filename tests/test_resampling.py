@@ -9,6 +9,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from conftest import faint_noise
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from PIL import Image
@@ -391,7 +392,7 @@ def test_a_weak_trace_does_not_overrule_exif_of_the_photos_own_frame():
     weak_strength = (DEFAULT_MIN_STRENGTH + EXIF_FRAME_MIN_STRENGTH) / 2
     weak = ResamplingTrace(AxisTrace(1.4, weak_strength, True), AxisTrace(1.7, 3.0, False))
     strong = ResamplingTrace(AxisTrace(1.4, EXIF_FRAME_MIN_STRENGTH + 1, True), AxisTrace(1.7, 3.0, False))
-    pixels = np.zeros((120, 160, 3), np.uint8)
+    pixels = faint_noise(120, 160)
     camera_frame = {"focal_length_35mm": 35.0, "exif_width": 1600, "exif_height": 1200}
     photo = LoadedImage(pixels=pixels, path=Path("p.jpg"), exif=camera_frame)
     kept_aside = trace_for_calibration(photo, weak)

@@ -25,6 +25,7 @@ from .borders import Borders, find_uniform_borders, symmetric_trim
 from .calibration import Calibration
 from .camera import Intrinsics
 from .camera_choice import choose_camera_model, quarter_turned_choice, simple_from_full
+from .content import MIN_IMAGE_SIDE, blank_reason, check_image_size
 from .crop_placement import placed_principal_point, with_chromatic_centre
 from .cues.chromatic import ChromaticCentre, chromatic_centre
 from .cues.crop_position import CropLines, crop_lines
@@ -45,7 +46,7 @@ from .enlargement import (
 )
 from .exif import exif_describes_frame, focal_from_exif
 from .fusion import FocalEvidence, FusedFocal, FusionSettings, exif_evidence, fuse_focal
-from .io import ImageLoadError, LoadedImage, load_image
+from .io import LoadedImage, load_image
 from .model.field_offset import FieldOffset
 from .model.inference import fold_batchnorm
 from .model.network import IncidenceNet
@@ -70,6 +71,7 @@ __all__ = [
     "Calibration",
     "CalibrationSettings",
     "Calibrator",
+    "blank_calibration",
     "check_image_size",
     "field_answers_alone",
     "field_piece",
@@ -82,8 +84,6 @@ CAMERA_MODELS = ("auto", "simple", "full")
 METHODS = ("fused", "field", "vp")
 #: a shared calibration fuses at most this many frames' vanishing points (the most trusted)
 MAX_SHARED_VP_EVIDENCE = 100
-#: the smallest image side (pixels) calibrated: below it there is no geometry to read
-MIN_IMAGE_SIDE = 16
 
 
 def field_answers_alone(method: str, chosen: str, full: SolverResult | None, full_focal: str) -> bool:
@@ -437,7 +437,10 @@ class Calibrator:
         solve alone, ``"vp"`` the vanishing points and the prior without the network. The frames
         must share one size. With ``trim_borders``, bars that every frame has (a letterboxed
         video) are trimmed from all of them, the narrowest frame's on each edge
-        (:func:`shared_bars`), as in :meth:`calibrate_batch`.
+        (:func:`shared_bars`), as in :meth:`calibrate_batch`. Blank frames (one colour:
+        :func:`~wildcam.content.blank_reason`, a fade to black) are left out of everything and
+        counted in ``evidence["blank_frames"]``; when every frame is blank the answer is
+        :func:`blank_calibration`'s.
 
         Raises:
             ValueError: the images differ in size, or an unknown method.
@@ -451,11 +454,24 @@ class Calibrator:
         sizes = {item.size for item in loaded}
         if len(sizes) != 1:
             raise ValueError(f"shared-camera images must have one size, got {sorted(sizes)}")
-        bars = shared_bars(loaded) if trim_borders else None
-        if bars is None:
-            return self._calibrate_shared_frames(loaded, camera, method, seed)
-        result = self._calibrate_shared_frames([trimmed_photo(item, bars) for item in loaded], camera, method, seed)
-        return framed_calibration(result, bars, loaded[0].size)
+        reasons = [blank_reason(item.pixels) for item in loaded]
+        frames = [item for item, reason in zip(loaded, reasons, strict=True) if reason is None]
+        if not frames:
+            size = loaded[0].size
+            work = PhotoWork(size, {}, size, None, None, blank=f"every frame: {reasons[0]}")
+            result = blank_calibration(self.settings(), work, camera, method=method)
+        else:
+            bars = shared_bars(frames) if trim_borders else None
+            if bars is None:
+                result = self._calibrate_shared_frames(frames, camera, method, seed)
+            else:
+                trimmed = [trimmed_photo(item, bars) for item in frames]
+                result = framed_calibration(self._calibrate_shared_frames(trimmed, camera, method, seed), bars,
+                                            loaded[0].size)
+        if len(frames) == len(loaded):
+            return result
+        evidence = {**(result.evidence or {}), "blank_frames": len(loaded) - len(frames)}
+        return dataclasses.replace(result, evidence=evidence)
 
     def _calibrate_shared_frames(self, loaded: list[LoadedImage], camera: str, method: str, seed: int) -> Calibration:
         """:meth:`calibrate_shared` of loaded frames of one size, as they are."""
@@ -669,6 +685,8 @@ class PhotoWork:
         chromatic: the photo's :func:`~wildcam.cues.chromatic.chromatic_centre`, measured with
             ``crop_lines`` and for every photo when :func:`wants_chromatic`; None when not measured
             or when it shows no lateral chromatic aberration.
+        blank: why the photo shows nothing to calibrate from (:func:`~wildcam.content.blank_reason`:
+            one colour, give or take the noise); None for a photo with content.
     """
 
     size: tuple[int, int]
@@ -680,6 +698,7 @@ class PhotoWork:
     bars: Borders | None = None
     framed_size: tuple[int, int] | None = None
     chromatic: ChromaticCentre | None = None
+    blank: str | None = None
 
 
 def stage_photo(
@@ -701,7 +720,11 @@ def stage_photo(
     (:func:`undone_copy`); when both axes were and ``camera`` is not ``"simple"``, the photo's
     line segments on the copy and their Manhattan frame (found at ``seed``) are kept
     (``work.crop_lines``) to place the crop's principal point. ``pixels`` (``(H, W, 3)`` uint8)
-    is what the network and the vanishing points then see."""
+    is what the network and the vanishing points then see. A blank photo
+    (:func:`~wildcam.content.blank_reason`) is staged as it is, with ``work.blank`` set."""
+    blank = blank_reason(item.pixels)
+    if blank is not None:
+        return PhotoWork(item.size, item.exif, item.size, None, None, blank=blank), item.pixels
     bars = photo_bars(item, use_exif=use_exif) if trim_borders else None
     if bars is not None:
         framed_size = item.size
@@ -805,7 +828,9 @@ def finish_photo(
     :func:`stage_photo`), mapped back to the photo when it was a shrunk-back copy (as a crop of
     a genuine photo of the photo's own size: :func:`undone_camera`, ``fusion_undone``), with the
     trace in ``evidence["resampling"]``. ``field``, ``vanishing_points`` and ``turned_field`` are
-    those of the staged image."""
+    those of the staged image. A blank photo (``work.blank``) gets :func:`blank_calibration`."""
+    if work.blank is not None:
+        return blank_calibration(settings, work, camera, method=method, use_exif=use_exif)
     placed = False  # whether the crop's principal point was placed (then the chromatic centre is in it)
     if work.to_photo is None:
         result = calibrate_from_field(
@@ -852,6 +877,30 @@ def finish_photo(
     return result
 
 
+def blank_calibration(settings: CalibrationSettings, work: PhotoWork, camera: str = "auto", *,
+                      method: str = "fused", use_exif: bool = True) -> Calibration:
+    """The answer for a photo that shows nothing (``work.blank``): what needs no pixels, the
+    FoV-60 prior fused with the photo's EXIF focal when it has one (and ``use_exif``), as a simple
+    camera; ``evidence`` says why the field and the vanishing points were not used.
+
+    Raises:
+        CalibrationError: ``method="field"``, which answers from the pixels alone.
+    """
+    assert work.blank is not None
+    if method == "field":
+        raise CalibrationError(f"{work.blank}: there is nothing to read the camera from")
+    width, height = work.size
+    exif_focal = focal_from_exif(work.exif, width, height) if use_exif and method != "vp" else None
+    intr, model, fused = fuse_intrinsics(
+        work.size, "simple", None, None, settings.fusion, exif=exif_focal,
+        exif_full_frame=exif_describes_frame(work.exif, width, height), use_field=False,
+    )
+    skipped = {"used": False, "reason": work.blank}
+    evidence = {**fused.evidence, "field": skipped, "vanishing_points": skipped}
+    return Calibration(intr, model, camera, math.nan, None, None, None, None, method, evidence, fused.sigma,
+                       log_evidence=fused.log_evidence)
+
+
 def _as_loaded(image: Any) -> LoadedImage:
     if isinstance(image, LoadedImage):
         loaded = image
@@ -860,19 +909,6 @@ def _as_loaded(image: Any) -> LoadedImage:
     else:
         loaded = LoadedImage(pixels=_as_rgb(image), path=Path("<array>"))
     return check_image_size(loaded)
-
-
-def check_image_size(loaded: LoadedImage) -> LoadedImage:
-    """``loaded`` itself when both its sides have at least :data:`MIN_IMAGE_SIDE` pixels.
-
-    Raises:
-        wildcam.io.ImageLoadError: a smaller image (there is no geometry to read in it).
-    """
-    height, width = loaded.pixels.shape[:2]
-    if min(width, height) < MIN_IMAGE_SIDE:
-        raise ImageLoadError(f"{loaded.path}: the image is {width}x{height} px; calibration needs at least "
-                             f"{MIN_IMAGE_SIDE} px on each side")
-    return loaded
 
 
 def _as_rgb(image: Any) -> np.ndarray:

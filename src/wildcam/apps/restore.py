@@ -46,6 +46,7 @@ import numpy as np
 
 from ..camera import Intrinsics, pad_transform, resize_transform
 from ..camera_choice import simple_camera_of
+from ..content import blank_reason, check_image_size
 from ..cues.chromatic import ChromaticCentre, chromatic_centre
 from ..cues.crop_position import (
     CropLines,
@@ -58,6 +59,7 @@ from ..cues.crop_position import (
 from ..cues.resampling import AxisTrace, ResamplingTrace, detect_resampling, undoes_enlargement
 from ..exif import focal_from_exif, intrinsics_from_exif
 from ..io import DEFAULT_MAX_PIXELS, LoadedImage
+from ..solvers import CalibrationError
 
 __all__ = [
     "ASPECT_TOL",
@@ -460,8 +462,13 @@ def restore_photo(image: LoadedImage, calibrate: Callable[..., Any], original: I
     (:func:`locate_crop_principal_point`).
 
     Raises:
-        wildcam.solvers.CalibrationError: the field gives no consistent camera.
+        wildcam.solvers.CalibrationError: the field gives no consistent camera, or the photo is
+            blank (:func:`~wildcam.content.blank_reason`: there is no content to show an edit).
+        wildcam.io.ImageLoadError: the photo is too small to calibrate.
     """
+    blank = blank_reason(check_image_size(image).pixels)
+    if blank is not None:
+        raise CalibrationError(f"{blank}: there is no content to show an edit")
     trace = detect_resampling(image.pixels)
     if undoes_enlargement(trace, camera):
         camera_used, method = camera, "fused"

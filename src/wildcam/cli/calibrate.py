@@ -196,7 +196,7 @@ def exif_agreement(result: Any) -> dict[str, Any]:
 
 
 def _run_shared(args: argparse.Namespace, calibrator: Any) -> int:
-    from ..calibrator import check_image_size
+    from ..content import check_image_size
     from ..io import ImageLoadError, load_image
     from ..solvers import CalibrationError
 
