@@ -29,6 +29,7 @@ __all__ = [
     "LoadedImage",
     "displayed_size",
     "is_heif",
+    "is_video",
     "jpeg_round_trip",
     "load_image",
     "write_bytes_atomic",
@@ -147,6 +148,38 @@ def is_heif(path: str | Path) -> bool:
     return major in _GENERIC_BRANDS and bool(compatible & _HEVC_BRANDS)
 
 
+#: ISO-BMFF major brands of still images (HEIF, AVIF and their generic brands): not videos
+_STILL_BRANDS = frozenset(
+    {b"heic", b"heix", b"hevc", b"hevx", b"heim", b"heis", b"avif", b"avis", b"mif1", b"msf1", b"avci", b"jpeg"}
+)
+
+
+def is_video(path: str | Path) -> bool:
+    """Whether the file at ``path`` starts like a video container: an ISO-BMFF ``ftyp`` box whose
+    major brand is not a still image's, ``RIFF....AVI `` or the Matroska/WebM EBML header.
+
+    >>> import tempfile, os
+    >>> def starts(head):
+    ...     with tempfile.NamedTemporaryFile(delete=False) as f:
+    ...         f.write(head + bytes(16))
+    ...     try:
+    ...         return is_video(f.name)
+    ...     finally:
+    ...         os.unlink(f.name)
+    >>> starts(b"\\0\\0\\0\\x18ftypisom"), starts(b"\\0\\0\\0\\x18ftypheic"), starts(b"\\xff\\xd8\\xff\\xe0")
+    (True, False, False)
+    >>> starts(b"RIFF\\0\\0\\0\\0AVI "), starts(b"RIFF\\0\\0\\0\\0WEBP"), starts(b"\\x1a\\x45\\xdf\\xa3")
+    (True, False, True)
+    """
+    with open(path, "rb") as handle:
+        head = handle.read(12)
+    if len(head) >= 12 and head[4:8] == b"ftyp":
+        return head[8:12] not in _STILL_BRANDS
+    if len(head) >= 12 and head[:4] == b"RIFF":
+        return head[8:12] == b"AVI "
+    return head[:4] == b"\x1a\x45\xdf\xa3"
+
+
 def _open_heif_file(path: Path) -> Any:
     """The ``pillow_heif.HeifFile`` of ``path``, its pixels not yet decoded.
 
@@ -201,6 +234,9 @@ def load_image(path: str | Path, *, max_pixels: int = DEFAULT_MAX_PIXELS) -> Loa
         raise ImageLoadError(f"{path}: not a regular file")
     if path.stat().st_size == 0:
         raise ImageLoadError(f"{path}: the file is empty")
+    if is_video(path):
+        raise ImageLoadError(f"{path}: a video, not an image: calibrate its frames as one camera with "
+                             "`wildcam calibrate --shared` (wildcam.video.video_frames)")
     try:
         if is_heif(path):
             pixels, orientation, (width, height), exif = _decode_heif(path, max_pixels)

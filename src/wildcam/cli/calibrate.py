@@ -59,7 +59,15 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument(
         "--shared",
         action="store_true",
-        help="the images are frames of one camera: calibrate them jointly (pooled field)",
+        help="the images are frames of one camera: calibrate them jointly (pooled field); a video file "
+        "(MP4, MOV, AVI, MKV, WebM) gives --frames frames spread over it",
+    )
+    p.add_argument(
+        "--frames",
+        type=int,
+        default=None,
+        metavar="N",
+        help="with --shared: frames decoded from each video, evenly spread (default 16)",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object per image")
     p.add_argument(
@@ -114,6 +122,9 @@ def run(args: argparse.Namespace) -> int:
 
     if args.long_side is not None and not 32 <= args.long_side <= 4096:
         return fail(f"--long-side must be within 32-4096, got {args.long_side}")
+    if args.frames is not None and (not args.shared or args.frames < 1):
+        return fail(f"--frames needs --shared and at least 1 frame, got {args.frames}"
+                    + ("" if args.shared else " without --shared"))
     try:  # before any work: a drawing that cannot be written fails now, not after the network ran
         check_image_output(args.save_field, "--save-field")
     except ValueError as exc:
@@ -197,16 +208,22 @@ def exif_agreement(result: Any) -> dict[str, Any]:
 
 def _run_shared(args: argparse.Namespace, calibrator: Any) -> int:
     from ..content import check_image_size
-    from ..io import ImageLoadError, load_image
+    from ..io import ImageLoadError, is_video, load_image
     from ..solvers import CalibrationError
+    from ..video import DEFAULT_FRAMES, video_frames
 
+    frames = DEFAULT_FRAMES if args.frames is None else args.frames
     loaded, failed = [], 0
     for name in args.images:
         try:
-            loaded.append(check_image_size(load_image(name)))
-        except ImageLoadError as exc:
+            if Path(name).is_file() and is_video(name):
+                loaded.extend(check_image_size(frame) for frame in video_frames(name, frames))
+            else:
+                loaded.append(check_image_size(load_image(name)))
+        except (ImageLoadError, OSError) as exc:
             failed += 1
-            fail(str(exc), code=EXIT_SOME_FAILED)
+            fail(str(exc) if isinstance(exc, ImageLoadError) else f"{name}: cannot read the file ({exc})",
+                 code=EXIT_SOME_FAILED)
     if not loaded:
         return fail("no readable image to calibrate", code=EXIT_SOME_FAILED)
     try:
