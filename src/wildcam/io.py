@@ -32,6 +32,7 @@ __all__ = [
     "is_video",
     "jpeg_round_trip",
     "load_image",
+    "readable_file",
     "write_bytes_atomic",
 ]
 
@@ -220,12 +221,11 @@ def _decode_heif(path: Path, max_pixels: int) -> tuple[np.ndarray, int, tuple[in
     return _to_rgb8(image), orientation, stored, _exif_metadata(image)
 
 
-def load_image(path: str | Path, *, max_pixels: int = DEFAULT_MAX_PIXELS) -> LoadedImage:
-    """Decode ``path`` to RGB uint8 with its EXIF orientation applied.
+def readable_file(path: str | Path) -> Path:
+    """``path`` as a :class:`~pathlib.Path` when it names a non-empty regular file.
 
     Raises:
-        ImageLoadError: missing, a directory, empty, not an image, truncated, or larger than
-            ``max_pixels``. The message starts with the path.
+        ImageLoadError: missing, not a regular file (a folder), or empty; the message starts with the path.
     """
     path = Path(path)
     if not path.exists():
@@ -234,6 +234,17 @@ def load_image(path: str | Path, *, max_pixels: int = DEFAULT_MAX_PIXELS) -> Loa
         raise ImageLoadError(f"{path}: not a regular file")
     if path.stat().st_size == 0:
         raise ImageLoadError(f"{path}: the file is empty")
+    return path
+
+
+def load_image(path: str | Path, *, max_pixels: int = DEFAULT_MAX_PIXELS) -> LoadedImage:
+    """Decode ``path`` to RGB uint8 with its EXIF orientation applied.
+
+    Raises:
+        ImageLoadError: missing, a directory, empty, not an image, truncated, or larger than
+            ``max_pixels``. The message starts with the path.
+    """
+    path = readable_file(path)
     if is_video(path):
         raise ImageLoadError(f"{path}: a video, not an image: calibrate its frames as one camera with "
                              "`wildcam calibrate --shared` (wildcam.video.video_frames)")

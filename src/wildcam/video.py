@@ -17,7 +17,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .io import DEFAULT_MAX_PIXELS, ImageLoadError, LoadedImage, is_video
+from .io import DEFAULT_MAX_PIXELS, ImageLoadError, LoadedImage, is_video, readable_file
 
 __all__ = ["DEFAULT_FRAMES", "video_frames"]
 
@@ -39,13 +39,7 @@ def video_frames(path: str | Path, count: int = DEFAULT_FRAMES, *,
     """
     if count < 1:
         raise ValueError(f"count must be at least 1, got {count}")
-    path = Path(path)
-    if not path.exists():
-        raise ImageLoadError(f"{path}: no such file")
-    if not path.is_file():
-        raise ImageLoadError(f"{path}: not a regular file")
-    if path.stat().st_size == 0:
-        raise ImageLoadError(f"{path}: the file is empty")
+    path = readable_file(path)
     if not is_video(path):
         raise ImageLoadError(f"{path}: not a video file (MP4, MOV, AVI, MKV or WebM)")
     quiet = cv2.utils.logging.getLogLevel()
