@@ -110,3 +110,28 @@ def test_cli_answers_a_blank_photo_and_keeps_going(capsys, tmp_path):
     assert f"{cap}: the image shows no detail" in err and "Traceback" not in err
     code, records, err = run_cli(capsys, "restore", cap, "--json")
     assert code == 1 and not records and "no content to show an edit" in err
+
+
+def test_a_known_camera_class_moves_the_prior():
+    blank = np.zeros((480, 640, 3), np.uint8)
+    assert Calibrator(network=PerfectNet(EDITED), prior_fov=95.0).calibrate(blank).intrinsics.fov_x == \
+        pytest.approx(95.0)
+    wide = Intrinsics.from_fov(100.0, 640, 480)  # a driving camera, its field read exactly
+    photo = faint_noise(480, 640)
+    default = Calibrator(network=PerfectNet(wide)).calibrate(photo).intrinsics
+    told = Calibrator(network=PerfectNet(wide), prior_fov=95.0).calibrate(photo).intrinsics
+    assert abs(math.log(told.fx / wide.fx)) < 0.5 * abs(math.log(default.fx / wide.fx))
+    with pytest.raises(ValueError, match="1-170 degrees"):
+        Calibrator(network=PerfectNet(wide), prior_fov=200.0)
+
+
+def test_cli_prior_fov(capsys, tmp_path):
+    cap = tmp_path / "cap.png"
+    Image.fromarray(np.zeros((480, 640, 3), np.uint8)).save(cap)
+    code, records, err = run_cli(capsys, "calibrate", cap, "--prior-fov", "95", "--json")
+    assert code == 0, err
+    assert records[0]["fov_x"] == pytest.approx(95.0) and records[0]["evidence"]["prior"]["fov_deg"] == 95.0
+    for bad in ("0", "171", "wide"):
+        with pytest.raises(SystemExit) as stop:
+            run_cli(capsys, "calibrate", cap, "--prior-fov", bad)
+        assert stop.value.code == 2 and "--prior-fov" in capsys.readouterr().err

@@ -9,10 +9,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from wildcam.camera import Intrinsics
 from wildcam.exif import exif_describes_frame, focal_from_exif, intrinsics_from_exif
 from wildcam.fusion import (
     OUTLIER_DENSITY,
     FocalEvidence,
+    FusionSettings,
     dominant_mode,
     exif_evidence,
     field_evidence,
@@ -255,3 +257,13 @@ def test_log_evidence_is_the_integral_of_the_product_of_the_pieces():
     assert fuse_focal([prior, vp]).log_evidence == pytest.approx(expected, abs=1e-4)
     near, far = FocalEvidence("prior", 600.0, 0.35), FocalEvidence("prior", 1200.0, 0.35)
     assert fuse_focal([near, vp]).log_evidence > fuse_focal([far, vp]).log_evidence  # the better prior wins
+
+
+def test_the_prior_can_be_centred_on_a_known_camera_class():
+    wide = FusionSettings(prior_fov=95.0)
+    assert wide.prior(640, 480).focal == pytest.approx(Intrinsics.from_fov(95.0, 640, 480).fx)
+    assert FusionSettings().prior(640, 480).focal == pytest.approx(Intrinsics.from_fov(60.0, 640, 480).fx)
+    assert FusionSettings.from_card({"prior_fov": 95.0, "field_sigma": 0.2}).prior_fov == 95.0
+    for bad in (0.5, 171.0, float("nan")):
+        with pytest.raises(ValueError, match="1-170 degrees"):
+            FusionSettings(prior_fov=bad)

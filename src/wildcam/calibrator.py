@@ -160,6 +160,14 @@ class Calibrator:
             ``weights`` and is used as it is. Loaded weights get their batch norms folded into
             the convolutions (:func:`~wildcam.model.inference.fold_batchnorm`: the same field,
             about a quarter less network time).
+        prior_fov: the centre of the fusion's field-of-view prior across the long side, in
+            degrees, when the camera class is known (e.g. 90-100 for a wide driving or action
+            camera); None keeps 60, the ordinary camera. Measured on views rendered from the
+            held-out panoramas (``benchmarks/bench_fov.py``): at 90 / 105 / 120 degrees the
+            default's e_f is 0.47 / 0.59 / 1.29, with ``prior_fov=95`` 0.08 / 0.18 / 0.31.
+
+    Raises:
+        ValueError: ``prior_fov`` outside 1-170 degrees.
     """
 
     def __init__(
@@ -169,6 +177,7 @@ class Calibrator:
         device: str | torch.device = "cpu",
         long_side: int | None = None,
         network: IncidenceNet | None = None,
+        prior_fov: float | None = None,
     ) -> None:
         self.device = torch.device(device)
         meta: dict[str, Any] = {}
@@ -181,6 +190,9 @@ class Calibrator:
         self.fusion = FusionSettings.from_card(fusion)
         # the evidence of a photo's shrunk-back copy (a crop of a genuine photo) is weighed apart
         self.fusion_undone = FusionSettings.from_card({**fusion, **meta.get("fusion_undone", {})})
+        if prior_fov is not None:  # the user's knowledge of the camera class (both kinds of evidence)
+            self.fusion = dataclasses.replace(self.fusion, prior_fov=float(prior_fov))
+            self.fusion_undone = dataclasses.replace(self.fusion_undone, prior_fov=float(prior_fov))
         # "field": a photo judged edited gets the field's 4-DoF K as it is; "fused": its focal
         # (geometric mean of fx, fy) is fused with the other evidence, aspect and c kept
         self.full_focal = str(fusion.get("full_focal", "field"))

@@ -311,6 +311,9 @@ class FusionSettings:
             ``log(fy / fx)`` and principal-point offset from the centre times these: the
             posterior mean when the field is a noisy measurement of them and the genuine camera
             (square pixels, centred) is the prior; 1 keeps the field's values.
+        prior_fov: the centre of the field-of-view prior across the long side, degrees (60:
+            ordinary cameras; not on the card: a user's knowledge of the camera class, e.g. a
+            wide driving camera, ``wildcam calibrate --prior-fov``).
     """
 
     field_sigma: float = 0.3
@@ -320,6 +323,11 @@ class FusionSettings:
     vp_min_confidence: float = 0.0
     full_aspect_weight: float = 1.0
     full_centre_weight: float = 1.0
+    prior_fov: float = 60.0
+
+    def __post_init__(self) -> None:
+        if not 1.0 <= self.prior_fov <= 170.0:
+            raise ValueError(f"the prior's field of view must be within 1-170 degrees, got {self.prior_fov:g}")
 
     @classmethod
     def from_card(cls, fusion: dict[str, Any]) -> FusionSettings:
@@ -328,8 +336,9 @@ class FusionSettings:
         return cls(**{k: float(v) for k, v in fusion.items() if k in names})
 
     def prior(self, width: int, height: int) -> FocalEvidence:
-        """The FoV-60 prior for a ``width`` x ``height`` photo (:func:`prior_evidence`)."""
-        return prior_evidence(width, height)
+        """The FoV prior (``prior_fov``, 60 by default) for a ``width`` x ``height`` photo
+        (:func:`prior_evidence`)."""
+        return prior_evidence(width, height, self.prior_fov)
 
     def field(self, focal: float, inlier_ratio: float) -> FocalEvidence:
         return field_evidence(focal, inlier_ratio, self.field_sigma, self.field_trust)

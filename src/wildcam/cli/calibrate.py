@@ -130,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         return fail(str(exc))
     try:
-        calibrator = Calibrator(args.weights, device=args.device, long_side=args.long_side)
+        calibrator = Calibrator(args.weights, device=args.device, long_side=args.long_side, prior_fov=args.prior_fov)
     except (WeightsError, RuntimeError, ValueError) as exc:
         return fail(str(exc))
 

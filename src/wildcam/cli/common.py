@@ -68,14 +68,34 @@ def parse_K(text: str, option: str) -> tuple[float, float, float, float]:
     return values  # type: ignore[return-value]
 
 
+def _prior_fov(text: str) -> float:
+    """``--prior-fov``'s value: degrees within 1-170 (else argparse's usage error)."""
+    import argparse
+
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expects degrees, got {text!r}") from None
+    if not 1.0 <= value <= 170.0:
+        raise argparse.ArgumentTypeError(f"must be within 1-170 degrees, got {value:g}")
+    return value
+
+
 def add_model_options(parser: Any, *, long_side: bool = True) -> None:
     """The options every network-using sub-command shares: ``--weights``, ``--device``,
-    ``--long-side`` (unless ``long_side=False``) and ``--seed``."""
+    ``--long-side`` (unless ``long_side=False``), ``--seed`` and ``--prior-fov``."""
     parser.add_argument("--weights", type=Path, help="weights file (default: the shipped model)")
     parser.add_argument("--device", default="cpu", help="cpu or cuda (default: cpu)")
     if long_side:
         parser.add_argument("--long-side", type=int, help="network input long side in pixels (default: the model's)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the robust solvers")
+    parser.add_argument(
+        "--prior-fov",
+        type=_prior_fov,
+        metavar="DEG",
+        help="centre of the field-of-view prior across the long side, degrees (default 60, ordinary cameras); "
+        "set it when the camera class is known, e.g. 95 for a wide driving or action camera",
+    )
 
 
 def check_image_output(path: Path | None, option: str) -> None:

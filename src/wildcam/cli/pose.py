@@ -134,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
             from ..calibrator import Calibrator
 
             try:
-                calibrators.append(Calibrator(args.weights, device=args.device))
+                calibrators.append(Calibrator(args.weights, device=args.device, prior_fov=args.prior_fov))
             except (WeightsError, RuntimeError, ValueError) as exc:
                 hint = "" if args.weights else " (give --weights PATH, or the intrinsics with --K1/--K2)"
                 raise _NoCalibrator(f"{exc}{hint}") from exc

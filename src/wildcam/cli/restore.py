@@ -221,13 +221,14 @@ def run(args: argparse.Namespace) -> int:
 
 
 def calibrator_or_fail(args: argparse.Namespace) -> Any:
-    """A :class:`~wildcam.calibrator.Calibrator` with ``args.weights``, ``.device`` (and
-    ``.long_side`` if present), or an exit code after :func:`~wildcam.cli.common.fail`."""
+    """A :class:`~wildcam.calibrator.Calibrator` with ``args.weights``, ``.device``,
+    ``.prior_fov`` (and ``.long_side`` if present), or an exit code after :func:`~wildcam.cli.common.fail`."""
     from ..calibrator import Calibrator
     from ..model.weights import WeightsError
 
     try:
-        return Calibrator(args.weights, device=args.device, long_side=getattr(args, "long_side", None))
+        return Calibrator(args.weights, device=args.device, long_side=getattr(args, "long_side", None),
+                          prior_fov=args.prior_fov)
     except (WeightsError, RuntimeError, ValueError) as exc:
         return fail(str(exc), code=EXIT_USAGE)
 
