@@ -108,6 +108,9 @@ def test_cli_answers_a_blank_photo_and_keeps_going(capsys, tmp_path):
     code, records, err = run_cli(capsys, "calibrate", cap, TUM, "--method", "field", "--json")
     assert code == 1 and [r["image"] for r in records] == [str(TUM)]
     assert f"{cap}: the image shows no detail" in err and "Traceback" not in err
+    code, records, err = run_cli(capsys, "calibrate", cap, "--save-field", tmp_path / "field.png", "--json")
+    assert code == 0 and "no field to draw for --save-field (the image shows no detail" in err
+    assert not (tmp_path / "field.png").exists() and "field_image" not in records[0]
     code, records, err = run_cli(capsys, "restore", cap, "--json")
     assert code == 1 and not records and "no content to show an edit" in err
 

@@ -164,7 +164,10 @@ def run(args: argparse.Namespace) -> int:
         }
         if args.exif and args.method != "field":
             record["exif_check"] = exif_agreement(result)
-        if args.save_field is not None and result.field is not None:
+        if args.save_field is not None and result.field is None:
+            why = (result.evidence or {}).get("field", {}).get("reason") or f"--method {args.method} predicts none"
+            warn(f"{path}: no field to draw for --save-field ({why})")
+        elif args.save_field is not None:
             target = field_path(args.save_field, path, many)
             try:
                 pixels = load_image(path).pixels  # the workers keep no pixels; decoding again is cheap
