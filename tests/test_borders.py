@@ -20,7 +20,7 @@ from wildcam.borders import (
     find_uniform_borders,
     symmetric_trim,
 )
-from wildcam.calibrator import photo_bars, trimmed_photo
+from wildcam.framing import photo_bars, trimmed_photo
 from wildcam.io import LoadedImage
 
 DATA = Path(__file__).parent / "data"
@@ -191,7 +191,7 @@ def test_shared_frames_trim_the_bars_every_frame_has(calibrator) -> None:
 
 
 def test_shared_bars_need_every_frame_boxed() -> None:
-    from wildcam.calibrator import shared_bars
+    from wildcam.framing import shared_bars
 
     content = _content(120, 160)
     boxed = LoadedImage(pixels=_boxed(content, 0, 30), path=Path("a.png"))

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from .borders import Borders, find_uniform_borders, symmetric_trim
+from .borders import Borders
 from .calibration import Calibration
 from .camera import Intrinsics
 from .camera_choice import choose_camera_model, quarter_turned_choice, simple_from_full
@@ -38,13 +38,13 @@ from .cues.resampling import (
 from .cues.vanishing import VanishingPointResult, estimate_from_vanishing_points
 from .enlargement import (
     mapped_calibration,
-    transformed_calibration,
     undone_camera,
     undone_copy,
     undone_frame_size,
     whole_photo_reading,
 )
 from .exif import exif_describes_frame, focal_from_exif
+from .framing import framed_calibration, photo_bars, shared_bars, trimmed_photo
 from .fusion import FocalEvidence, FusedFocal, FusionSettings, exif_evidence, fuse_focal
 from .io import LoadedImage, load_image
 from .model.field_offset import FieldOffset
@@ -449,7 +449,7 @@ class Calibrator:
         solve alone, ``"vp"`` the vanishing points and the prior without the network. The frames
         must share one size. With ``trim_borders``, bars that every frame has (a letterboxed
         video) are trimmed from all of them, the narrowest frame's on each edge
-        (:func:`shared_bars`), as in :meth:`calibrate_batch`. Blank frames (one colour:
+        (:func:`~wildcam.framing.shared_bars`), as in :meth:`calibrate_batch`. Blank frames (one colour:
         :func:`~wildcam.content.blank_reason`, a fade to black) are left out of everything and
         counted in ``evidence["blank_frames"]``; when every frame is blank the answer is
         :func:`blank_calibration`'s.
@@ -691,7 +691,7 @@ class PhotoWork:
             (:func:`~wildcam.cues.crop_position.crop_lines`), to place the crop's principal
             point (:func:`placed_principal_point`); None unless both axes were undone and the
             answer may have a free principal point.
-        bars: the uniform bars trimmed off the photo as given (:func:`photo_bars`); then
+        bars: the uniform bars trimmed off the photo as given (:func:`~wildcam.framing.photo_bars`); then
             ``size`` and everything above are the trimmed photo's, and ``framed_size`` is the
             ``(width, height)`` of the photo as given. None when nothing was trimmed.
         chromatic: the photo's :func:`~wildcam.cues.chromatic.chromatic_centre`, measured with
@@ -725,7 +725,7 @@ def stage_photo(
     trim_borders: bool = True,
 ) -> tuple[PhotoWork, np.ndarray]:
     """``(work, pixels)``: the first, network-free step of calibrating one photo. With
-    ``trim_borders``, uniform bars on two opposite edges (:func:`photo_bars`) are trimmed first
+    ``trim_borders``, uniform bars on two opposite edges (:func:`~wildcam.framing.photo_bars`) are trimmed first
     and everything below is done on the content (``work.bars``). With the fused
     method (and ``undo_resampling``) its resampling trace is detected (unless given as
     ``trace``, and judged by :func:`trace_for_calibration`); an enlargement it shows is undone
@@ -762,49 +762,6 @@ def wants_chromatic(camera: str, method: str) -> bool:
     and the fused method, where a principal point is asked for (:func:`with_chromatic_centre`);
     otherwise only photos whose crop is placed pay for it."""
     return camera == "full" and method == "fused"
-
-
-def photo_bars(item: LoadedImage, *, use_exif: bool = True) -> Borders | None:
-    """The uniform bars to trim off a photo before calibrating it (a letterbox or pillarbox:
-    :func:`~wildcam.borders.symmetric_trim`), or None when there are none. A photo whose EXIF
-    (with ``use_exif``) describes its frame is the camera's frame as shot
-    (:func:`~wildcam.exif.exif_describes_frame`) and is never trimmed."""
-    width, height = item.size
-    if use_exif and exif_describes_frame(item.exif, width, height):
-        return None
-    bars = symmetric_trim(find_uniform_borders(item.pixels), width, height)
-    content = (width - bars.left - bars.right, height - bars.top - bars.bottom)
-    return bars if bars.any and min(content) >= MIN_IMAGE_SIDE else None
-
-
-def shared_bars(frames: Sequence[LoadedImage], *, use_exif: bool = True) -> Borders | None:
-    """The bars to trim off every one of ``frames`` (one size): on each edge the narrowest of
-    their :func:`photo_bars` (a dark frame's bars reach into its content; the video's do not), or
-    None when a frame has none."""
-    found = [photo_bars(item, use_exif=use_exif) for item in frames]
-    if not found or any(b is None for b in found):
-        return None
-    sides = ("left", "top", "right", "bottom")
-    bars = Borders(**{side: min(getattr(b, side) for b in found if b is not None) for side in sides})
-    return bars if bars.any else None
-
-
-def trimmed_photo(item: LoadedImage, bars: Borders) -> LoadedImage:
-    """``item`` without its ``bars`` (pixels copied, so the content is contiguous)."""
-    width, height = item.size
-    pixels = item.pixels[bars.top : height - bars.bottom, bars.left : width - bars.right]
-    return dataclasses.replace(item, pixels=np.ascontiguousarray(pixels))
-
-
-def framed_calibration(result: Calibration, bars: Borders, size: tuple[int, int]) -> Calibration:
-    """``result`` (of a photo's content, its ``bars`` trimmed) for the photo of ``size`` as given:
-    K, the solves and the field's cell-to-pixel map move by the bars' widths (focal lengths and
-    the camera model unchanged: the bars are symmetric). ``evidence["borders"]`` records them;
-    ``crop_lines`` and ``chromatic`` (in the content's pixels) are dropped."""
-    shift = np.array([[1.0, 0.0, bars.left], [0.0, 1.0, bars.top], [0.0, 0.0, 1.0]])
-    moved = transformed_calibration(result, shift, size)
-    evidence = {**(result.evidence or {}), "borders": {**bars.as_dict(), "trimmed": True}}
-    return dataclasses.replace(moved, evidence=evidence, crop_lines=None, chromatic=None)
 
 
 def trace_for_calibration(item: LoadedImage, trace: ResamplingTrace, *, use_exif: bool = True) -> ResamplingTrace:
