@@ -240,3 +240,21 @@ def test_a_heic_photo_is_calibrated_like_its_jpeg(capsys, tmp_path):
     assert (from_heic["width"], from_heic["height"], from_heic["exif_orientation"]) == (480, 640, 6)
     assert from_heic["evidence"]["exif"]["focal"] == pytest.approx(33 * 800 / 43.2666, rel=1e-3)
     assert from_heic["fx"] == pytest.approx(from_jpeg["fx"], rel=0.03)
+
+
+def test_a_folder_stands_for_the_photos_in_it(capsys, tmp_path):
+    import shutil
+
+    folder, empty = tmp_path / "photos", tmp_path / "empty"
+    folder.mkdir()
+    empty.mkdir()
+    for source in (TUM, HOLOLENS):
+        shutil.copy(source, folder / source.name)
+    (folder / "notes.txt").write_text("not a photo")
+    (folder / ".hidden.jpg").write_bytes(TUM.read_bytes())
+    code, records, err = run_cli(capsys, "calibrate", folder, "--json")
+    assert code == 0, err
+    assert [Path(r["image"]).name for r in records] == ["hololens.jpg", "tum_office.jpg"]  # sorted by name
+    code, records, err = run_cli(capsys, "calibrate", empty, TUM, "--json")
+    assert code == 1 and [r["image"] for r in records] == [str(TUM)]
+    assert f"{empty}: the folder holds no photo" in err and "Traceback" not in err

@@ -20,7 +20,9 @@ def add_parser(subparsers: Any) -> None:
         description="Estimate the intrinsics of each photo from its content. K is reported for the image as "
         "displayed (EXIF orientation applied).",
     )
-    p.add_argument("images", nargs="+", metavar="IMAGE", help="photo files (JPEG, PNG, ...)")
+    p.add_argument("images", nargs="+", metavar="IMAGE",
+                   help="photo files (JPEG, PNG, HEIC, ...), or folders: the photos directly inside one, by name "
+                   "(with --shared, its videos too)")
     p.add_argument(
         "--camera",
         choices=("auto", "simple", "full"),
@@ -113,6 +115,31 @@ def _describe(record: dict[str, Any]) -> str:
     )
 
 
+#: what a folder given as IMAGE contributes, by suffix (other files in it are left alone)
+PHOTO_SUFFIXES = frozenset({".jpg", ".jpeg", ".png", ".tif", ".tiff", ".webp", ".bmp", ".heic", ".heif", ".avif"})
+VIDEO_SUFFIXES = frozenset({".mp4", ".mov", ".m4v", ".avi", ".mkv", ".webm"})
+
+
+def expand_folders(names: list[str], *, videos: bool = False) -> tuple[list[str], list[str]]:
+    """``(files, errors)``: ``names`` with each folder replaced by the photos directly inside it
+    (by suffix, :data:`PHOTO_SUFFIXES`, and :data:`VIDEO_SUFFIXES` with ``videos``; sorted by
+    name; hidden files left out). A folder with none gives an error line instead."""
+    files, errors = [], []
+    for name in names:
+        folder = Path(name)
+        if not folder.is_dir():
+            files.append(name)
+            continue
+        wanted = PHOTO_SUFFIXES | (VIDEO_SUFFIXES if videos else frozenset())
+        found = sorted(str(f) for f in folder.iterdir()
+                       if f.is_file() and not f.name.startswith(".") and f.suffix.lower() in wanted)
+        if found:
+            files.extend(found)
+        else:
+            errors.append(f"{folder}: the folder holds no photo ({', '.join(sorted(wanted))})")
+    return files, errors
+
+
 def run(args: argparse.Namespace) -> int:
     from ..calibrator import Calibrator
     from ..io import load_image
@@ -134,15 +161,21 @@ def run(args: argparse.Namespace) -> int:
     except (WeightsError, RuntimeError, ValueError) as exc:
         return fail(str(exc))
 
+    args.images, folder_errors = expand_folders(args.images, videos=args.shared)
+    for message in folder_errors:
+        fail(message, code=EXIT_SOME_FAILED)
+    if not args.images:
+        return EXIT_SOME_FAILED
     if args.shared:
-        return _run_shared(args, calibrator)
+        code = _run_shared(args, calibrator)
+        return EXIT_SOME_FAILED if folder_errors else code
     if args.workers < 0 or args.batch_size < 1:
         return fail(f"--workers must be >= 0 and --batch-size >= 1, got {args.workers} and {args.batch_size}")
     cpus = os.cpu_count() or 1
     if args.workers > cpus:
         warn(f"--workers {args.workers} is more than this machine's {cpus} CPUs: using {cpus}")
         args.workers = cpus
-    failed = 0
+    failed = len(folder_errors)
     many = len(args.images) > 1
     outcomes = calibrate_many(
         args.images, calibrator, args.camera, method=args.method, use_exif=args.exif, seed=args.seed,
