@@ -74,14 +74,16 @@ def test_bad_files_each_get_one_error_line_and_the_good_one_is_still_done(capsys
     text.write_text("not an image")
     truncated = tmp_path / "cut.jpg"
     truncated.write_bytes(TUM.read_bytes()[:5000])
+    no_photos = tmp_path / "folder"
+    no_photos.mkdir()
     code, records, err = run_cli(
-        capsys, "calibrate", tmp_path / "missing.jpg", empty, text, truncated, tmp_path, TUM, "--json"
+        capsys, "calibrate", tmp_path / "missing.jpg", empty, text, truncated, no_photos, TUM, "--json"
     )
     assert code == 1
     assert len(records) == 1 and records[0]["image"] == str(TUM)
     lines = err.strip().splitlines()
     assert len(lines) == 5 and all(line.startswith("wildcam: error: ") for line in lines)
-    assert "Traceback" not in err
+    assert f"{no_photos}: the folder holds no photo" in err and "Traceback" not in err
 
 
 def test_images_too_small_to_calibrate_fail_one_by_one(capsys, tmp_path):
