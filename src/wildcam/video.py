@@ -51,6 +51,7 @@ def video_frames(path: str | Path, count: int = DEFAULT_FRAMES, *,
     try:
         if not capture.isOpened():
             raise ImageLoadError(f"{path}: cannot open the video")
+        capture.set(cv2.CAP_PROP_ORIENTATION_AUTO, 1)  # frames as displayed (OpenCV's default, made sure of)
         width, height = int(capture.get(cv2.CAP_PROP_FRAME_WIDTH)), int(capture.get(cv2.CAP_PROP_FRAME_HEIGHT))
         if width * height > max_pixels:
             raise ImageLoadError(f"{path}: {width}x{height} frames are over the limit of {max_pixels / 1e6:.0f} MP")
