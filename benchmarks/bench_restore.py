@@ -36,7 +36,10 @@ Averages are over sources, as in the paper.
 ``--fit-tolerances`` also fits the Case 2 rule's two tolerances (the shipped defaults of
 :mod:`wildcam.apps.restore` come from it) and scores them leave-one-source-out.
 
-Run: ``python benchmarks/bench_restore.py [--weights PATH] [--max-per-source 10] [--fit-tolerances]``
+``--jpeg-quality Q`` saves every photo (edited and genuine alike) as JPEG at quality Q first, as most
+edits are saved.
+
+Run: ``python benchmarks/bench_restore.py [--weights PATH] [--max-per-source 10] [--jpeg-quality Q] [--fit-tolerances]``
 """
 
 from __future__ import annotations
@@ -67,6 +70,7 @@ from wildcam.calibrator import Calibrator
 from wildcam.cues.resampling import detect_resampling, undoes_enlargement
 from wildcam.data.augment import random_resize_crop, resize_long_side
 from wildcam.data.datasets import ImageRecord, load_image, load_shared_sources
+from wildcam.io import jpeg_round_trip
 from wildcam.solvers import CalibrationError
 
 ROOT = Path(__file__).resolve().parents[2] / "shared" / "data" / "calibrated"
@@ -100,6 +104,8 @@ def evaluate_source(name: str, records: list[ImageRecord], calibrator: Calibrato
             image, truth, T = random_resize_crop(image, intr, np.random.default_rng([args.seed, key, i]))
         else:
             truth, T = intr, np.eye(3)
+        if args.jpeg_quality is not None:  # every photo, so that compression itself tells nothing
+            image = jpeg_round_trip(image, args.jpeg_quality)
         trace = detect_resampling(image) if args.trace else None
         undo = trace is not None and undoes_enlargement(trace, "full")
         method = "fused" if undo else args.method  # as `wildcam restore`
@@ -204,6 +210,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--case1-tolerances", type=lambda v: tuple(float(x) for x in v.split(",")),
                         default=(SCALE_TOL, SHIFT_TOL), metavar="SCALE,SHIFT",
                         help=f"Case 1's tolerances for the acc1 column (default {SCALE_TOL},{SHIFT_TOL})")
+    parser.add_argument("--jpeg-quality", type=int, choices=range(1, 101), metavar="Q",
+                        help="save every photo, edited or genuine, as JPEG at quality Q before restoring it "
+                        "(as most edits are saved; default: kept exact)")
     parser.add_argument("--fit-tolerances", action="store_true",
                         help="also fit the Case 2 tolerances (aspect, centre) on these sources, leave-one-source-out")
     args = parser.parse_args(argv)
@@ -215,8 +224,9 @@ def main(argv: list[str] | None = None) -> int:
     def mean(values: list) -> float:
         return float(np.mean(values)) if values else math.nan
 
+    saved = "" if args.jpeg_quality is None else f", every photo saved as JPEG at quality {args.jpeg_quality}"
     print(f"weights: {args.weights or 'shipped'}; {args.max_per_source} images per source, seed {args.seed}, "
-          f"resampling trace {'used' if args.trace else 'ignored'}")
+          f"resampling trace {'used' if args.trace else 'ignored'}{saved}")
     header = (f"{'source':<22} {'n':>3} {'edit':>4} {'fail':>4} | {'mIoU':>6} {'base':>6} {'truepp':>6} "
               f"{'oracle':>6} | {'acc':>6} {'base':>6} {'oracle':>6} | {'acc1':>6}")
     print(header)
