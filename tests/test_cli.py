@@ -38,6 +38,7 @@ def test_calibrate_json_on_a_real_photo(capsys):
     assert (record["width"], record["height"]) == (truth["width"], truth["height"])
     for key in ("fx", "fy", "cx", "cy", "camera", "inlier_ratio", "method", "evidence", "k_for"):
         assert key in record
+    assert record["K"] == [[record["fx"], 0.0, record["cx"]], [0.0, record["fy"], record["cy"]], [0.0, 0.0, 1.0]]
     assert record["camera"] in ("simple", "full")
     assert 0.4 < record["fx"] / truth["fx"] < 2.5  # a sane focal: FoV between ~25 and ~100 degrees
 

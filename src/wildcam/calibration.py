@@ -70,7 +70,7 @@ class Calibration:
         return None if self.full is None else (self.full.intrinsics.cx, self.full.intrinsics.cy)
 
     def to_dict(self) -> dict[str, Any]:
-        """Flat JSON-ready summary (no field)."""
+        """Flat JSON-ready summary (no field); ``K`` is the 3x3 matrix of ``fx, fy, cx, cy``, rows."""
         k = self.intrinsics
         return {
             "width": k.width,
@@ -79,6 +79,7 @@ class Calibration:
             "fy": k.fy,
             "cx": k.cx,
             "cy": k.cy,
+            "K": k.K.tolist(),
             "camera": self.camera_model,
             "method": self.method,
             "inlier_ratio": self.inlier_ratio,
