@@ -86,3 +86,15 @@ def test_cli_calibrates_a_video_as_one_camera(capsys, tmp_path):
     assert "a video, not an image" in err and "Traceback" not in err
     code, _, err = run_cli(capsys, "calibrate", clip, "--frames", "3")
     assert code == 2 and "--frames needs --shared" in err
+
+
+def test_a_folder_gives_its_videos_to_shared_only(capsys, tmp_path):
+    photo = load_image(TUM).pixels
+    folder = tmp_path / "footage"
+    folder.mkdir()
+    write_video(folder / "a.avi", [np.roll(photo, 4 * k, axis=1) for k in range(4)])
+    code, records, err = run_cli(capsys, "calibrate", "--shared", folder, "--frames", "2", "--json")
+    assert code == 0, err
+    assert records[0]["images"] == [f"{folder / 'a.avi'}#frame{k}" for k in (0, 3)]
+    code, records, err = run_cli(capsys, "calibrate", folder, "--json")  # without --shared: no photo in it
+    assert code == 1 and not records and "the folder holds no photo" in err
