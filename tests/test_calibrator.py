@@ -310,3 +310,20 @@ def test_a_position_aware_network_is_given_each_image_s_unpadded_size():
     assert rays.shape == (18, 32, 3)
     assert np.allclose(rays, expected[:18], atol=1e-5)
     assert not np.allclose(rays, padded_as_image[:18], atol=1e-3)
+
+
+def test_auto_reads_no_edit_into_a_field_that_only_the_4dof_fit_matches():
+    # a wide frame whose field no centred camera fits within the solver's threshold, though its
+    # 4-DoF fit departs from a simple camera by less than the field's typical error: the simple
+    # camera of that fit, as `--camera simple` answers, not "full" for want of a 1-DoF solve
+    w, h = 1241, 376
+    near_simple = Intrinsics(700.0, 730.0, 0.41 * w, 0.5 * h, w, h)
+    result = Calibrator(network=PerfectNet(near_simple, 320), long_side=320).calibrate(
+        faint_noise(h, w), "auto", method="field")
+    assert result.camera_model == "simple" and result.simple.extra["from_full"]
+    assert result.intrinsics.fx == pytest.approx(math.sqrt(700.0 * 730.0), rel=1e-4)
+    assert (result.intrinsics.cx, result.intrinsics.cy) == ((w - 1) / 2, (h - 1) / 2)
+    off_centre = Intrinsics(700.0, 760.0, 0.25 * w, 0.5 * h, w, h)  # departs: still an edit
+    result = Calibrator(network=PerfectNet(off_centre, 320), long_side=320).calibrate(
+        faint_noise(h, w), "auto", method="field")
+    assert result.camera_model == "full" and result.simple is None

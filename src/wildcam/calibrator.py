@@ -24,7 +24,7 @@ import torch
 from .borders import Borders
 from .calibration import Calibration
 from .camera import Intrinsics
-from .camera_choice import choose_camera_model, quarter_turned_choice, simple_from_full
+from .camera_choice import choose_camera_model, departs_from_simple, quarter_turned_choice, simple_from_full
 from .content import MIN_IMAGE_SIDE, blank_reason, check_image_size
 from .crop_placement import placed_principal_point, with_chromatic_centre
 from .cues.chromatic import ChromaticCentre, chromatic_centre
@@ -164,7 +164,7 @@ class Calibrator:
             degrees, when the camera class is known (e.g. 90-100 for a wide driving or action
             camera); None keeps 60, the ordinary camera. Measured on views rendered from the
             held-out panoramas (``benchmarks/bench_fov.py``): at 90 / 105 / 120 degrees the
-            default's e_f is 0.47 / 0.59 / 1.29, with ``prior_fov=95`` 0.08 / 0.18 / 0.31.
+            default's e_f is 0.46 / 0.59 / 1.28, with ``prior_fov=95`` 0.08 / 0.18 / 0.31.
 
     Raises:
         ValueError: ``prior_fov`` outside 1-170 degrees.
@@ -304,7 +304,9 @@ class Calibrator:
         shift (:meth:`FieldOffset.shifted`); the 1-DoF solve is left as it is. With ``camera="simple"``, a field that
         no 1-DoF camera fits gets the simple camera of its 4-DoF fit (:func:`simple_from_full`;
         measured on the held-out folders this answers the wide KITTI frames whose field has its
-        principal point off centre).
+        principal point off centre); with ``camera="auto"`` too when that 4-DoF fit does not
+        depart from a simple camera (:func:`~wildcam.camera_choice.departs_from_simple`), which
+        would otherwise have been read as an edit for want of a 1-DoF solve.
 
         Raises:
             CalibrationError: no solver found a consistent camera.
@@ -336,6 +338,11 @@ class Calibrator:
             raise CalibrationError("; ".join(errors))
         if full is not None and field_offset is not None and long_side is not None:
             full = field_offset.shifted(full, long_side)  # a translation: aspect and focal are kept
+        if camera == "auto" and simple is None and full is not None and not departs_from_simple(
+                full, auto_thresholds or {}):
+            # no 1-DoF camera fits, but the 4-DoF fit is a simple camera within the field's typical
+            # error: no sign of an edit, so the simple camera of that fit is the answer
+            simple = simple_from_full(full, errors[-1])
         chosen = choose_camera_model(full, simple, **(auto_thresholds or {})) if camera == "auto" else camera
         return chosen, full, simple
 

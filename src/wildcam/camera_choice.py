@@ -22,6 +22,7 @@ __all__ = [
     "DEFAULT_MAX_ASPECT_DEVIATION",
     "DEFAULT_MAX_CENTRE_DEVIATION",
     "choose_camera_model",
+    "departs_from_simple",
     "departures_from_simple",
     "judged_edited_by_aspect",
     "quarter_turn_check",
@@ -57,8 +58,8 @@ def choose_camera_model(
         return "full"
     if full is None:
         return "simple"
-    aspect, centre = departures_from_simple(full.intrinsics)
-    return "full" if aspect > max_aspect_deviation or centre > max_centre_deviation else "simple"
+    thresholds = {"max_aspect_deviation": max_aspect_deviation, "max_centre_deviation": max_centre_deviation}
+    return "full" if departs_from_simple(full, thresholds) else "simple"
 
 
 def departures_from_simple(k: Intrinsics) -> tuple[float, float]:
@@ -67,6 +68,15 @@ def departures_from_simple(k: Intrinsics) -> tuple[float, float]:
     aspect = abs(math.log(k.fx / k.fy))
     centre = max(2 * abs(k.cx - (k.width - 1) / 2) / k.width, 2 * abs(k.cy - (k.height - 1) / 2) / k.height)
     return aspect, centre
+
+
+def departs_from_simple(full: SolverResult, thresholds: dict[str, float]) -> bool:
+    """Whether the 4-DoF solve departs from a simple camera by more than ``thresholds`` allow
+    (the keyword arguments of :func:`choose_camera_model`: ``max_aspect_deviation``,
+    ``max_centre_deviation``), as :func:`choose_camera_model` judges it."""
+    aspect, centre = departures_from_simple(full.intrinsics)
+    return (aspect > thresholds.get("max_aspect_deviation", DEFAULT_MAX_ASPECT_DEVIATION)
+            or centre > thresholds.get("max_centre_deviation", DEFAULT_MAX_CENTRE_DEVIATION))
 
 
 def judged_edited_by_aspect(full: SolverResult, thresholds: dict[str, float]) -> bool:
