@@ -439,6 +439,9 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", help="write the fitted fusion parameters and the table here")
     parser.add_argument("--no-timing", action="store_true", help="skip the speed and memory figures")
+    parser.add_argument("--in-sample", action="store_true",
+                        help="score every source with the fit on all sources (the card's), not held out: what "
+                        "benchmarks/bench_product_check.py measures through the product")
     parser.add_argument("--long-side", type=int, help="network input long side (default: the weights' own)")
     parser.add_argument("--edit-interpolation", choices=sorted(EDIT_INTERPOLATIONS), default="bilinear",
                         help="OpenCV interpolation of the edits' enlargement (default: bilinear)")
@@ -538,7 +541,10 @@ def main_tables(cal: Calibrator, data: dict[str, list[dict]], args: argparse.Nam
     loso = {name: fit_params({k: v for k, v in data.items() if k != name}) for name in data}
     print(f"weights: {args.weights or 'shipped'}  meta: {json.dumps(cal.meta)}")
     print(f"fusion parameters fitted on all sources: {shipped}")
-    print("fused rows use parameters fitted on the OTHER sources (leave-one-source-out)\n")
+    if args.in_sample:
+        print("fused rows use the parameters fitted on ALL sources (in-sample, as the card; --in-sample)\n")
+    else:
+        print("fused rows use parameters fitted on the OTHER sources (leave-one-source-out)\n")
     print(
         f"{'source':44} {'n':>3} | genuine e_f: "
         + " ".join(f"{v:>6}" for v in GENUINE)
@@ -548,7 +554,7 @@ def main_tables(cal: Calibrator, data: dict[str, list[dict]], args: argparse.Nam
     )
     table: dict[str, dict] = {}
     for name, recs in data.items():
-        params = loso[name]
+        params = shipped if args.in_sample else loso[name]
         genuine = {v: per_source_error(recs, v, params) for v in GENUINE}
         edited = {v: per_source_error(recs, v, params, "edited") for v in EDITED}
         ratio = np.median([variant(r["genuine"], "fused", params)[0].fx / r["genuine"]["truth"].fx for r in recs])

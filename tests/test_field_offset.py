@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 from conftest import faint_noise
 from test_calibrator import PerfectNet
@@ -137,3 +138,22 @@ def test_the_measuring_script_finds_a_networks_shift(monkeypatch):
     assert table.long_side == 320 and table.aspects == (0.75, 16 / 9)
     assert table.dx == pytest.approx((9.0, 9.0), abs=1e-3) and table.dy == pytest.approx((-5.0, -5.0), abs=1e-3)
     assert spread["n"] == [2, 2]
+
+
+def test_the_crop_placement_takes_the_fields_principal_point_with_its_shift_undone():
+    # an enlarged, cropped photo is calibrated through its shrunk-back copy as a simple camera, and
+    # its crop is placed with the field's 4-DoF principal point as one measurement: that solve
+    # must have the network's shift undone like every other 4-DoF solve (it once had not)
+    from conftest import REPO
+
+    from wildcam.data.augment import random_resize_crop
+    from wildcam.io import load_image
+
+    photo = load_image(REPO / "tests" / "data" / "tum_office.jpg")
+    truth = Intrinsics(517.3, 516.5, 318.6, 255.3, *photo.size)
+    edited, _, _ = random_resize_crop(photo.pixels, truth, np.random.default_rng(3), (1.3, 1.6))
+    cal = Calibrator()
+    cal.field_offset = FieldOffset(320, (1.0,), (40.0,), (-30.0,))  # a large shift, to be seen
+    result = cal.calibrate(edited, "full")
+    assert result.evidence["resampling"]["detected"] and "principal_point" in result.evidence
+    assert result.full is not None and result.full.extra.get("field_offset") not in (None, (0.0, 0.0))

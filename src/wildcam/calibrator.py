@@ -834,8 +834,13 @@ def finish_photo(
         frame = undone_frame_size(work.trace, work.size)
         reading = whole_photo_reading(work.trace, frame, scene_evidence) if method == "fused" else None
         whole = reading is not None and reading[0]
-        result = mapped_calibration(undone(None if whole else frame), work.to_photo, work.size, camera)
-        placed = not whole and work.crop_lines is not None and method != "field" and result.camera_model == "full"
+        copy = undone(None if whole else frame)
+        placed = not whole and work.crop_lines is not None and method != "field" and camera != "simple"
+        if placed and copy.full is None and field is not None:
+            # the field's principal point for the placement: the copy's 4-DoF solve with the
+            # network's own shift undone (solve_field), as every 4-DoF solve of the product
+            copy = dataclasses.replace(copy, full=copy_4dof(settings, field, cell_to_pixel, work.work_size, seed))
+        result = mapped_calibration(copy, work.to_photo, work.size, camera)  # "full" unless camera is "simple"
         if placed:
             result = placed_principal_point(result, work.crop_lines, work.to_photo, chromatic=work.chromatic,
                                             threshold=settings.solver_threshold, seed=seed)
@@ -851,6 +856,16 @@ def finish_photo(
         assert work.framed_size is not None
         result = framed_calibration(result, work.bars, work.framed_size)
     return result
+
+
+def copy_4dof(settings: CalibrationSettings, field: np.ndarray, cell_to_pixel: np.ndarray | None,
+              size: tuple[int, int], seed: int = 0) -> SolverResult | None:
+    """The 4-DoF solve of a shrunk-back copy's field (``size``: the copy's ``(width, height)``),
+    with the card's field offset undone (:meth:`Calibrator.solve_field`); None when it fails."""
+    try:
+        return Calibrator.solve_field(field, cell_to_pixel, size, "full", seed=seed, **settings.solver_options())[1]
+    except CalibrationError:
+        return None
 
 
 def blank_calibration(settings: CalibrationSettings, work: PhotoWork, camera: str = "auto", *,
