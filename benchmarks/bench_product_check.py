@@ -6,10 +6,11 @@ product: until session 26 it scored ``camera="auto"`` with a fallback the produc
 script takes the same photos (``--max-per-source`` evenly spaced per folder) and the same edits
 (seeded per photo as there), calibrates them as a user would (``Calibrator().calibrate``, the
 card's fusion settings: fitted on all folders, so in-sample), and prints per folder and on
-average the default's genuine e_f / e_b (EXIF used, as ``bench_calibration.py`` does) and the
-edited photos' ``--camera full`` e_f / e_b (no EXIF). Compare them with ``bench_calibration.py``'s
-``fused`` and ``f-full`` rows: held out there, in-sample here, so these should be the same or a
-little better; a folder much worse here means the replica and the product differ.
+average e_f / e_b of the genuine photos with ``--camera auto`` (the default), ``simple`` and
+``full`` (EXIF used, as ``bench_calibration.py`` does) and of the edited photos with ``full`` and
+``auto`` (no EXIF). They should equal ``bench_calibration.py --in-sample``'s ``fused``,
+``f-simple``, ``f-full`` and edited ``f-full``, ``fused`` rows; a folder that differs means the
+replica and the product differ.
 Run: ``python benchmarks/bench_product_check.py [--max-per-source 12] [--seed 0]``.
 """
 
@@ -47,26 +48,30 @@ def main() -> None:
         folder = name.split("/")[0]
         if folder not in args.train_sources:
             sources.setdefault(folder, []).extend(records)
-    print(f"{'source':24s} {'n':>3s} | {'genuine e_f  e_b':>17s} | {'edited full e_f  e_b':>21s}")
+    columns = [("genuine", "auto"), ("genuine", "simple"), ("genuine", "full"), ("edited", "full"), ("edited", "auto")]
+    print(f"{'':28s} | " + " | ".join(f"{kind + ' ' + camera:>13s}" for kind, camera in columns))
+    print(f"{'source':24s} {'n':>3s} | " + " | ".join(f"{'e_f   e_b':>13s}" for _ in columns))
     rows = []
     for name, records in sorted(sources.items()):
         picks = np.linspace(0, len(records) - 1, min(args.max_per_source, len(records))).round().astype(int)
-        genuine, edited = [], []
+        errors: dict[tuple[str, str], list[tuple[float, float]]] = {c: [] for c in columns}
         for index in sorted(set(picks.tolist())):
             record = records[index]
             item = load_image(record.path)
-            k = cal.calibrate(item, seed=args.seed).intrinsics
-            genuine.append((e_f(k, record.intr), e_b(k, record.intr)))
             rng = np.random.default_rng([args.seed, index])
-            pixels, truth, _ = random_resize_crop(item.pixels, record.intr, rng, (1.0, 2.0))
-            k = cal.calibrate(LoadedImage(pixels=pixels, path=item.path), "full", seed=args.seed).intrinsics
-            edited.append((e_f(k, truth), e_b(k, truth)))
-        g, e = np.mean(genuine, axis=0), np.mean(edited, axis=0)
-        rows.append((g, e))
-        print(f"{name[:24]:24s} {len(genuine):3d} | {g[0]:8.3f} {g[1]:6.3f} | {e[0]:12.3f} {e[1]:6.3f}", flush=True)
-    g = np.mean([r[0] for r in rows], axis=0)
-    e = np.mean([r[1] for r in rows], axis=0)
-    print(f"{'mean over sources':24s} {'':3s} | {g[0]:8.3f} {g[1]:6.3f} | {e[0]:12.3f} {e[1]:6.3f}")
+            pixels, truth_edit, _ = random_resize_crop(item.pixels, record.intr, rng, (1.0, 2.0))
+            edited = LoadedImage(pixels=pixels, path=item.path)  # no EXIF, as bench_calibration.py's edits
+            photos = {"genuine": (item, record.intr), "edited": (edited, truth_edit)}
+            for kind, camera in columns:
+                photo, truth = photos[kind]
+                k = cal.calibrate(photo, camera, seed=args.seed).intrinsics
+                errors[(kind, camera)].append((e_f(k, truth), e_b(k, truth)))
+        means = [np.mean(errors[c], axis=0) for c in columns]
+        rows.append(means)
+        print(f"{name[:24]:24s} {len(errors[columns[0]]):3d} | "
+              + " | ".join(f"{m[0]:6.3f} {m[1]:6.3f}" for m in means), flush=True)
+    overall = np.mean(np.array(rows), axis=0)
+    print(f"{'mean over sources':24s} {'':3s} | " + " | ".join(f"{m[0]:6.3f} {m[1]:6.3f}" for m in overall))
     print(f"the product (Calibrator().calibrate, card settings: in-sample); {time.perf_counter() - start:.0f} s")
 
 
