@@ -10,7 +10,9 @@ average e_f / e_b of the genuine photos with ``--camera auto`` (the default), ``
 ``full`` (EXIF used, as ``bench_calibration.py`` does) and of the edited photos with ``full`` and
 ``auto`` (no EXIF). They should equal ``bench_calibration.py --in-sample``'s ``fused``,
 ``f-simple``, ``f-full`` and edited ``f-full``, ``fused`` rows; a folder that differs means the
-replica and the product differ.
+replica and the product differ. Only at ``--seed 0``: the card was fitted on that draw, and at
+another seed ``--in-sample`` refits the settings on that seed's edits (seed 1 picks another
+grid point), so the two scripts no longer use the same settings.
 Run: ``python benchmarks/bench_product_check.py [--max-per-source 12] [--seed 0]``.
 """
 
