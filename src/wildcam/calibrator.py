@@ -842,8 +842,7 @@ def finish_photo(
             copy = dataclasses.replace(copy, full=copy_4dof(settings, field, cell_to_pixel, work.work_size, seed))
         result = mapped_calibration(copy, work.to_photo, work.size, camera)  # "full" unless camera is "simple"
         if placed:
-            result = placed_principal_point(result, work.crop_lines, work.to_photo, chromatic=work.chromatic,
-                                            threshold=settings.solver_threshold, seed=seed)
+            result = placed_principal_point(result, work.crop_lines, work.to_photo, chromatic=work.chromatic)
         if reading is not None:
             note = {"whole_photo": whole, "log_odds_whole_photo": reading[1]}
             result = dataclasses.replace(result, evidence={**(result.evidence or {}), "reading": note})

@@ -24,7 +24,6 @@ from .cues.crop_position import (
     place_principal_point,
     with_field_centre,
 )
-from .solvers import CalibrationError, solve_4dof
 
 __all__ = [
     "FUSED_CENTRE_SIGMA",
@@ -77,23 +76,15 @@ def chromatic_merged(intrinsics: Intrinsics, chromatic: ChromaticCentre, sigma: 
 
 
 def placed_principal_point(result: Calibration, lines: CropLines, to_photo: np.ndarray, *,
-                           chromatic: ChromaticCentre | None = None, threshold: float = 0.02,
-                           seed: int = 0) -> Calibration:
+                           chromatic: ChromaticCentre | None = None) -> Calibration:
     """``result`` (a photo's calibration through its copy shrunk back on both axes, mapped back)
     with its principal point placed by :func:`crop_principal_point` from the photo's ``lines``
     (:func:`~wildcam.cues.crop_position.crop_lines`, kept as ``crop_lines``), the field's 4-DoF
-    solve (run here at the solvers' ``threshold`` and ``seed`` when the calibration had none: the
-    copy is calibrated as a simple camera; it is kept as ``full``) giving its second measurement.
+    solve ``result.full`` (the copy's, with the network's shift undone:
+    :func:`wildcam.calibrator.copy_4dof`; None when it failed) giving its second measurement.
     The calibration's focal is estimated, so the placement refits it within ``focal_sigma``.
     ``evidence["principal_point"]`` says how."""
-    full = result.full
-    if full is None and result.field is not None and result.cell_to_pixel is not None:
-        try:  # the mapped cell-to-pixel map gives the solve in the photo's pixels directly
-            full = solve_4dof(result.field, cell_to_pixel=result.cell_to_pixel, image_size=result.intrinsics.size,
-                              threshold=threshold, seed=seed)
-        except CalibrationError:
-            full = None
-    result = dataclasses.replace(result, full=full, crop_lines=lines, chromatic=chromatic)
+    result = dataclasses.replace(result, crop_lines=lines, chromatic=chromatic)
     field_centre = result.field_principal_point
     intrinsics, note = crop_principal_point(result.intrinsics, lines, to_photo, field_centre=field_centre,
                                             focal_sigma=result.focal_sigma, chromatic=chromatic)
