@@ -39,12 +39,13 @@ MIN_IMAGE_SIDE = 16
 #: a photo whose grey levels span at most this (of 255, between the 0.1st and 99.9th percentiles) is blank
 BLANK_MAX_SPREAD = 4.0
 #: at most this many pixels are looked at (an evenly strided subsample of a larger photo)
-MAX_SAMPLES = 250_000
+MAX_SAMPLES = 65_536
 
 
 def grey_spread(pixels: np.ndarray) -> float:
     """The spread of ``pixels``' grey levels (``(H, W, 3)`` or ``(H, W)``, uint8): the 99.9th
-    minus the 0.1st percentile of the mean over channels, on at most :data:`MAX_SAMPLES` pixels.
+    minus the 0.1st percentile of the mean over channels, on at most :data:`MAX_SAMPLES` pixels
+    (for uint8 read off a histogram of the channels' sum, to a third of a level).
 
     Raises:
         ValueError: not a 2-D or 3-D array, or an empty one.
@@ -54,10 +55,18 @@ def grey_spread(pixels: np.ndarray) -> float:
         raise ValueError(f"pixels must be a non-empty (H, W) or (H, W, C) array, got shape {array.shape}")
     height, width = array.shape[:2]
     stride = max(1, math.ceil(math.sqrt(height * width / MAX_SAMPLES)))
-    sample = array[::stride, ::stride].astype(np.float32)
-    grey = sample.mean(axis=2) if sample.ndim == 3 else sample
-    low, high = np.percentile(grey, [0.1, 99.9])
-    return float(high - low)
+    sample = array[::stride, ::stride]
+    if sample.dtype != np.uint8:
+        grey = (sample.mean(axis=2) if sample.ndim == 3 else sample).astype(np.float64)
+        low, high = np.percentile(grey, [0.1, 99.9])
+        return float(high - low)
+    # uint8: the channels' sum (0 to 255 * channels) counted, its percentiles read off the counts
+    channels = sample.shape[2] if sample.ndim == 3 else 1
+    total = sample.sum(axis=2, dtype=np.uint16) if sample.ndim == 3 else sample.astype(np.uint16)
+    cumulative = np.cumsum(np.bincount(total.ravel(), minlength=255 * channels + 1))
+    n = int(cumulative[-1])
+    low, high = (int(np.searchsorted(cumulative, q * n, side="left")) for q in (0.001, 0.999))
+    return float(high - low) / channels
 
 
 def blank_reason(pixels: np.ndarray) -> str | None:
