@@ -70,22 +70,28 @@ def departures_from_simple(k: Intrinsics) -> tuple[float, float]:
     return aspect, centre
 
 
+def _beyond_limits(full: SolverResult, thresholds: dict[str, float]) -> tuple[bool, bool]:
+    """``(aspect beyond, centre beyond)``: whether the 4-DoF solve's departures from a simple
+    camera exceed ``thresholds`` (the keyword arguments of :func:`choose_camera_model`)."""
+    aspect, centre = departures_from_simple(full.intrinsics)
+    return (aspect > thresholds.get("max_aspect_deviation", DEFAULT_MAX_ASPECT_DEVIATION),
+            centre > thresholds.get("max_centre_deviation", DEFAULT_MAX_CENTRE_DEVIATION))
+
+
 def departs_from_simple(full: SolverResult, thresholds: dict[str, float]) -> bool:
     """Whether the 4-DoF solve departs from a simple camera by more than ``thresholds`` allow
     (the keyword arguments of :func:`choose_camera_model`: ``max_aspect_deviation``,
     ``max_centre_deviation``), as :func:`choose_camera_model` judges it."""
-    aspect, centre = departures_from_simple(full.intrinsics)
-    return (aspect > thresholds.get("max_aspect_deviation", DEFAULT_MAX_ASPECT_DEVIATION)
-            or centre > thresholds.get("max_centre_deviation", DEFAULT_MAX_CENTRE_DEVIATION))
+    aspect, centre = _beyond_limits(full, thresholds)
+    return aspect or centre
 
 
 def judged_edited_by_aspect(full: SolverResult, thresholds: dict[str, float]) -> bool:
     """Whether the 4-DoF solve departs from a simple camera by its aspect alone: ``|log(fx /
     fy)|`` over ``max_aspect_deviation``, the principal point within ``max_centre_deviation``
     (the keyword arguments of :func:`choose_camera_model`)."""
-    aspect, centre = departures_from_simple(full.intrinsics)
-    return (aspect > thresholds.get("max_aspect_deviation", DEFAULT_MAX_ASPECT_DEVIATION)
-            and centre <= thresholds.get("max_centre_deviation", DEFAULT_MAX_CENTRE_DEVIATION))
+    aspect, centre = _beyond_limits(full, thresholds)
+    return aspect and not centre
 
 
 def quarter_turn_check(
