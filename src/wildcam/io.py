@@ -150,9 +150,7 @@ def is_heif(path: str | Path) -> bool:
 
 
 #: ISO-BMFF major brands of still images (HEIF, AVIF and their generic brands): not videos
-_STILL_BRANDS = frozenset(
-    {b"heic", b"heix", b"hevc", b"hevx", b"heim", b"heis", b"avif", b"avis", b"mif1", b"msf1", b"avci", b"jpeg"}
-)
+_STILL_BRANDS = _HEVC_BRANDS | _GENERIC_BRANDS | {b"avif", b"avis", b"avci", b"jpeg"}
 
 
 def is_video(path: str | Path) -> bool:
