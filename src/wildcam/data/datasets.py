@@ -81,11 +81,6 @@ def _nonzero_dist(values: Iterable[float] | None) -> tuple[float, ...] | None:
     return dist if any(v != 0.0 for v in dist) else None
 
 
-def _image_size(path: Path) -> tuple[int, int]:
-    """``(width, height)`` as displayed (EXIF orientation applied), from the header only."""
-    return displayed_size(path)
-
-
 def _slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9]+", "_", text.replace("\x00", "")).strip("_").lower() or "unknown"
 
@@ -253,7 +248,7 @@ def read_kitti(image_dir: str | Path, *, calib: str | Path | None = None, camera
     source = source or f"kitti_cam{camera}"
     records = []
     for path in sorted(p for p in image_dir.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES):
-        width, height = _image_size(path)
+        width, height = displayed_size(path)
         intr = Intrinsics.from_K(P[:, :3], width, height)
         records.append(ImageRecord(path, intr, source, None, {"calib": str(calib), "key": key}))
     return records
@@ -295,7 +290,7 @@ def read_table(path: str | Path, *, image_root: str | Path | None = None, source
         if row.get("width") not in (None, "") and row.get("height") not in (None, ""):
             width, height = int(float(row["width"])), int(float(row["height"]))
         else:
-            width, height = _image_size(file)
+            width, height = displayed_size(file)
         fx, fy, cx, cy = (float(row[k]) for k in ("fx", "fy", "cx", "cy"))
         intr = Intrinsics(fx, fy, cx - shift, cy - shift, width, height)
         records.append(ImageRecord(file, intr, source))
