@@ -156,16 +156,16 @@ def run(args: argparse.Namespace) -> int:
         check_image_output(args.save_field, "--save-field")
     except ValueError as exc:
         return fail(str(exc))
+    args.images, folder_errors = expand_folders(args.images, videos=args.shared)
+    for message in folder_errors:
+        fail(message, code=EXIT_SOME_FAILED)
+    if not args.images:  # before the model loads: nothing to calibrate
+        return EXIT_SOME_FAILED
     try:
         calibrator = Calibrator(args.weights, device=args.device, long_side=args.long_side, prior_fov=args.prior_fov)
     except (WeightsError, RuntimeError, ValueError) as exc:
         return fail(str(exc))
 
-    args.images, folder_errors = expand_folders(args.images, videos=args.shared)
-    for message in folder_errors:
-        fail(message, code=EXIT_SOME_FAILED)
-    if not args.images:
-        return EXIT_SOME_FAILED
     if args.shared:
         code = _run_shared(args, calibrator)
         return EXIT_SOME_FAILED if folder_errors else code
