@@ -167,6 +167,8 @@ def is_video(path: str | Path) -> bool:
     ...         os.unlink(f.name)
     >>> starts(b"\\0\\0\\0\\x18ftypisom"), starts(b"\\0\\0\\0\\x18ftypheic"), starts(b"\\xff\\xd8\\xff\\xe0")
     (True, False, False)
+    >>> starts(b"\\0\\0\\0\\x18ftyphevs")  # a HEIF image sequence: pillow-heif's, not a video
+    False
     >>> starts(b"RIFF\\0\\0\\0\\0AVI "), starts(b"RIFF\\0\\0\\0\\0WEBP"), starts(b"\\x1a\\x45\\xdf\\xa3")
     (True, False, True)
     """
