@@ -325,6 +325,18 @@ def test_a_nearest_neighbour_enlargement_shows_in_the_repeat_signal():
     assert detect_resampling(edited).scale == pytest.approx((1.15, 1.0), rel=0.005)
     assert not axis_trace(cv2.cvtColor(photo, cv2.COLOR_RGB2GRAY), 1, signal="repeat").detected
 
+def test_a_bilevel_image_is_judged_by_its_repeats_alone():
+    # a 1-bit dither has no grey levels between black and white, so no interpolation made it:
+    # the predictor's reading of this one (1.92x along x, just over its threshold) was a false alarm
+    photo = Image.open(Path(__file__).parents[1] / "assets" / "sample.jpg")
+    dithered = np.asarray(photo.convert("1").convert("RGB"))
+    assert resampling.grey_levels(cv2.cvtColor(dithered, cv2.COLOR_RGB2GRAY)) == 2
+    assert not detect_resampling(dithered).detected
+    h, w = dithered.shape[:2]
+    big = cv2.resize(dithered, (round(w * 1.15), h), interpolation=cv2.INTER_NEAREST)[:, 17 : 17 + w]
+    assert detect_resampling(np.ascontiguousarray(big)).scale == pytest.approx((1.15, 1.0), rel=0.005)
+
+
 def test_a_page_of_text_is_not_read_as_enlarged():
     # text lines every 22 px make the rows' smoothness periodic; the page's own edges repeat at
     # that frequency, which an enlargement's pattern does not do

@@ -93,6 +93,8 @@ from ..camera import resize_transform
 from .lines import to_grey
 
 __all__ = [
+    "INTERPOLATED_MIN_LEVELS",
+    "INTERPOLATING_SIGNALS",
     "SIGNALS",
     "AxisTrace",
     "ColumnSignal",
@@ -101,6 +103,7 @@ __all__ = [
     "band_limit_score",
     "column_exactness",
     "detect_resampling",
+    "grey_levels",
     "predictor_signal",
     "repeat_signal",
     "smoothness_signal",
@@ -417,6 +420,14 @@ SIGNALS: dict[str, ColumnSignal] = {
     "predictor": ColumnSignal(predictor_signal, 0.625, SECOND_AXIS_MIN_STRENGTH, reads_jpeg_bands=False),
     "repeat": ColumnSignal(repeat_signal, 1.0, SECOND_AXIS_MIN_STRENGTH, reads_jpeg_bands=False),
 }
+#: the signals of an interpolating enlargement (bilinear, bicubic, ...), which makes grey levels
+#: between its neighbours': an image of at most :data:`INTERPOLATED_MIN_LEVELS` - 1 grey levels
+#: (a bilevel scan, a dithered 1-bit image) cannot show one, only the repeats of a
+#: nearest-neighbour enlargement. Measured: the 1-bit Floyd-Steinberg dither of the sample photo
+#: read as enlarged 1.92x along x by the predictor (strength 8.1 against its threshold of 8), and
+#: ``--camera auto`` answered fx / fy = 1.9
+INTERPOLATING_SIGNALS = ("smoothness", "predictor")
+INTERPOLATED_MIN_LEVELS = 3
 
 
 def axis_trace(
@@ -493,7 +504,8 @@ def detect_resampling(
     ``dealias``: read an axis as enlarged by more than 2 where its band limit says so (see
     :data:`ALIAS_READINGS`); False gives the raw readings, all in ``(1, 2)``. ``exact``: count a
     detected axis only where some of its columns are exact mixes of their neighbours
-    (:func:`column_exactness`, :data:`MAX_EXACTNESS`), which a shrink's pattern lacks.
+    (:func:`column_exactness`, :data:`MAX_EXACTNESS`), which a shrink's pattern lacks. An image
+    of two grey levels is read by the repeat signal alone (:data:`INTERPOLATING_SIGNALS`).
 
     >>> import numpy as np, cv2
     >>> rng = np.random.default_rng(0)
@@ -506,18 +518,29 @@ def detect_resampling(
     False
     """
     grey = to_grey(image)
+    interpolated = grey_levels(grey) >= INTERPOLATED_MIN_LEVELS  # else only repeats can show
+    signals = [name for name in SIGNALS if interpolated or name not in INTERPOLATING_SIGNALS]
     per_axis, lines = {}, {}
     for axis in (1, 0):  # each axis's lines and edge spectrum are prepared once for all signals
         g = lines[axis] = _lines(grey, axis)
         edges = functools.cache(lambda g=g: _edge_spectrum(g))
-        per_axis[axis] = {signal: _signal_trace(g, signal, min_strength, edges) for signal in SIGNALS}
-    found = [_promoted(per_axis[1][signal], per_axis[0][signal]) for signal in SIGNALS]
+        per_axis[axis] = {signal: _signal_trace(g, signal, min_strength, edges) for signal in signals}
+    found = [_promoted(per_axis[1][signal], per_axis[0][signal]) for signal in signals]
     x, y = _strongest([t.x for t in found]), _strongest([t.y for t in found])
     if exact:
         x, y = _exactness_checked(x, y, lines)
     if dealias:
         x, y = _dealiased(x, lines[1]), _dealiased(y, lines[0])
     return ResamplingTrace(x=x, y=y)
+
+
+def grey_levels(grey: np.ndarray) -> int:
+    """How many distinct values an ``(H, W)`` uint8 grey image takes.
+
+    >>> grey_levels(np.array([[0, 255], [255, 0]], dtype=np.uint8))
+    2
+    """
+    return int(np.count_nonzero(np.bincount(np.asarray(grey, dtype=np.uint8).ravel(), minlength=256)))
 
 
 def band_limit_score(lines: np.ndarray, reading: float) -> float:
