@@ -39,6 +39,7 @@ __all__ = [
     "field_evidence",
     "vanishing_point_evidence",
     "exif_evidence",
+    "PRIOR_FOV_RANGE",
     "PRIOR_SIGMA",
     "PRIOR_TAIL_PROBABILITY",
     "PRIOR_TAIL_SIGMA",
@@ -47,6 +48,8 @@ __all__ = [
     "EXIF_TRUST_FULL_FRAME",
 ]
 
+#: the field-of-view prior's centre (degrees across the long side) that a user may set
+PRIOR_FOV_RANGE = (1.0, 170.0)
 #: spread of log(f / f_60) over ordinary cameras (phones, compacts, webcams, driving cameras)
 PRIOR_SIGMA = 0.35
 #: the prior's heavy tail: with this probability a photo is not an ordinary wide-to-normal shot
@@ -326,8 +329,11 @@ class FusionSettings:
     prior_fov: float = 60.0
 
     def __post_init__(self) -> None:
-        if not 1.0 <= self.prior_fov <= 170.0:
-            raise ValueError(f"the prior's field of view must be within 1-170 degrees, got {self.prior_fov:g}")
+        low, high = PRIOR_FOV_RANGE
+        if not low <= self.prior_fov <= high:
+            raise ValueError(
+                f"the prior's field of view must be within {low:g}-{high:g} degrees, got {self.prior_fov:g}"
+            )
 
     @classmethod
     def from_card(cls, fusion: dict[str, Any]) -> FusionSettings:

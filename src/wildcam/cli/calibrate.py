@@ -125,12 +125,12 @@ def expand_folders(names: list[str], *, videos: bool = False) -> tuple[list[str]
     (by suffix, :data:`PHOTO_SUFFIXES`, and :data:`VIDEO_SUFFIXES` with ``videos``; sorted by
     name; hidden files left out). A folder with none gives an error line instead."""
     files, errors = [], []
+    wanted = PHOTO_SUFFIXES | (VIDEO_SUFFIXES if videos else frozenset())
     for name in names:
         folder = Path(name)
         if not folder.is_dir():
             files.append(name)
             continue
-        wanted = PHOTO_SUFFIXES | (VIDEO_SUFFIXES if videos else frozenset())
         found = sorted(str(f) for f in folder.iterdir()
                        if f.is_file() and not f.name.startswith(".") and f.suffix.lower() in wanted)
         if found:

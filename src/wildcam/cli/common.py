@@ -69,15 +69,19 @@ def parse_K(text: str, option: str) -> tuple[float, float, float, float]:
 
 
 def _prior_fov(text: str) -> float:
-    """``--prior-fov``'s value: degrees within 1-170 (else argparse's usage error)."""
+    """``--prior-fov``'s value: degrees within :data:`~wildcam.fusion.PRIOR_FOV_RANGE` (else
+    argparse's usage error)."""
     import argparse
+
+    from ..fusion import PRIOR_FOV_RANGE
 
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expects degrees, got {text!r}") from None
-    if not 1.0 <= value <= 170.0:
-        raise argparse.ArgumentTypeError(f"must be within 1-170 degrees, got {value:g}")
+    low, high = PRIOR_FOV_RANGE
+    if not low <= value <= high:
+        raise argparse.ArgumentTypeError(f"must be within {low:g}-{high:g} degrees, got {value:g}")
     return value
 
 
