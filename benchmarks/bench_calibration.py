@@ -53,7 +53,7 @@ from wildcam.crop_placement import chromatic_merged, crop_principal_point
 from wildcam.cues.chromatic import chromatic_centre
 from wildcam.cues.crop_position import crop_lines
 from wildcam.cues.resampling import detect_resampling, undoes_enlargement
-from wildcam.cues.vanishing import estimate_from_vanishing_points
+from wildcam.cues.vanishing import estimate_from_segments, estimate_from_vanishing_points
 from wildcam.data.augment import random_resize_crop
 from wildcam.data.datasets import load_shared_sources
 from wildcam.enlargement import undone_camera, undone_copy, undone_frame_size, whole_photo_reading
@@ -113,6 +113,8 @@ def collect(cal: Calibrator, item: LoadedImage, truth: Intrinsics, seed: int) ->
     vp = estimate_from_vanishing_points(item.pixels, seed=seed)
     if vp.intrinsics is not None and vp.confidence > 0:
         out["vp"] = (vp.focal, vp.confidence)
+    # a placed crop's vanishing points are fitted again at its principal point (refocused_at_placed_centre)
+    out["vp_segments"] = vp.segments if vp.intrinsics is not None else None
     return out
 
 
@@ -161,12 +163,15 @@ def fused_with_sigma(
 
 
 def fused_fusion(rec: dict, chosen: str, params: dict, use_field: bool = True, use_exif: bool = True,
-                 own_frame: bool = False, solves: dict | None = None) -> tuple:
-    """:func:`wildcam.calibrator.fuse_intrinsics`'s ``(K, model, fusion)`` of one record (memoised)."""
+                 own_frame: bool = False, solves: dict | None = None,
+                 vanishing_points: tuple[float, float] | None | str = "record") -> tuple:
+    """:func:`wildcam.calibrator.fuse_intrinsics`'s ``(K, model, fusion)`` of one record (memoised);
+    ``vanishing_points``: ``(focal, confidence)`` or None instead of the record's own."""
     settings = FusionSettings.from_card(params)
     solves = solves or rec["solves"][params["solver_threshold"]]
+    vps = rec["vp"] if vanishing_points == "record" else vanishing_points
     key = (id(rec), chosen, settings, use_field, use_exif, params["solver_threshold"], own_frame,
-           id(solves["simple"]))
+           id(solves["simple"]), vps)
     if key not in _FUSED:
         frame = None if own_frame else rec.get("frame_size")
         exif = rec.get("exif") if use_exif else None
@@ -176,7 +181,7 @@ def fused_fusion(rec: dict, chosen: str, params: dict, use_field: bool = True, u
             full_frame = rec.get("exif_full_frame_own", False)
         _FUSED[key] = fuse_intrinsics(
             rec["size"], chosen, solves["full"], solves["simple"], settings,
-            vanishing_points=rec["vp"], exif=exif, exif_full_frame=full_frame, use_field=use_field,
+            vanishing_points=vps, exif=exif, exif_full_frame=full_frame, use_field=use_field,
             frame_size=frame,
         )
     return _FUSED[key]
@@ -233,7 +238,8 @@ def plain_variant(rec: dict, name: str, params: dict, place: bool = True) -> tup
             sigma = fused_with_sigma(rec["undone"], "simple", {**params, **params.get("undone", {})})[1]
             full = rec["undone"]["solves"][params["solver_threshold"]]["full"]
             field = None if full is None else full.intrinsics.transformed(rec["to_photo"], w, h)
-            k = placed(rec, k, None if field is None else (field.cx, field.cy), sigma)
+            k, note = placed(rec, k, None if field is None else (field.cx, field.cy), sigma)
+            k = refocused(rec, k, note, {**params, **params.get("undone", {})})
         return k, failed
     if name == "fov60":
         return fov60(w, h), False
@@ -279,19 +285,43 @@ def whole_photo(rec: dict, camera: str, params: dict) -> Intrinsics | None:
     return fused_fusion(undone, "simple", merged, own_frame=True)[0]
 
 
-_PLACED: dict[tuple, Intrinsics] = {}
+_PLACED: dict[tuple, tuple[Intrinsics, dict]] = {}
 
 
-def placed(rec: dict, k: Intrinsics, field_centre: tuple[float, float] | None, focal_sigma: float) -> Intrinsics:
-    """``k`` with the crop's principal point placed as the calibrator does (memoised), its
-    focal refitted within the fusion's ``focal_sigma``."""
+def placed(rec: dict, k: Intrinsics, field_centre: tuple[float, float] | None,
+           focal_sigma: float) -> tuple[Intrinsics, dict]:
+    """``(K, note)``: ``k`` with the crop's principal point placed as the calibrator does
+    (memoised), its focal refitted within the fusion's ``focal_sigma`` for the placement."""
     key = (id(rec), k.fx, k.fy, field_centre, focal_sigma)
     if key not in _PLACED:
         _PLACED[key] = crop_principal_point(
             k, rec["crop_lines"], rec["to_photo"], field_centre=field_centre, focal_sigma=focal_sigma,
             chromatic=rec.get("chromatic"),
-        )[0]
+        )
     return _PLACED[key]
+
+
+_REFOCUSED: dict[tuple, Intrinsics] = {}
+
+
+def refocused(rec: dict, k: Intrinsics, note: dict, params: dict) -> Intrinsics:
+    """``k`` (placed) with the copy's focal fused again, its vanishing points fitted at the placed
+    principal point, as :func:`wildcam.calibrator.refocused_at_placed_centre` does (memoised);
+    ``params``: the copies' fusion settings."""
+    undone = rec["undone"]
+    if not note.get("used") or undone.get("vp_segments") is None:
+        return k
+    key = (id(rec), k.fx, k.fy, k.cx, k.cy, FusionSettings.from_card(params), params["solver_threshold"])
+    if key not in _REFOCUSED:
+        w, h = undone["size"]
+        at_copy = k.transformed(np.linalg.inv(rec["to_photo"]), w, h)
+        vp = estimate_from_segments(undone["vp_segments"], w, h, seed=undone["seed"],
+                                    principal_point=(at_copy.cx, at_copy.cy))
+        answer = (vp.focal, vp.confidence) if vp.intrinsics is not None else None
+        focal = fused_fusion(undone, "simple", params, vanishing_points=answer)[0].fx
+        sx, sy = float(rec["to_photo"][0, 0]), float(rec["to_photo"][1, 1])
+        _REFOCUSED[key] = Intrinsics(focal * sx, focal * sy, k.cx, k.cy, k.width, k.height)
+    return _REFOCUSED[key]
 
 
 def per_source_error(
@@ -466,7 +496,7 @@ def main() -> None:
     key = {"weights_sha256": sha256_of(weights_file), "max_per_source": args.max_per_source, "seed": args.seed,
            "records": "exif, frame check, simple from full, trace v12 (threshold 12.8, EXIF frame rule, exactness, "
                       "uniform), crop lines, chromatic centre of every photo, "
-                      "own-frame EXIF of copies, turned field",
+                      "own-frame EXIF of copies, turned field, vanishing-point segments",
            **({"long_side": args.long_side} if args.long_side else {}),
            **({"field_offset": cal.field_offset.to_card(), "field_offset_on": "4-DoF"}
               if cal.field_offset is not None else {}),

@@ -201,3 +201,36 @@ def test_a_real_edited_photo_gets_its_crop_placed_inside_the_interval(shipped_we
     found = detect_resampling(edited)
     reused = locate_crop_principal_point(edited, genuine, found, lines=result.crop_lines)
     assert reused is not None and reused == locate_crop_principal_point(edited, genuine, found)
+
+
+def test_a_placed_crop_gets_its_focal_fused_again_at_the_placed_point(shipped_weights):
+    """Two vanishing points fix the focal only with the principal point: once the crop's is
+    placed, the copy's vanishing points are fitted there (not at the copy's centre) and the
+    copy's focal fused again; the photo's K keeps the placed point and the trace's aspect."""
+    from pathlib import Path
+
+    from wildcam.calibrator import Calibrator, trace_for_calibration
+    from wildcam.cues.resampling import detect_resampling
+    from wildcam.cues.vanishing import estimate_from_segments, estimate_from_vanishing_points
+    from wildcam.data.augment import random_resize_crop
+    from wildcam.enlargement import undone_copy
+    from wildcam.io import LoadedImage, load_image
+
+    photo = load_image(Path(__file__).parent / "data" / "tum_office.jpg")
+    genuine = Intrinsics(535.4, 539.2, 320.1, 247.6, 640, 480)
+    edited, _, _ = random_resize_crop(photo.pixels, genuine, np.random.default_rng(0))
+    result = Calibrator(shipped_weights).calibrate(edited, "full")
+    evidence = result.evidence
+    note = evidence["principal_point"]
+    assert note["used"] and "focal_before" in note and "vanishing_points_at_centre" in evidence
+    item = LoadedImage(pixels=edited, path=Path("<array>"))
+    trace = trace_for_calibration(item, detect_resampling(edited))
+    copy, to_photo = undone_copy(item, trace)
+    k = result.intrinsics
+    assert k.fx / k.fy == pytest.approx(to_photo[0, 0] / to_photo[1, 1], rel=1e-9)  # square pixels in the copy
+    at_copy = k.transformed(np.linalg.inv(to_photo), *copy.size)
+    vps = estimate_from_vanishing_points(copy.pixels, seed=0)
+    again = estimate_from_segments(vps.segments, *copy.size, seed=0, principal_point=(at_copy.cx, at_copy.cy))
+    assert evidence["vanishing_points"]["focal"] == pytest.approx(again.focal, rel=1e-9)
+    assert evidence["vanishing_points_at_centre"]["focal"] == pytest.approx(vps.focal, rel=1e-9)
+    assert again.focal != pytest.approx(vps.focal, rel=1e-3)  # the crop is off centre: the point matters

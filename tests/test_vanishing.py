@@ -483,3 +483,29 @@ def test_principal_point_prior_and_declines():
         principal_point_given_focal(res, float("nan"))
     with pytest.raises(ValueError, match="prior_sigma"):
         principal_point_given_focal(res, 500.0, prior_sigma=0.0)
+
+
+# ------------------------------------------------------------- focal at a given principal point
+def test_the_focal_is_fitted_at_a_given_principal_point():
+    """A crop's principal point is off its centre: fitted at the centre, two-VP focals are off;
+    fitted at the true point (``principal_point``) they are exact, and the answer reports that
+    point. The same as shifting the segments so that the point is the centre."""
+    rng = np.random.default_rng(21)
+    f, cx, cy = 480.0, 420.0, 170.0
+    K, R = camera(f, cx, cy), rotation(0.5, -0.3, 0.05)
+    segs = box_scene_segments(K, R, rng, n_boxes=10)
+    centred = estimate_from_segments(segs, W, H, seed=0, free_principal_point_sigma=0.0)  # no orthocentre
+    at_point = estimate_from_segments(segs, W, H, seed=0, principal_point=(cx, cy), free_principal_point_sigma=0.0)
+    assert centred.intrinsics is not None and at_point.intrinsics is not None
+    assert abs(math.log(centred.focal / f)) > 0.02
+    assert at_point.focal == pytest.approx(f, rel=1e-4)
+    assert (at_point.intrinsics.cx, at_point.intrinsics.cy) == (cx, cy)
+    assert (at_point.intrinsics_centred.cx, at_point.intrinsics_centred.cy) == (cx, cy)
+    for v in at_point.vanishing_points:  # the VPs are reported in the image's pixels
+        assert min(vp_angle_deg(v, t, K) for t in (K @ R).T) < 0.01
+    shift = np.tile([(W - 1) / 2 - cx, (H - 1) / 2 - cy], 2)
+    shifted = estimate_from_segments(segs + shift, W, H, seed=0, free_principal_point_sigma=0.0)
+    assert shifted.focal == pytest.approx(at_point.focal, rel=1e-9)
+    assert shifted.confidence == pytest.approx(at_point.confidence, rel=1e-9)
+    with pytest.raises(ValueError, match="finite"):
+        estimate_from_segments(segs, W, H, principal_point=(math.nan, 0.0))

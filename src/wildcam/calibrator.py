@@ -35,7 +35,7 @@ from .cues.resampling import (
     detect_resampling,
     undoes_enlargement,
 )
-from .cues.vanishing import VanishingPointResult, estimate_from_vanishing_points
+from .cues.vanishing import VanishingPointResult, estimate_from_segments, estimate_from_vanishing_points
 from .enlargement import (
     mapped_calibration,
     undone_camera,
@@ -843,6 +843,11 @@ def finish_photo(
         result = mapped_calibration(copy, work.to_photo, work.size, camera)  # "full" unless camera is "simple"
         if placed:
             result = placed_principal_point(result, work.crop_lines, work.to_photo, chromatic=work.chromatic)
+            if method == "fused":
+                copy_vps = vanishing_points() if callable(vanishing_points) else vanishing_points
+                result = refocused_at_placed_centre(
+                    settings, work, field, cell_to_pixel, result, copy_vps, frame, use_exif=use_exif, seed=seed
+                )
         if reading is not None:
             note = {"whole_photo": whole, "log_odds_whole_photo": reading[1]}
             result = dataclasses.replace(result, evidence={**(result.evidence or {}), "reading": note})
@@ -855,6 +860,52 @@ def finish_photo(
         assert work.framed_size is not None
         result = framed_calibration(result, work.bars, work.framed_size)
     return result
+
+
+def refocused_at_placed_centre(
+    settings: CalibrationSettings,
+    work: PhotoWork,
+    field: np.ndarray | None,
+    cell_to_pixel: np.ndarray | None,
+    result: Calibration,
+    vanishing_points: VanishingPointResult,
+    frame_size: tuple[int, int] | None,
+    *,
+    use_exif: bool = True,
+    seed: int = 0,
+) -> Calibration:
+    """``result`` (a photo enlarged on both axes, its crop's principal point placed by
+    :func:`placed_principal_point`) with its focal fused again, the shrunk-back copy's
+    ``vanishing_points`` fitted at the placed principal point instead of the copy's centre.
+
+    Two vanishing points fix the focal only with the principal point, and a crop's lies off its
+    centre. Measured on the paper's edits (12 photos per benchmark folder, the 87 copies
+    whose vanishing points answered, seed 0): median ``|log(f_vp / f)|`` 0.333 with the copy's
+    centre, 0.254 at the placed point, 0.218 at the true one (confidence >= 0.3: 0.117 / 0.050 /
+    0.033). The copy is fused as before (:func:`calibrate_from_field`, ``fusion_undone``, the prior
+    of ``frame_size``); only the vanishing points differ. ``evidence`` then holds that fusion, the
+    first one's vanishing points as ``vanishing_points_at_centre`` and the focal before as
+    ``principal_point.focal_before``. Unchanged when the placement measured nothing (the point is
+    the centre) or the vanishing points declined."""
+    note = (result.evidence or {}).get("principal_point", {})
+    if not note.get("used") or vanishing_points.intrinsics is None or work.to_photo is None:
+        return result
+    width, height = work.work_size
+    at_copy = result.intrinsics.transformed(np.linalg.inv(work.to_photo), width, height)
+    at_placed = estimate_from_segments(vanishing_points.segments, width, height, seed=seed,
+                                       principal_point=(at_copy.cx, at_copy.cy))
+    again = calibrate_from_field(
+        settings, work.work_size, work.exif, field, cell_to_pixel, "simple", method="fused", use_exif=use_exif,
+        seed=seed, frame_size=frame_size, fusion=settings.fusion_undone, vanishing_points=at_placed,
+    )
+    focal = again.intrinsics.fx
+    k = result.intrinsics
+    sx, sy = float(work.to_photo[0, 0]), float(work.to_photo[1, 1])
+    evidence = {**(result.evidence or {}), **(again.evidence or {}),
+                "vanishing_points_at_centre": (result.evidence or {}).get("vanishing_points", {}),
+                "principal_point": {**note, "focal_before": [k.fx, k.fy]}}
+    return dataclasses.replace(result, intrinsics=dataclasses.replace(k, fx=focal * sx, fy=focal * sy),
+                               evidence=evidence, focal_sigma=again.focal_sigma, log_evidence=again.log_evidence)
 
 
 def copy_4dof(settings: CalibrationSettings, field: np.ndarray, cell_to_pixel: np.ndarray | None,

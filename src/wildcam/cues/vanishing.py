@@ -450,11 +450,17 @@ def detect_vanishing_points(
 # ---------------------------------------------------------------------------- Manhattan frame
 @dataclass(frozen=True)
 class _Normaliser:
+    """Pixels to the estimator's units: the origin at the principal point (the image centre unless
+    given), half the long side as the unit."""
+
     width: int
     height: int
+    principal_point: tuple[float, float] | None = None
 
     @property
     def centre(self) -> np.ndarray:
+        if self.principal_point is not None:
+            return np.array(self.principal_point, dtype=np.float64)
         return np.array([(self.width - 1) / 2.0, (self.height - 1) / 2.0])
 
     @property
@@ -705,6 +711,7 @@ def estimate_from_segments(
     *,
     seed: int = 0,
     options: VanishingPointOptions | None = None,
+    principal_point: tuple[float, float] | None = None,
     **overrides: object,
 ) -> VanishingPointResult:
     """The Manhattan-frame stage of :func:`estimate_from_vanishing_points` on given segments.
@@ -712,11 +719,18 @@ def estimate_from_segments(
     Args:
         segments: ``(N, 4)`` ``(x1, y1, x2, y2)`` in pixels of a ``width`` x ``height`` image.
         seed, options, overrides: as in :func:`estimate_from_vanishing_points`.
+        principal_point: ``(cx, cy)`` in pixels, where the focal is fitted instead of the image
+            centre (a crop's placed principal point); ``intrinsics_centred`` then has it, and the
+            confidence's principal-point term is its spread about that point.
     """
     opts = (options or VanishingPointOptions()).replace(**overrides)
     if int(width) != width or int(height) != height or width < 2 or height < 2:
         raise ValueError(f"image size must be integral and at least 2x2, got {width}x{height}")
     width, height = int(width), int(height)
+    if principal_point is not None:
+        principal_point = (float(principal_point[0]), float(principal_point[1]))
+        if not all(math.isfinite(v) for v in principal_point):
+            raise ValueError(f"principal_point must be finite, got {principal_point}")
     seg = np.asarray(segments, dtype=np.float64)
     if seg.size % 4:
         raise ValueError(f"segments must be (N, 4), got shape {seg.shape}")
@@ -733,7 +747,7 @@ def estimate_from_segments(
 
     if n < opts.min_segments:
         return decline(f"too few line segments ({n} < {opts.min_segments})")
-    norm = _Normaliser(width, height)
+    norm = _Normaliser(width, height, principal_point)
     s = _prepare(norm.segments(seg))
     tau = 2.0 * opts.inlier_threshold  # normalised units are half the long side
     rng = np.random.default_rng(seed)
