@@ -142,8 +142,9 @@ class VanishingPointResult:
     """Outcome of :func:`estimate_from_vanishing_points`.
 
     Attributes:
-        intrinsics: square-pixel camera (``fx = fy = focal``); principal point centred unless a
-            well-conditioned three-VP orthocentre was found. ``None`` when the method declines.
+        intrinsics: square-pixel camera (``fx = fy = focal``); principal point centred (or where
+            :func:`estimate_from_segments` was given one) unless a well-conditioned three-VP
+            orthocentre was found. ``None`` when the method declines.
         focal: focal length in pixels (``nan`` when declined).
         confidence: in ``[0, 1]``; low when the scene gives no usable Manhattan structure.
         vanishing_points: ``(k, 3)`` homogeneous pixel coordinates of the Manhattan VPs (rows,
@@ -152,8 +153,9 @@ class VanishingPointResult:
         n_segments: segments used.
         n_inliers: segments explained by the three Manhattan directions.
         reason: why it declined or why the confidence is low; ``""`` otherwise.
-        intrinsics_centred: the estimate of the centred model (the same as ``intrinsics``
-            unless the orthocentre was used; its focal may then differ slightly).
+        intrinsics_centred: the estimate of the centred model (at the given principal point, if
+            any; the same as ``intrinsics`` unless the orthocentre was used; its focal may then
+            differ slightly).
         rotation: ``(3, 3)`` camera-from-Manhattan rotation of the centred model, columns are
             the directions of ``vanishing_points`` (``None`` when declined).
         focal_rel_sigma: estimated relative standard deviation of ``focal`` (noise and
