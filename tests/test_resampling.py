@@ -62,14 +62,17 @@ def test_factors_on_jpeg_block_harmonics_are_measured(factor):
 
 
 def test_an_enlargement_by_more_than_two_is_told_from_its_alias():
-    # x enlarged by 5 and y by 1.25 leave their pattern at one frequency (5 / (5 - 1) = 1.25); only
-    # the band limit tells them apart: x holds no detail above 0.5 / 5 cycles per pixel
+    # x enlarged by 4.6 and y by 1.2778 leave their pattern at one frequency (4.6 / (4.6 - 1)); only
+    # the band limit tells them apart: x holds no detail above 0.5 / 4.6 cycles per pixel. (Factors
+    # at a short whole-pixel period, 5 and 1.25, read as a uniform 1.25 that a shrink by 5/6 also
+    # leaves, and count only with clearly exact columns: test_integer_period_...)
     photo = _texture(0, 480, 360)
-    edited = np.ascontiguousarray(_enlarge(photo, 5.0, 1.25, 300, 20, cv2.INTER_CUBIC)[:, :1000])
+    alias = 4.6 / 3.6
+    edited = np.ascontiguousarray(_enlarge(photo, 4.6, alias, 300, 20, cv2.INTER_CUBIC)[:, :1000])
     raw = detect_resampling(edited, dealias=False)
-    assert raw.scale == pytest.approx((1.25, 1.25), rel=0.01) and not (raw.x.aliased or raw.y.aliased)
+    assert raw.scale == pytest.approx((alias, alias), rel=0.01) and not (raw.x.aliased or raw.y.aliased)
     trace = detect_resampling(edited)
-    assert trace.scale == pytest.approx((5.0, 1.25), rel=0.02)
+    assert trace.scale == pytest.approx((4.6, alias), rel=0.02)
     assert trace.x.aliased and not trace.y.aliased
     assert trace.as_dict()["beyond_2x"] == [True, False]
 
@@ -206,21 +209,22 @@ def test_calibrator_undoes_an_enlargement_and_maps_k_back():
 
 def test_a_photo_upscaled_by_five_is_calibrated_as_its_own_frame():
     # past the paper's edits the copy is taken as a whole upscaled photo: its FoV prior is its own
-    # frame's (not a 1/25 crop of the photo's) and there is no crop to place
+    # frame's (not a 1/21 crop of the photo's) and there is no crop to place. (4.6, not 5: a factor
+    # at a short whole-pixel period reads as a shrink's pattern, see test_integer_period_...)
     photo = _texture(7, 480, 360)
-    upscaled = cv2.resize(photo, (2400, 1800), interpolation=cv2.INTER_CUBIC)
+    upscaled = cv2.resize(photo, (2208, 1656), interpolation=cv2.INTER_CUBIC)
     genuine = Intrinsics(360.0, 360.0, 239.5, 179.5, 480, 360)  # 67 deg across
-    truth = genuine.scaled(5.0, 5.0)
+    truth = genuine.scaled(4.6, 4.6)
     cal = Calibrator(network=TwoSizePerfectNet([genuine, truth], 320), long_side=320)
     result = cal.calibrate(upscaled, "auto")
     trace = result.evidence["resampling"]
-    assert trace["scale"] == pytest.approx([5.0, 5.0], rel=0.01) and trace["beyond_2x"] == [True, True]
+    assert trace["scale"] == pytest.approx([4.6, 4.6], rel=0.01) and trace["beyond_2x"] == [True, True]
     k = result.intrinsics
     assert "principal_point" not in result.evidence
-    assert (k.cx, k.cy) == pytest.approx((truth.cx, truth.cy), abs=0.5 * 5)
+    assert (k.cx, k.cy) == pytest.approx((truth.cx, truth.cy), abs=0.5 * 4.6)
     # the fused focal lies between the exact field's and the prior's (60 deg across the copy)
     prior = Intrinsics.from_fov(60.0, 480, 360).fx
-    assert min(prior, 360.0) <= k.fx / 5 * (1 + 1e-3) and k.fx / 5 <= max(prior, 360.0) * (1 + 1e-3)
+    assert min(prior, 360.0) <= k.fx / 4.6 * (1 + 1e-3) and k.fx / 4.6 <= max(prior, 360.0) * (1 + 1e-3)
 
 
 def test_second_axis_counts_from_a_lower_height_only_when_its_peak_is_clear():
@@ -425,20 +429,24 @@ def test_a_weak_trace_does_not_overrule_exif_of_the_photos_own_frame():
 
 
 def test_a_whole_photo_enlarged_uniformly_is_read_as_its_own_frame():
-    """An office photo upscaled by 1.8 as a whole (no crop back): its vanishing points put the
-    focal where the prior of the copy's own frame expects it, not 1.8x longer, so the copy is read
-    as the whole photo (its prior is its own, no crop is placed) and K is about 1.8x the photo's."""
+    """An office photo upscaled by 1.73 as a whole (no crop back): its vanishing points put the
+    focal where the prior of the copy's own frame expects it, not 1.73x longer, so the copy is read
+    as the whole photo (its prior is its own, no crop is placed) and K is about 1.73x the photo's.
+    (Not 1.8 = 9/5: its pattern repeats every 9 pixels, as a shrink's by 0.9 does, and that reading
+    is set aside when its columns are not clearly exact; the photo is then calibrated as it is.)"""
+    factor = 1.73
     photo = np.asarray(Image.open(DATA / "tum_office.jpg").convert("RGB"))
     h, w = photo.shape[:2]
-    upscaled = cv2.resize(photo, (round(w * 1.8), round(h * 1.8)), interpolation=cv2.INTER_CUBIC)
+    upscaled = cv2.resize(photo, (round(w * factor), round(h * factor)), interpolation=cv2.INTER_CUBIC)
     cal = Calibrator()
     result = cal.calibrate(upscaled, use_exif=False)
     reading = result.evidence["reading"]
     assert reading["whole_photo"] and reading["log_odds_whole_photo"] > WHOLE_PHOTO_LOG_ODDS
     assert "principal_point" not in result.evidence
     plain = cal.calibrate(photo, use_exif=False).intrinsics
-    assert result.intrinsics.fx == pytest.approx(1.8 * plain.fx, rel=0.1)
-    assert (result.intrinsics.cx, result.intrinsics.cy) == pytest.approx(((1.8 * w - 1) / 2, (1.8 * h - 1) / 2), abs=1)
+    assert result.intrinsics.fx == pytest.approx(factor * plain.fx, rel=0.1)
+    size = result.intrinsics.size
+    assert (result.intrinsics.cx, result.intrinsics.cy) == pytest.approx(((size[0] - 1) / 2, (size[1] - 1) / 2), abs=1)
 
 
 def test_whole_photo_reading_compares_the_scene_evidence_of_the_two_priors():
@@ -488,19 +496,74 @@ def test_a_shrink_read_as_an_enlargement_is_not_counted():
 
 def test_a_uniform_reading_counts_on_both_axes_or_on_neither(monkeypatch):
     """One axis failing the exactness check drops a uniform reading on both (a shrink's), and only
-    that axis of a reading with two factors (an edit's); a uniform reading is held to its mean too."""
-    lines = {1: "x", 0: "y"}
-    monkeypatch.setattr(resampling, "column_exactness", lambda g, reading: {"x": -0.2, "y": -0.01}[g])
-    x = resampling.AxisTrace(1.25, 30.0, True)
-    x_checked, y_checked = resampling._exactness_checked(x, resampling.AxisTrace(1.25, 20.0, True), lines)
+    that axis of a reading with two factors (an edit's); a uniform reading is held to its mean too.
+    The factors (1.33, 1.62) lie at no short whole-pixel period (see the test below)."""
+    lines = {1: np.zeros((4, 640)), 0: np.zeros((4, 480))}  # only their lengths are read
+
+    def exactness_by_axis(values):
+        return lambda g, reading: values[np.shape(g)[-1]]
+
+    monkeypatch.setattr(resampling, "column_exactness", exactness_by_axis({640: -0.2, 480: -0.01}))
+    x = resampling.AxisTrace(1.33, 30.0, True)
+    x_checked, y_checked = resampling._exactness_checked(x, resampling.AxisTrace(1.33, 20.0, True), lines)
     assert not x_checked.detected and not y_checked.detected
     assert (x_checked.exactness, y_checked.exactness) == (-0.2, -0.01)
-    x_checked, y_checked = resampling._exactness_checked(x, resampling.AxisTrace(1.6, 20.0, True), lines)
+    x_checked, y_checked = resampling._exactness_checked(x, resampling.AxisTrace(1.62, 20.0, True), lines)
     assert x_checked.detected and not y_checked.detected
-    x_checked, y_checked = resampling._exactness_checked(x, resampling.AxisTrace(1.6, 2.0, False), lines)
+    x_checked, y_checked = resampling._exactness_checked(x, resampling.AxisTrace(1.62, 2.0, False), lines)
     assert x_checked.detected and math.isnan(y_checked.exactness)
-    monkeypatch.setattr(resampling, "column_exactness", lambda g, reading: {"x": -0.035, "y": -0.022}[g])
-    x_checked, y_checked = resampling._exactness_checked(x, resampling.AxisTrace(1.25, 20.0, True), lines)
+    monkeypatch.setattr(resampling, "column_exactness", exactness_by_axis({640: -0.035, 480: -0.022}))
+    x_checked, y_checked = resampling._exactness_checked(x, resampling.AxisTrace(1.33, 20.0, True), lines)
     assert not x_checked.detected and not y_checked.detected  # both pass alone, their mean does not
-    x_checked, y_checked = resampling._exactness_checked(x, resampling.AxisTrace(1.6, 20.0, True), lines)
+    x_checked, y_checked = resampling._exactness_checked(x, resampling.AxisTrace(1.62, 20.0, True), lines)
     assert x_checked.detected and y_checked.detected  # two factors: each axis on its own
+
+
+def test_integer_period_finds_the_short_whole_pixel_periods_a_shrink_leaves():
+    """A shrink by p / q repeats its kernel's phases every p pixels: readings 1 / (1 - k / p)."""
+    from wildcam.cues.resampling import integer_period
+
+    assert integer_period(1.5, 640) == (1, 3)  # 0.75 (or 0.6) shrunk
+    assert integer_period(1.25, 480) == (1, 5)  # 5/6
+    assert integer_period(4.0 / 3.0, 640) == (1, 4)  # 0.8
+    assert integer_period(9.0 / 8.0, 1600) == (1, 9)  # 0.9
+    assert integer_period(1.8, 1600) == (4, 9)  # 0.9's fourth harmonic, folded
+    assert integer_period(1.5 * 1.004, 640) is None  # 0.9 bins off at 640 px
+    assert integer_period(1.5 * 1.004, 100) == (1, 3)  # within 0.3 bins of a short axis
+    assert integer_period(1.437, 640) is None and integer_period(1.62, 480) is None
+    assert integer_period(1.0 / (1.0 - 1.0 / 13.0), 4000) is None  # periods over INTEGER_PERIOD_MAX
+
+
+def test_a_uniform_reading_at_a_short_period_needs_a_clearer_exactness(monkeypatch):
+    """A uniform reading at a shrink's period must show exact columns more clearly (session 29);
+    other readings, a stretch at 4/3 (4:3 to 16:9) among them, keep the ordinary limit."""
+    from wildcam.cues.resampling import INTEGER_PERIOD_MAX_EXACTNESS, MAX_EXACTNESS
+
+    lines = {1: np.zeros((4, 640)), 0: np.zeros((4, 480))}
+    between = (INTEGER_PERIOD_MAX_EXACTNESS + MAX_EXACTNESS) / 2.0  # passes the one, fails the other
+    monkeypatch.setattr(resampling, "column_exactness", lambda g, reading: between)
+    for factor, counted in ((1.5, False), (1.25, False), (1.437, True), (1.62, True)):
+        x, y = resampling._exactness_checked(resampling.AxisTrace(factor, 30.0, True),
+                                             resampling.AxisTrace(factor, 30.0, True), lines)
+        assert x.detected is counted and y.detected is counted, factor
+    for x_factor, y_factor in ((4.0 / 3.0, 1.0), (1.5, 1.25)):  # a stretch; two factors
+        x, y = resampling._exactness_checked(resampling.AxisTrace(x_factor, 30.0, True),
+                                             resampling.AxisTrace(y_factor, 30.0, y_factor > 1.0), lines)
+        assert x.detected and y.detected is (y_factor > 1.0)
+    monkeypatch.setattr(resampling, "column_exactness", lambda g, reading: 2.0 * INTEGER_PERIOD_MAX_EXACTNESS)
+    x, y = resampling._exactness_checked(resampling.AxisTrace(1.5, 30.0, True), resampling.AxisTrace(1.5, 30.0, True),
+                                         lines)
+    assert x.detected and y.detected  # an enlargement by 1.5 with exact columns still counts
+
+
+def test_a_shrink_by_three_quarters_is_not_read_as_an_enlargement():
+    """OpenCV's area kernel at 0.75 repeats its phases every 3 pixels, the pattern of an enlargement
+    by 1.5; the trace read it as one before session 29's rule, and the rule sets it aside."""
+    rng = np.random.default_rng(0)
+    photo = cv2.GaussianBlur((rng.random((480, 640)) * 255).astype(np.uint8), (0, 0), 1.0)
+    small = cv2.resize(photo, (480, 360), interpolation=cv2.INTER_AREA)
+    raw = detect_resampling(small, exact=False)
+    assert raw.x.detected and raw.y.detected and abs(raw.x.factor - 1.5) < 0.003  # the misreading
+    assert not detect_resampling(small).detected
+    enlarged = cv2.resize(photo[:320, :427], (640, 480), interpolation=cv2.INTER_LINEAR)  # 1.499 x 1.5
+    assert detect_resampling(enlarged).detected

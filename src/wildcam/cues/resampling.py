@@ -42,8 +42,11 @@ What it can and cannot see:
   (:func:`column_exactness`); a reading without such columns does not count. Measured with
   ``bench_resampling.py --downscales`` (genuine photos at a long side of at most 640, mean over
   folders), the share of shrunk photos still misread, OpenCV area / PIL bicubic, with the check
-  (without it): 0.9 -> 0.14 / 0.15 (0.62 / 0.33), 5/6 (1920 px to 1600) -> 0.16 / 0.07 (0.68 /
-  0.20), 0.75 -> 0.15 / 0.13 (0.51 / 0.20), 0.6 -> 0.01 / 0.03 (0.24 / 0.16); unshrunk 0 (0.007).
+  (without it): 0.9 -> 0.08 / 0.15 (0.62 / 0.33), 5/6 (1920 px to 1600) -> 0.14 / 0.07 (0.68 /
+  0.20), 0.75 -> 0.09 / 0.12 (0.51 / 0.20), 0.6 -> 0.01 / 0.03 (0.24 / 0.16); unshrunk 0 (0.007).
+  Since session 29 a uniform reading at such a short whole-pixel period needs clearly exact
+  columns (:func:`integer_period`, :data:`INTEGER_PERIOD_MAX_EXACTNESS`; before it OpenCV area
+  measured 0.14 at 0.9, 0.16 at 5/6 and 0.15 at 0.75).
   Of the paper's edits' enlarged axes 0.3-2.3 % fewer are found (``bench_resampling.py``:
   0.985 -> 0.982 at the stored size, 0.730 -> 0.707 after a JPEG re-save at quality 90). The
   strength, the band limit above the reading's cut-off and the shape of the folded pattern do
@@ -104,6 +107,7 @@ __all__ = [
     "column_exactness",
     "detect_resampling",
     "grey_levels",
+    "integer_period",
     "predictor_signal",
     "repeat_signal",
     "smoothness_signal",
@@ -223,6 +227,22 @@ MAX_EXACTNESS = -0.02
 #: drops 0.91 instead of 0.45 (PIL Lanczos, 5/6), 0.75 instead of 0.56 (PIL Lanczos, 25/32), 0.74
 #: instead of 0.69 (OpenCV area, 0.75)
 UNIFORM_MAX_EXACTNESS = -0.03
+#: a reading at a short whole-pixel period, ``f = 1 - 1 / r`` within :data:`INTEGER_PERIOD_BINS`
+#: frequency bins (``1 / length``) of ``k / p`` for some ``p <= INTEGER_PERIOD_MAX``, is what a shrink by
+#: ``p / q`` leaves (its kernel's phases repeat every ``p`` pixels; OpenCV's area kernel at 0.9, 5/6,
+#: 0.8, 0.75 reads 9/8, 5/4, 4/3, 3/2), and an enlargement by a random factor rarely gives. A uniform
+#: reading (a shrink's is) at such a period on both axes counts only with an exactness under
+#: :data:`INTEGER_PERIOD_MAX_EXACTNESS`; a stretch (4:3 to 16:9 is 4/3 on one axis) keeps
+#: :data:`MAX_EXACTNESS`. Measured in session 29 on 6 photos per benchmark folder, per axis: of the
+#: axes the trace read on their shrinks by 0.9, 5/6, 0.8, 25/32, 0.75 and 0.6 (OpenCV area, PIL
+#: bicubic; 170 axes) 49 % lie at such a period, their exactness median -0.04; of the axes found on
+#: three draws of the paper's edits (334) 3.3 % do, the edits' exactness median -0.14. A whole photo
+#: enlarged by a simple ratio (1.5, 1.25) whose columns are not clearly exact is then calibrated as
+#: it is, which is right for a whole photo and wrong for a crop of one (a digital zoom without EXIF).
+#: ``bench_shrunk.py`` and ``bench_calibration.py`` measure the effect (MODEL.md, session 29)
+INTEGER_PERIOD_MAX = 12
+INTEGER_PERIOD_BINS = 0.3
+INTEGER_PERIOD_MAX_EXACTNESS = -0.08
 #: rows (columns) of an axis the band-limit score averages, evenly spaced
 _BAND_LIMIT_LINES = 256
 #: the cap on :func:`band_limit_score`'s second term (log10 units)
@@ -637,10 +657,29 @@ def column_exactness(lines: np.ndarray, reading: float) -> float:
     return min(means) if means else math.nan
 
 
+def integer_period(reading: float, length: int, max_period: int = INTEGER_PERIOD_MAX) -> tuple[int, int] | None:
+    """``(k, p)`` when the pattern of the reading ``r`` on an axis of ``length`` pixels repeats every
+    ``p <= max_period`` pixels: its frequency ``1 - 1 / r`` lies within :data:`INTEGER_PERIOD_BINS`
+    bins (``1 / length`` cycles per pixel) of ``k / p``; else None. The smallest such ``p``.
+
+    >>> integer_period(1.5, 640), integer_period(1.25, 640), integer_period(1.437, 640) is None
+    ((1, 3), (1, 5), True)
+    """
+    frequency = 1.0 - 1.0 / reading
+    tolerance = INTEGER_PERIOD_BINS / max(length, 1)
+    for p in range(2, max_period + 1):
+        k = round(frequency * p)
+        if k >= 1 and abs(frequency - k / p) <= tolerance:
+            return k, p
+    return None
+
+
 def _exactness_checked(x: AxisTrace, y: AxisTrace, lines: dict[int, np.ndarray]) -> tuple[AxisTrace, AxisTrace]:
     """``(x, y)`` with each detected axis's :func:`column_exactness` recorded (``lines``: the
     prepared lines by axis, 1 for x and 0 for y), and not counted when that is above
-    :data:`MAX_EXACTNESS` (a NaN, an axis too short to fit, keeps the trace). A uniform reading
+    :data:`MAX_EXACTNESS`, or :data:`INTEGER_PERIOD_MAX_EXACTNESS` for a uniform reading at a short
+    whole-pixel period on both axes (:func:`integer_period`; a NaN, an axis too short to fit, keeps
+    the trace). A uniform reading
     (both axes one factor) counts on both axes or on neither: a shrink raises the same pattern
     on both, and one axis dropped would turn its misreading into a stretch. It is also dropped
     when the mean of its two exactnesses is above :data:`UNIFORM_MAX_EXACTNESS`."""
@@ -648,8 +687,12 @@ def _exactness_checked(x: AxisTrace, y: AxisTrace, lines: dict[int, np.ndarray])
         dataclasses.replace(t, exactness=column_exactness(lines[axis], t.factor)) if t.detected else t
         for t, axis in ((x, 1), (y, 0))
     ]
-    failed = [t.detected and t.exactness > MAX_EXACTNESS for t in checked]
-    if ResamplingTrace(x, y).uniform:
+    uniform = ResamplingTrace(x, y).uniform
+    at_period = uniform and all(integer_period(t.factor, np.shape(lines[axis])[-1])
+                                for t, axis in ((x, 1), (y, 0)))
+    limit = INTEGER_PERIOD_MAX_EXACTNESS if at_period else MAX_EXACTNESS
+    failed = [t.detected and t.exactness > limit for t in checked]
+    if uniform:
         mean = (checked[0].exactness + checked[1].exactness) / 2.0  # NaN when an axis could not be fitted
         if any(failed) or mean > UNIFORM_MAX_EXACTNESS:
             failed = [True, True]
