@@ -14,6 +14,13 @@ brought to a long side of at most 800 px, each is enlarged as a whole by each of
 
 Prints per factor the mean e_f of both, their ratio, the share of photos read as whole photos and
 the factors the trace read. Run: ``python benchmarks/bench_upscaled.py [--factors 1.25,1.5,3]``.
+
+With ``--zoom`` each enlargement is cropped back to the photo's size, centred: a digital zoom,
+the paper's edit with one factor on both axes and no offset. There the trace is what tells the
+zoom (``no trace`` reads the crop as a genuine photo, its focal ``factor`` times too short if the
+content is read right). Session 29's rule for uniform readings at a shrink's short period
+(:func:`wildcam.cues.resampling.integer_period`) costs such zooms at simple ratios (1.25, 4/3,
+1.5) whose columns are not clearly exact their trace; this measures what that costs.
 """
 
 from __future__ import annotations
@@ -44,6 +51,7 @@ def main() -> None:
     parser.add_argument("--factors", default="1.25,1.5,1.8,3")
     parser.add_argument("--interpolation", choices=sorted(INTERPOLATIONS), default="bicubic")
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--zoom", action="store_true", help="crop each enlargement back to the photo's size, centred")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     cal = Calibrator(args.weights)
@@ -59,7 +67,8 @@ def main() -> None:
                 pixels = cv2.resize(pixels, (round(w * s), round(h * s)), interpolation=cv2.INTER_AREA)
                 truth = truth.resized(pixels.shape[1], pixels.shape[0])
             photos.append((pixels, truth))
-    print(f"{len(photos)} photos, enlarged as a whole ({args.interpolation}), EXIF ignored")
+    edit = "enlarged and cropped back, centred (a digital zoom)" if args.zoom else "enlarged as a whole"
+    print(f"{len(photos)} photos, {edit} ({args.interpolation}), EXIF ignored")
     print(f"{'factor':>6}  {'default':>8}  {'no trace':>8}  {'ratio':>6}  {'whole':>5}  readings")
     for factor in (float(f) for f in args.factors.split(",")):
         default, plain, whole, readings = [], [], 0, Counter()
@@ -68,6 +77,9 @@ def main() -> None:
             size = (round(w * factor), round(h * factor))
             big = cv2.resize(pixels, size, interpolation=INTERPOLATIONS[args.interpolation])
             k = truth.resized(big.shape[1], big.shape[0])
+            if args.zoom:  # back to the photo's size, centred
+                x0, y0 = (big.shape[1] - w) // 2, (big.shape[0] - h) // 2
+                big, k = np.ascontiguousarray(big[y0 : y0 + h, x0 : x0 + w]), k.cropped(x0, y0, w, h)
             result = cal.calibrate(big, use_exif=False)
             default.append(e_f(result.intrinsics, k))
             plain.append(e_f(cal.calibrate(big, use_exif=False, undo_resampling=False).intrinsics, k))
