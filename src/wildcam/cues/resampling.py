@@ -679,17 +679,16 @@ def _exactness_checked(x: AxisTrace, y: AxisTrace, lines: dict[int, np.ndarray])
     prepared lines by axis, 1 for x and 0 for y), and not counted when that is above
     :data:`MAX_EXACTNESS`, or :data:`INTEGER_PERIOD_MAX_EXACTNESS` for a uniform reading at a short
     whole-pixel period on both axes (:func:`integer_period`; a NaN, an axis too short to fit, keeps
-    the trace). A uniform reading
-    (both axes one factor) counts on both axes or on neither: a shrink raises the same pattern
-    on both, and one axis dropped would turn its misreading into a stretch. It is also dropped
-    when the mean of its two exactnesses is above :data:`UNIFORM_MAX_EXACTNESS`."""
+    the trace). A uniform reading (both axes one factor) counts on both axes or on neither: a
+    shrink raises the same pattern on both, and one axis dropped would turn its misreading into a
+    stretch. It is also dropped when the mean of its two exactnesses is above
+    :data:`UNIFORM_MAX_EXACTNESS`."""
     checked = [
         dataclasses.replace(t, exactness=column_exactness(lines[axis], t.factor)) if t.detected else t
         for t, axis in ((x, 1), (y, 0))
     ]
     uniform = ResamplingTrace(x, y).uniform
-    at_period = uniform and all(integer_period(t.factor, np.shape(lines[axis])[-1])
-                                for t, axis in ((x, 1), (y, 0)))
+    at_period = uniform and all(integer_period(t.factor, lines[axis].shape[1]) for t, axis in ((x, 1), (y, 0)))
     limit = INTEGER_PERIOD_MAX_EXACTNESS if at_period else MAX_EXACTNESS
     failed = [t.detected and t.exactness > limit for t in checked]
     if uniform:
