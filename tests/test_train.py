@@ -106,6 +106,7 @@ def test_a_signal_inside_stop_on_signal_is_a_request_and_the_handler_comes_back(
     assert signal.getsignal(signal.SIGTERM) is before
 
 
+@pytest.mark.skipif(not (SHARED / "panoramas").is_dir(), reason="shared panoramas not present")
 def test_a_terminated_run_saves_its_step_and_resumes_from_it(tmp_path, monkeypatch):
     torch.set_num_threads(2)
     cfg = TrainConfig(
