@@ -47,7 +47,7 @@ def test_general_motion_fixes_both_focals(seed):
     assert r is not None and r.skipped is None and r.n_inliers > 450
     assert abs(r.K1.fx / K1.fx - 1) < 0.05 and abs(r.K2.fx / K2.fx - 1) < 0.05  # from 15 % and 10 % off
     assert r.K1.cx == g1.cx and r.K2.cy == g2.cy and r.K1.fy == pytest.approx(r.K1.fx)
-    assert r.data_weight > 0.5 and r.sigma1 < 0.3
+    assert r.data_weight > 0.3 and r.sigma1 < 0.3  # the data are tempered (x 1/300): the prior still counts
 
 
 def test_upright_cameras_fix_the_focal_ratio():
@@ -119,3 +119,36 @@ def test_a_same_camera_prior_pulls_weakly_matched_photos_together():
     assert pulled.to_dict()["same_camera_probability"] == 0.5 and apart.same_camera_probability == 0.0
     with pytest.raises(ValueError, match="same_camera_probability"):
         refine_focals(x1, x2, g1, g2, sigma1=0.15, sigma2=0.15, same_camera_probability=1.0)
+
+
+def test_the_essential_fit_explains_the_matches_at_the_true_focals():
+    """At the true K the profile's essential matrix fits the matches about as well as the free
+    fundamental matrix does, and better than the Frobenius-nearest essential matrix; exact
+    matches are fitted exactly."""
+    from wildcam.apps.focal_refinement import _best_fundamentals, _cost_model, _sampson_sq, fundamental_matrix
+
+    rng = np.random.default_rng(8)
+    R, t = rotation([0.3, 1.0, 0.2], 20), np.array([-1.0, 0.2, 0.1])
+    x1, x2 = matches(rng, R, t, noise_px=0.5)
+    F, inliers = fundamental_matrix(x1, x2)
+    h1, h2 = (np.column_stack([x[inliers], np.ones(inliers.sum())]) for x in (x1, x2))
+    K1s, K2s = K1.K[None], K2.K[None]
+    fitted = _best_fundamentals(_cost_model(F, h1, h2, 0.5), K1s, K2s)
+    E = K2.K.T @ F @ K1.K
+    U, _, Vt = np.linalg.svd(E)
+    nearest = np.linalg.inv(K2.K.T) @ U @ np.diag([1.0, 1.0, 0.0]) @ Vt @ np.linalg.inv(K1.K)
+    cost = {name: float(np.log1p(_sampson_sq(Fs, h1, h2) / 0.25).sum())
+            for name, Fs in (("free", F[None]), ("fitted", fitted), ("nearest", nearest[None]))}
+    assert cost["fitted"] < cost["nearest"]
+    assert cost["fitted"] - cost["free"] < 0.05 * cost["free"]
+
+    # exact matches: the profile cost is ~0 at the true focals and grows away from them
+    exact1, exact2 = matches(np.random.default_rng(9), R, t, noise_px=0.0)
+    F, _ = fundamental_matrix(exact1, exact2)
+    e1, e2 = (np.column_stack([x, np.ones(len(x))]) for x in (exact1, exact2))
+    scales = np.array([(a, b) for a in (0.95, 1.0, 1.05) for b in (0.95, 1.0, 1.05)])
+    K1s, K2s = (np.repeat(K.K[None], len(scales), axis=0) for K in (K1, K2))
+    K1s[:, :2, :2] *= scales[:, 0, None, None]
+    K2s[:, :2, :2] *= scales[:, 1, None, None]
+    profile = np.log1p(_sampson_sq(_best_fundamentals(_cost_model(F, e1, e2, 0.5), K1s, K2s), e1, e2) / 0.25).sum(1)
+    assert int(np.argmin(profile)) == 4 and profile[4] < 1e-3 and np.delete(profile, 4).min() > 1.0

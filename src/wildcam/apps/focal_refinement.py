@@ -10,21 +10,29 @@ one height) it still fixes one combination of them.
 
 :func:`refine_focals` combines the two sources as a posterior over ``(log f1, log f2)``:
 
-* **data:** for each candidate pair, ``E = K2^T F K1`` is projected onto the essential matrices
-  (equal singular values, the third zero), mapped back to ``F' = K2^-T E K1^-1``, and the
-  matches' Sampson distances to ``F'`` are scored with a robust (Cauchy) loss of scale
-  ``sigma_px``, and the sum is divided by ``temper`` (300 by default: errors of the assumed
-  principal point and of lens distortion are shared by all matches, so they are not
-  independent evidence; the value was chosen on the Strecha pairs of ``bench_pose.py``);
+* **data:** for each candidate pair, the essential matrix ``E`` that best explains the matches
+  under ``(K1, K2)`` gives ``F' = K2^-T E K1^-1``, and the matches' Sampson distances to ``F'``
+  are scored with a robust (Cauchy) loss of scale ``sigma_px``; the sum is divided by ``temper``
+  (300 by default: errors of the assumed principal point and of lens distortion are shared by
+  all matches, so they are not independent evidence; the value was chosen on the Strecha pairs
+  of ``bench_pose.py``). This is the profile likelihood of the focals. ``E`` is fitted by
+  Gauss-Newton on a quadratic model of the matches' cost about the robust ``F``
+  (:func:`_cost_model`, :func:`_best_fundamentals`): the matches pin some directions of ``F``
+  and leave others loose, and the fit moves ``F`` along the loose ones. Until session 30 ``E``
+  was the nearest essential matrix to ``K2^T F K1`` in the Frobenius norm, which weighs every
+  direction alike and so penalised focals that the matches allow (on the 40 Strecha pairs:
+  focal error median / 90th percentile 3.2 % / 14.7 % -> 2.1 % / 6.9 %, AUC@20 81.4 -> 83.6);
 * **prior:** each image's calibrated focal with its log-space sigma (``Calibration.focal_sigma``
   or the FoV prior's 0.35), independent by default. Optionally a prior on the pair: with
   probability ``same_camera_probability`` the two photos come from one camera (their fields of
   view agree within ``SAME_CAMERA_SIGMA``), otherwise they are unrelated
-  (``OTHER_CAMERA_SIGMA``). It is off by default (probability 0). Measured with
-  ``bench_pose.py`` (AUC@20 on the Strecha pairs), the former default (0.5 for photos of one
+  (``OTHER_CAMERA_SIGMA``). It is off by default (probability 0). Measured (session 10, with the
+  Frobenius data term) with ``bench_pose.py`` (AUC@20 on the Strecha pairs), the former default (0.5 for photos of one
   size, 0.1 otherwise) against 0: pairs of one camera 83.4 vs 83.1; pairs whose second photo
   was zoomed (``--zoom 0.55,0.85``), where it pulls two fields of view together, 76.4 vs 81.0;
-  cropped pairs (``--crop 0.6``) 28.6 vs 30.2. Photos known to share a camera should say so
+  cropped pairs (``--crop 0.6``) 28.6 vs 30.2. With the profile data term (session 30) 0.5 gave
+  87.9 on pairs of one camera but 60.7 on the zoomed pairs (the profile is less sure of a
+  focal ratio than the projection was), so it stays off. Photos known to share a camera should say so
   (``same_camera``; ``wildcam pose`` also reads it from EXIF).
 
 The search is a log-spaced grid over +-3 prior sigmas, then a zoom around its few best local
@@ -123,22 +131,124 @@ def fundamental_matrix(
     return F.astype(np.float64), mask.ravel() > 0
 
 
-def _projected_fundamentals(F: np.ndarray, K1s: np.ndarray, K2s: np.ndarray) -> np.ndarray:
-    """``(M, 3, 3)`` fundamental matrices whose essential matrix under ``(K1s, K2s)`` (each
-    ``(M, 3, 3)``) is the nearest essential matrix to ``K2^T F K1``."""
-    E = np.transpose(K2s, (0, 2, 1)) @ F @ K1s
-    U, _, Vt = np.linalg.svd(E)
-    E_proj = U @ (np.array([1.0, 1.0, 0.0])[:, None] * Vt)
-    return np.linalg.inv(np.transpose(K2s, (0, 2, 1))) @ E_proj @ np.linalg.inv(K1s)
+def _sampson_signed(Fs: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
+    """``(M, N)`` signed Sampson distances (pixels) of homogeneous matches ``(N, 3)`` to ``Fs (M, 3, 3)``."""
+    Fx1 = np.einsum("mij,nj->mni", Fs, x1)
+    Ftx2 = np.einsum("mji,nj->mni", Fs, x2)
+    num = np.einsum("ni,mni->mn", x2, Fx1)
+    den = Fx1[..., 0] ** 2 + Fx1[..., 1] ** 2 + Ftx2[..., 0] ** 2 + Ftx2[..., 1] ** 2
+    return num / np.sqrt(np.maximum(den, 1e-300))
 
 
 def _sampson_sq(Fs: np.ndarray, x1: np.ndarray, x2: np.ndarray) -> np.ndarray:
     """``(M, N)`` squared Sampson distances (pixels^2) of homogeneous matches ``(N, 3)``."""
-    Fx1 = np.einsum("mij,nj->mni", Fs, x1)
-    Ftx2 = np.einsum("mji,nj->mni", Fs, x2)
-    num = np.einsum("ni,mni->mn", x2, Fx1) ** 2
-    den = Fx1[..., 0] ** 2 + Fx1[..., 1] ** 2 + Ftx2[..., 0] ** 2 + Ftx2[..., 1] ** 2
-    return num / np.maximum(den, 1e-300)
+    return _sampson_signed(Fs, x1, x2) ** 2
+
+
+@dataclass(frozen=True)
+class _CostModel:
+    """The matches' robust cost near ``F0`` as a quadratic in ``d = F / <F, F0> - F0`` (the
+    fundamental matrix scaled onto the plane tangent to the unit sphere at ``F0``; Sampson
+    distances do not change with the scale of ``F``): ``cost ~ const + 2 g.d + d^T H d``.
+
+    Attributes:
+        F0: (3, 3) the robust fundamental matrix, unit Frobenius norm.
+        H: (9, 9) Gauss-Newton information ``J^T W J`` of the Sampson residuals.
+        g: (9,) gradient term ``J^T W r0``.
+    """
+
+    F0: np.ndarray
+    H: np.ndarray
+    g: np.ndarray
+
+
+def _cost_model(F: np.ndarray, x1: np.ndarray, x2: np.ndarray, sigma_px: float) -> _CostModel:
+    """Linearise the matches' signed Sampson residuals ``(N,)`` about ``F`` (central differences
+    in its 9 entries) with the Cauchy loss's weights ``1 / (1 + r^2 / sigma_px^2)``."""
+    F0 = F / np.linalg.norm(F)
+    r0 = _sampson_signed(F0[None], x1, x2)[0]
+    step = 1e-6
+    deltas = step * np.eye(9).reshape(9, 3, 3)
+    J = (_sampson_signed(F0 + deltas, x1, x2) - _sampson_signed(F0 - deltas, x1, x2)).T / (2.0 * step)
+    w = 1.0 / (1.0 + (r0 / sigma_px) ** 2)
+    return _CostModel(F0, J.T @ (w[:, None] * J), J.T @ (w * r0))
+
+
+def _rotations(w: np.ndarray) -> np.ndarray:
+    """``(M, 3, 3)`` rotation matrices of axis-angle vectors ``w (M, 3)`` (Rodrigues)."""
+    theta = np.linalg.norm(w, axis=1)[:, None, None]
+    S = np.zeros((len(w), 3, 3))
+    S[:, 0, 1], S[:, 0, 2], S[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
+    S[:, 1, 0], S[:, 2, 0], S[:, 2, 1] = w[:, 2], -w[:, 1], w[:, 0]
+    small = theta < 1e-12
+    safe = np.where(small, 1.0, theta)
+    a = np.where(small, 1.0, np.sin(safe) / safe)
+    b = np.where(small, 0.5, (1.0 - np.cos(safe)) / safe**2)
+    return np.eye(3) + a * S + b * (S @ S)
+
+
+#: generators of rotations about x, y, z
+_GENERATORS = np.array([[[0, 0, 0], [0, 0, -1], [0, 1, 0]], [[0, 0, 1], [0, 0, 0], [-1, 0, 0]],
+                        [[0, -1, 0], [1, 0, 0], [0, 0, 0]]], dtype=np.float64)
+_ESSENTIAL_D = np.diag([1.0, 1.0, 0.0])
+
+
+def _best_fundamentals(model: _CostModel, K1s: np.ndarray, K2s: np.ndarray, iterations: int = 6) -> np.ndarray:
+    """``(M, 3, 3)`` fundamental matrices ``K2^-T E K1^-1`` with, per candidate ``(K1s[m], K2s[m])``
+    (each ``(M, 3, 3)``), the essential matrix ``E`` that minimises the quadratic cost model.
+
+    ``E = U diag(1, 1, 0) V^T`` with ``U, V`` rotations, started from the Frobenius projection of
+    ``K2^T F0 K1`` and moved by Gauss-Newton steps ``U <- U exp([a]x)``, ``V <- V exp([b]x)`` with
+    ``b_z = 0`` (a common rotation about z leaves ``E`` as it is): five degrees of freedom. A step
+    that does not lower the cost is halved up to four times, else not taken.
+    """
+    M = len(K1s)
+    K1_inv = np.linalg.inv(K1s)
+    K2_inv_t = np.linalg.inv(np.transpose(K2s, (0, 2, 1)))
+    U, _, Vt = np.linalg.svd(np.transpose(K2s, (0, 2, 1)) @ model.F0 @ K1s)
+    V = np.transpose(Vt, (0, 2, 1))
+    U = U * np.sign(np.linalg.det(U))[:, None, None]  # rotations (a sign flip of U or V keeps E up to sign)
+    V = V * np.sign(np.linalg.det(V))[:, None, None]
+    f0 = model.F0.ravel()
+
+    def tangent(Fs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(d, F / <F, F0> flattened, <F, F0>)`` of ``Fs (M, 3, 3)``."""
+        flat = Fs.reshape(M, 9)
+        dot = flat @ f0
+        dot = np.where(np.abs(dot) < 1e-12, 1e-12, dot)
+        return flat / dot[:, None] - f0, flat, dot
+
+    def cost(d: np.ndarray) -> np.ndarray:
+        return 2.0 * d @ model.g + np.einsum("mi,ij,mj->m", d, model.H, d)
+
+    def fundamentals(U: np.ndarray, V: np.ndarray) -> np.ndarray:
+        return K2_inv_t @ (U @ _ESSENTIAL_D @ np.transpose(V, (0, 2, 1))) @ K1_inv
+
+    Vt = np.transpose(V, (0, 2, 1))
+    for _ in range(iterations):
+        d0, flat, dot = tangent(fundamentals(U, V))
+        base = cost(d0)
+        # derivatives of F in the five parameters at 0: dE/da_k = U G_k D V^T, dE/db_k = -U D G_k V^T
+        dE = [U @ G @ _ESSENTIAL_D @ Vt for G in _GENERATORS] + [-(U @ _ESSENTIAL_D @ G @ Vt) for G in _GENERATORS[:2]]
+        dF = np.stack([(K2_inv_t @ e @ K1_inv).reshape(M, 9) for e in dE], axis=2)  # (M, 9, 5)
+        # d(F / <F, f0>) = dF / dot - F <dF, f0> / dot^2
+        Jd = dF / dot[:, None, None] - flat[:, :, None] * (np.einsum("mik,i->mk", dF, f0) / dot[:, None] ** 2)[:, None]
+        JH = np.transpose(Jd, (0, 2, 1)) @ model.H
+        A = JH @ Jd + 1e-12 * np.eye(5)
+        rhs = -(np.transpose(Jd, (0, 2, 1)) @ (model.g + d0 @ model.H)[:, :, None])
+        step = np.linalg.solve(A, rhs)[..., 0]
+        for _halving in range(5):
+            a = step[:, :3]
+            b = np.column_stack([step[:, 3:], np.zeros(M)])
+            U_new, V_new = U @ _rotations(a), V @ _rotations(b)
+            better = cost(tangent(fundamentals(U_new, V_new))[0]) < base
+            if better.all():
+                break
+            step = np.where(better[:, None], step, 0.5 * step)
+        U = np.where(better[:, None, None], U_new, U)
+        V = np.where(better[:, None, None], V_new, V)
+        Vt = np.transpose(V, (0, 2, 1))
+    return fundamentals(U, V)
 
 
 def _pair_prior(gap: np.ndarray, same: float) -> np.ndarray:
@@ -233,13 +343,14 @@ def refine_focals(
         idx = idx[np.linspace(0, len(idx) - 1, max_points).round().astype(int)]
     x1 = np.column_stack([pts1[idx], np.ones(len(idx))])
     x2 = np.column_stack([pts2[idx], np.ones(len(idx))])
+    model = _cost_model(F, x1, x2, sigma_px)
 
     def neg_log_posterior(u1: np.ndarray, u2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(data, prior)`` negative log terms of the log-scales ``u1, u2`` (each ``(M,)``)."""
         data = np.empty(len(u1))
         for start in range(0, len(u1), 256):
             part = slice(start, start + 256)
-            Fs = _projected_fundamentals(F, _scaled_K(K1, np.exp(u1[part])), _scaled_K(K2, np.exp(u2[part])))
+            Fs = _best_fundamentals(model, _scaled_K(K1, np.exp(u1[part])), _scaled_K(K2, np.exp(u2[part])))
             r2 = _sampson_sq(Fs, x1, x2)
             data[part] = np.log1p(r2 / sigma_px**2).sum(axis=1)
         prior = 0.5 * (u1 / sigma1) ** 2 + 0.5 * (u2 / sigma2) ** 2

@@ -52,19 +52,21 @@ GIVEN_SIGMA = 1e-3
 UNKNOWN_SIGMA = 0.35
 #: why one camera's combined K is not refined with the matches: the matches fix the ratio of two
 #: focals well and their common scale poorly. Measured on the Strecha pairs of ``bench_pose.py``
-#: (AUC@20): the combined K 92.1, refined with the focals tied 90.7
+#: (AUC@20): the combined K 92.1, refined with the focals tied 90.5 (90.7 in session 9)
 ONE_CAMERA_NOT_REFINED = (
     "one camera: its K is the two calibrations combined; the matches fix a ratio of focals, not their common scale"
 )
-#: the note for two photos of one size that nothing ties to one camera: the default treats them as
-#: two cameras, whose independent focal errors look like a zoom to the essential matrix. Measured
-#: on the Strecha pairs of ``bench_pose.py`` (AUC@20): each its own camera, refined with the matches
-#: 81.4; one camera 92.1 (a known K serving both: true K 95.5). Deciding "one camera" from the
-#: photos themselves was measured and not adopted (session 20): the calibrations' focal sigmas
-#: (0.18-0.37) are too wide for a test of the two estimates to reject even a 0.55x zoom, and a
-#: test on the matches (pool when the focal ratio 1 costs under 0.5 of the refinement's tempered
-#: log-likelihood) gave 86.0 on those pairs but 81.8 instead of 83.9 on pairs whose second photo
-#: was zoomed 0.88-0.97x (0.7-0.95x: 75.6 vs 76.0), where pooling one focal is wrong.
+#: the note for two photos of one size that nothing ties to one camera: the default treats them as two cameras, whose
+#: independent focal errors look like a zoom to the essential matrix. Measured on the Strecha pairs of
+#: ``bench_pose.py`` (AUC@20): each its own camera, refined with the matches 83.6 (81.4 before session 30's profile
+#: likelihood); one camera 92.1 (a known K serving both: true K 95.5). Deciding "one camera" from the photos
+#: themselves was measured and not adopted (session 20): the calibrations' focal sigmas (0.18-0.37) are too wide for
+#: a test of the two estimates to reject even a 0.55x zoom, and a test on the matches (pool when the focal ratio 1
+#: costs under 0.5 of the refinement's tempered log-likelihood) gave 86.0 on those pairs but 81.8 instead of 83.9 on
+#: pairs whose second photo was zoomed 0.88-0.97x (0.7-0.95x: 75.6 vs 76.0), where pooling one focal is wrong.
+#: Session 30 repeated that test with the profile likelihood (pool when one focal costs the untempered profile under
+#: 6.63, chi-square 99 %): one camera 83.6 -> 85.8, zoomed 0.88-0.97x 86.3 -> 84.3, 0.55-0.85x 81.4 -> 74.7. Not
+#: adopted either.
 ONE_CAMERA_HINT = (
     "the photos have one size but nothing says one camera took both, so each has its own K; if one camera at one "
     "zoom did, say so (--same-camera; same_camera=True in Python): its pose is more accurate"
