@@ -234,7 +234,8 @@ def _best_fundamentals(model: _CostModel, K1s: np.ndarray, K2s: np.ndarray, iter
         # d(F / <F, f0>) = dF / dot - F <dF, f0> / dot^2
         Jd = dF / dot[:, None, None] - flat[:, :, None] * (np.einsum("mik,i->mk", dF, f0) / dot[:, None] ** 2)[:, None]
         JH = np.transpose(Jd, (0, 2, 1)) @ model.H
-        A = JH @ Jd + 1e-12 * np.eye(5)
+        A = JH @ Jd
+        A = A + (1e-9 * np.trace(A, axis1=1, axis2=2) / 5.0 + 1e-12)[:, None, None] * np.eye(5)  # never singular
         rhs = -(np.transpose(Jd, (0, 2, 1)) @ (model.g + d0 @ model.H)[:, :, None])
         step = np.linalg.solve(A, rhs)[..., 0]
         for _halving in range(5):
