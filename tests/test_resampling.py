@@ -9,7 +9,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from conftest import faint_noise
+from conftest import SHARED_DATA, faint_noise
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from PIL import Image
@@ -567,3 +567,23 @@ def test_a_shrink_by_three_quarters_is_not_read_as_an_enlargement():
     assert not detect_resampling(small).detected
     enlarged = cv2.resize(photo[:320, :427], (640, 480), interpolation=cv2.INTER_LINEAR)  # 1.499 x 1.5
     assert detect_resampling(enlarged).detected
+
+
+HOLOLENS_FRAME = SHARED_DATA / "calibrated" / "hololens_video" / "sample-data__hololens-dataset__000__images__00093.jpg"
+
+
+@pytest.mark.skipif(not HOLOLENS_FRAME.is_file(), reason="needs ../shared/data")
+def test_a_shrink_read_on_one_axis_is_set_aside_when_its_partner_peaks_at_the_same_factor(monkeypatch):
+    """A genuine frame shrunk by 0.9 (OpenCV area) shows the period-9 pattern of an enlargement by
+    9/8 on both axes: x counts, y peaks at the same factor just short of counting. Read as one
+    pattern on both axes (session 30's :func:`shrink_partner`), it needs clearly exact columns and
+    is set aside; without the rule the x axis stood as an enlargement."""
+    frame = load_image(HOLOLENS_FRAME).pixels
+    h, w = frame.shape[:2]
+    small = cv2.resize(frame, (round(w * 0.9), round(h * 0.9)), interpolation=cv2.INTER_AREA)
+    trace = detect_resampling(small)
+    assert not trace.detected
+    assert trace.y.factor == pytest.approx(1.125, abs=0.002) and trace.y.strength >= 6.0
+    monkeypatch.setattr(resampling, "shrink_partner", lambda x, y: False)
+    before = detect_resampling(small)
+    assert before.x.detected and not before.y.detected and before.x.factor == pytest.approx(1.125, abs=0.002)

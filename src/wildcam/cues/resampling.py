@@ -674,12 +674,41 @@ def integer_period(reading: float, length: int, max_period: int = INTEGER_PERIOD
     return None
 
 
+def shrink_partner(x: AxisTrace, y: AxisTrace) -> bool:
+    """Whether one axis is detected and the other, though not detected, peaks at the same factor
+    (within :data:`UNIFORM_TOLERANCE` in log) with at least its signal's
+    ``second_axis_min_strength``: the reading of a pattern on both axes, one of them just short
+    of counting (not dominant enough for :func:`_promoted`), as a shrink leaves. A stretch
+    leaves its pattern on one axis only.
+
+    Measured in session 30 at a long side of 640 (12 photos per benchmark folder, 87 photos), on
+    the readings with one axis detected. Shrinks by 0.9, 5/6, 0.8 and 0.75 (OpenCV area, PIL
+    bicubic) gave 33 such readings: 20 have the other axis at the same factor, 15 of them at
+    strength 6 or more. One-axis stretches by 4/3, 1.25, 1.6 and 1.5 gave 328: 15 have it at the
+    same factor, all under 5.5. The paper's edits gave 8, 2 of them at the same factor (2.8, 4.7).
+
+    >>> from wildcam.cues.resampling import AxisTrace
+    >>> found = AxisTrace(1.25, 20.0, True, 4.0, "predictor")
+    >>> shrink_partner(found, AxisTrace(1.251, 7.0, False, 5.0, "predictor"))
+    True
+    >>> shrink_partner(found, AxisTrace(1.251, 4.0, False, 2.0, "predictor")), shrink_partner(found, found)
+    (False, False)
+    """
+    if x.detected == y.detected:
+        return False
+    found, other = (x, y) if x.detected else (y, x)
+    if not (other.strength >= SIGNALS[other.signal].second_axis_min_strength and other.factor > 0):
+        return False
+    return abs(math.log(found.factor / other.factor)) <= UNIFORM_TOLERANCE
+
+
 def _exactness_checked(x: AxisTrace, y: AxisTrace, lines: dict[int, np.ndarray]) -> tuple[AxisTrace, AxisTrace]:
     """``(x, y)`` with each detected axis's :func:`column_exactness` recorded (``lines``: the
     prepared lines by axis, 1 for x and 0 for y), and not counted when that is above
     :data:`MAX_EXACTNESS`, or :data:`INTEGER_PERIOD_MAX_EXACTNESS` for a uniform reading at a short
     whole-pixel period on both axes (:func:`integer_period`; a NaN, an axis too short to fit, keeps
-    the trace). A uniform reading (both axes one factor) counts on both axes or on neither: a
+    the trace), or for one axis whose undetected partner peaks at its factor
+    (:func:`shrink_partner`). A uniform reading (both axes one factor) counts on both axes or on neither: a
     shrink raises the same pattern on both, and one axis dropped would turn its misreading into a
     stretch. It is also dropped when the mean of its two exactnesses is above
     :data:`UNIFORM_MAX_EXACTNESS`."""
@@ -688,7 +717,8 @@ def _exactness_checked(x: AxisTrace, y: AxisTrace, lines: dict[int, np.ndarray])
         for t, axis in ((x, 1), (y, 0))
     ]
     uniform = ResamplingTrace(x, y).uniform
-    at_period = uniform and all(integer_period(t.factor, lines[axis].shape[1]) for t, axis in ((x, 1), (y, 0)))
+    shrink_like = uniform or shrink_partner(x, y)
+    at_period = shrink_like and all(integer_period(t.factor, lines[axis].shape[1]) for t, axis in ((x, 1), (y, 0)))
     limit = INTEGER_PERIOD_MAX_EXACTNESS if at_period else MAX_EXACTNESS
     failed = [t.detected and t.exactness > limit for t in checked]
     if uniform:
