@@ -205,8 +205,8 @@ def _best_fundamentals(model: _CostModel, K1s: np.ndarray, K2s: np.ndarray, iter
     M = len(K1s)
     K1_inv = np.linalg.inv(K1s)
     K2_inv_t = np.linalg.inv(np.transpose(K2s, (0, 2, 1)))
-    U, _, Vt = np.linalg.svd(np.transpose(K2s, (0, 2, 1)) @ model.F0 @ K1s)
-    V = np.transpose(Vt, (0, 2, 1))
+    U, _, V_t = np.linalg.svd(np.transpose(K2s, (0, 2, 1)) @ model.F0 @ K1s)
+    V = np.transpose(V_t, (0, 2, 1))
     U = U * np.sign(np.linalg.det(U))[:, None, None]  # rotations (a sign flip of U or V keeps E up to sign)
     V = V * np.sign(np.linalg.det(V))[:, None, None]
     f0 = model.F0.ravel()
@@ -224,8 +224,8 @@ def _best_fundamentals(model: _CostModel, K1s: np.ndarray, K2s: np.ndarray, iter
     def fundamentals(U: np.ndarray, V: np.ndarray) -> np.ndarray:
         return K2_inv_t @ (U @ _ESSENTIAL_D @ np.transpose(V, (0, 2, 1))) @ K1_inv
 
-    Vt = np.transpose(V, (0, 2, 1))
     for _ in range(iterations):
+        Vt = np.transpose(V, (0, 2, 1))
         d0, flat, dot = tangent(fundamentals(U, V))
         base = cost(d0)
         # derivatives of F in the five parameters at 0: dE/da_k = U G_k D V^T, dE/db_k = -U D G_k V^T
@@ -248,7 +248,6 @@ def _best_fundamentals(model: _CostModel, K1s: np.ndarray, K2s: np.ndarray, iter
             step = np.where(better[:, None], step, 0.5 * step)
         U = np.where(better[:, None, None], U_new, U)
         V = np.where(better[:, None, None], V_new, V)
-        Vt = np.transpose(V, (0, 2, 1))
     return fundamentals(U, V)
 
 

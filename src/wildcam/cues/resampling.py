@@ -273,6 +273,10 @@ class AxisTrace:
     aliased: bool = False
     exactness: float = math.nan
 
+    def same_factor(self, other: AxisTrace) -> bool:
+        """Whether ``other`` reads the same factor (``|log ratio| <= UNIFORM_TOLERANCE``)."""
+        return abs(math.log(self.factor / other.factor)) <= UNIFORM_TOLERANCE
+
     @property
     def margin(self) -> float:
         """``strength`` over its signal's detection threshold at the default strength (1: on it)."""
@@ -316,8 +320,7 @@ class ResamplingTrace:
     def uniform(self) -> bool:
         """Whether both axes show one enlargement (``|log(sx / sy)| <= UNIFORM_TOLERANCE``): a
         digital zoom, which keeps square pixels."""
-        sx, sy = self.scale
-        return self.x.detected and self.y.detected and abs(math.log(sx / sy)) <= UNIFORM_TOLERANCE
+        return self.x.detected and self.y.detected and self.x.same_factor(self.y)
 
     @property
     def scale(self) -> tuple[float, float]:
@@ -697,9 +700,7 @@ def shrink_partner(x: AxisTrace, y: AxisTrace) -> bool:
     if x.detected == y.detected:
         return False
     found, other = (x, y) if x.detected else (y, x)
-    if not (other.strength >= SIGNALS[other.signal].second_axis_min_strength and other.factor > 0):
-        return False
-    return abs(math.log(found.factor / other.factor)) <= UNIFORM_TOLERANCE
+    return other.strength >= SIGNALS[other.signal].second_axis_min_strength and found.same_factor(other)
 
 
 def _exactness_checked(x: AxisTrace, y: AxisTrace, lines: dict[int, np.ndarray]) -> tuple[AxisTrace, AxisTrace]:
