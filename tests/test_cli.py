@@ -261,3 +261,26 @@ def test_a_folder_stands_for_the_photos_in_it(capsys, tmp_path):
     code, records, err = run_cli(capsys, "calibrate", empty, TUM, "--json")
     assert code == 1 and [r["image"] for r in records] == [str(TUM)]
     assert f"{empty}: the folder holds no photo" in err and "Traceback" not in err
+
+
+def test_restore_says_when_a_strong_jpeg_may_hide_a_resize(capsys, tmp_path):
+    """No trace in a quality-75 JPEG is weak evidence of no resize: the verdict says so, a
+    quality-95 one and a PNG do not get the caveat, and the JSON carries the quality."""
+    pixels = np.asarray(Image.open(TUM).convert("RGB"))
+    for name, options in (("q75.jpg", {"quality": 75}), ("q95.jpg", {"quality": 95}), ("a.png", {})):
+        Image.fromarray(pixels).save(tmp_path / name, **options)
+    code, records, err = run_cli(capsys, "restore", tmp_path / "q75.jpg", "--json")
+    assert code == 0, err
+    (record,) = records
+    assert record["resampling"]["jpeg_quality"] == 75
+    assert not record["edited"] and record["resampling"]["may_hide_trace"]
+    assert main(["restore", str(tmp_path / "q75.jpg")]) == 0
+    assert "a JPEG of quality 75: a resize may have left no trace" in capsys.readouterr().out
+    for name, quality in (("q95.jpg", 95), ("a.png", None)):
+        code, records, err = run_cli(capsys, "restore", tmp_path / name, "--json")
+        assert code == 0, err
+        assert records[0]["resampling"].get("jpeg_quality") == quality
+        assert "may_hide_trace" not in records[0]["resampling"]
+    code, records, err = run_cli(capsys, "calibrate", tmp_path / "q75.jpg", "--json")
+    assert code == 0, err
+    assert records[0]["evidence"]["resampling"]["jpeg_quality"] == 75

@@ -33,6 +33,7 @@ from .cues.resampling import (
     EXIF_FRAME_MIN_STRENGTH,
     ResamplingTrace,
     detect_resampling,
+    jpeg_caveat,
     undoes_enlargement,
 )
 from .cues.vanishing import VanishingPointResult, estimate_from_segments, estimate_from_vanishing_points
@@ -706,6 +707,8 @@ class PhotoWork:
             or when it shows no lateral chromatic aberration.
         blank: why the photo shows nothing to calibrate from (:func:`~wildcam.content.blank_reason`:
             one colour, give or take the noise); None for a photo with content.
+        jpeg_quality: the photo file's JPEG quality (:attr:`~wildcam.io.LoadedImage.jpeg_quality`),
+            which says how far the trace's silence can be trusted (:func:`jpeg_caveat`).
     """
 
     size: tuple[int, int]
@@ -718,6 +721,7 @@ class PhotoWork:
     framed_size: tuple[int, int] | None = None
     chromatic: ChromaticCentre | None = None
     blank: str | None = None
+    jpeg_quality: int | None = None
 
 
 def stage_photo(
@@ -743,7 +747,8 @@ def stage_photo(
     (:func:`~wildcam.content.blank_reason`) is staged as it is, with ``work.blank`` set."""
     blank = blank_reason(item.pixels)
     if blank is not None:
-        return PhotoWork(item.size, item.exif, item.size, None, None, blank=blank), item.pixels
+        return PhotoWork(item.size, item.exif, item.size, None, None, blank=blank,
+                         jpeg_quality=item.jpeg_quality), item.pixels
     bars = photo_bars(item, use_exif=use_exif) if trim_borders else None
     if bars is not None:
         framed_size = item.size
@@ -759,9 +764,11 @@ def stage_photo(
         whole = found.beyond_2x  # an upscaled whole photo (see finish_photo): no crop to place
         lines = crop_lines(item.pixels, found, seed=seed) if camera != "simple" and not whole else None
         chromatic = chromatic_centre(item.pixels) if lines is not None or wants_chromatic(camera, method) else None
-        return PhotoWork(item.size, item.exif, undone.size, to_photo, found, lines, chromatic=chromatic), undone.pixels
+        return PhotoWork(item.size, item.exif, undone.size, to_photo, found, lines, chromatic=chromatic,
+                         jpeg_quality=item.jpeg_quality), undone.pixels
     chromatic = chromatic_centre(item.pixels) if wants_chromatic(camera, method) else None
-    return PhotoWork(item.size, item.exif, item.size, None, found, chromatic=chromatic), item.pixels
+    return PhotoWork(item.size, item.exif, item.size, None, found, chromatic=chromatic,
+                     jpeg_quality=item.jpeg_quality), item.pixels
 
 
 def wants_chromatic(camera: str, method: str) -> bool:
@@ -854,7 +861,8 @@ def finish_photo(
     if work.chromatic is not None and method == "fused" and result.camera_model == "full" and not placed:
         result = with_chromatic_centre(result, work.chromatic)
     if work.trace is not None:
-        evidence = {**(result.evidence or {}), "resampling": work.trace.as_dict()}
+        evidence = {**(result.evidence or {}),
+                    "resampling": {**work.trace.as_dict(), **jpeg_caveat(work.trace, work.jpeg_quality)}}
         result = dataclasses.replace(result, evidence=evidence)
     if work.bars is not None:
         assert work.framed_size is not None

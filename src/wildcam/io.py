@@ -23,6 +23,8 @@ from typing import Any
 import numpy as np
 from PIL import Image, ImageOps, UnidentifiedImageError
 
+from .jpeg import jpeg_quality
+
 __all__ = [
     "DEFAULT_MAX_PIXELS",
     "ImageLoadError",
@@ -70,6 +72,8 @@ class LoadedImage:
         stored_size: ``(width, height)`` of the pixels as stored in the file.
         exif: camera metadata when present: ``make``, ``model``, ``focal_length_mm``,
             ``focal_length_35mm``, ``digital_zoom_ratio``, focal-plane resolution tags.
+        jpeg_quality: the file's JPEG quality on the IJG scale (:func:`wildcam.jpeg.jpeg_quality`;
+            a strong compression can hide a resize's trace); None when it is not a JPEG.
     """
 
     pixels: np.ndarray
@@ -77,6 +81,7 @@ class LoadedImage:
     orientation: int = 1
     stored_size: tuple[int, int] = (0, 0)
     exif: dict[str, Any] = field(default_factory=dict)
+    jpeg_quality: int | None = None
 
     @property
     def size(self) -> tuple[int, int]:
@@ -248,11 +253,12 @@ def load_image(path: str | Path, *, max_pixels: int = DEFAULT_MAX_PIXELS) -> Loa
     if is_video(path):
         raise ImageLoadError(f"{path}: a video, not an image: calibrate its frames as one camera with "
                              "`wildcam calibrate --shared` (wildcam.video.video_frames)")
+    quality = None
     try:
         if is_heif(path):
             pixels, orientation, (width, height), exif = _decode_heif(path, max_pixels)
         else:
-            pixels, orientation, (width, height), exif = _decode_with_pillow(path, max_pixels)
+            pixels, orientation, (width, height), exif, quality = _decode_with_pillow(path, max_pixels)
     except ImageLoadError:
         raise
     except (Image.DecompressionBombError, Image.DecompressionBombWarning):
@@ -265,11 +271,15 @@ def load_image(path: str | Path, *, max_pixels: int = DEFAULT_MAX_PIXELS) -> Loa
         raise ImageLoadError(f"{path}: cannot decode the image ({type(exc).__name__}: {exc})") from None
     if pixels.ndim != 3 or pixels.shape[0] == 0 or pixels.shape[1] == 0:
         raise ImageLoadError(f"{path}: decoded to an empty image")
-    return LoadedImage(pixels=pixels, path=path, orientation=orientation, stored_size=(width, height), exif=exif)
+    return LoadedImage(pixels=pixels, path=path, orientation=orientation, stored_size=(width, height), exif=exif,
+                       jpeg_quality=quality)
 
 
-def _decode_with_pillow(path: Path, max_pixels: int) -> tuple[np.ndarray, int, tuple[int, int], dict[str, Any]]:
-    """``(pixels, orientation, stored size, exif)`` of a file Pillow reads (see :func:`load_image`)."""
+def _decode_with_pillow(
+    path: Path, max_pixels: int
+) -> tuple[np.ndarray, int, tuple[int, int], dict[str, Any], int | None]:
+    """``(pixels, orientation, stored size, exif, JPEG quality)`` of a file Pillow reads (see
+    :func:`load_image`)."""
     with warnings.catch_warnings():
         warnings.simplefilter("error", Image.DecompressionBombWarning)
         with Image.open(path) as image:
@@ -278,7 +288,8 @@ def _decode_with_pillow(path: Path, max_pixels: int) -> tuple[np.ndarray, int, t
             image.load()
             orientation = int(image.getexif().get(_EXIF_ORIENTATION, 1) or 1)
             exif = _exif_metadata(image)
-            return _to_rgb8(ImageOps.exif_transpose(image)), orientation, (width, height), exif
+            quality = jpeg_quality(image)
+            return _to_rgb8(ImageOps.exif_transpose(image)), orientation, (width, height), exif, quality
 
 
 def _check_size(path: Path, width: int, height: int, max_pixels: int) -> None:

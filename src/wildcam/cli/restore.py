@@ -126,6 +126,9 @@ def _describe(image: str, record: dict[str, Any]) -> str:
     verdict = "edited" if record["edited"] else "no edit detected"
     why = f" ({'; '.join(record['reasons'])})" if record["reasons"] else ""
     text = f"{image}: {verdict}{why}; case {record['case']}"
+    if not record["edited"] and record["resampling"].get("may_hide_trace"):
+        text += (f" (a JPEG of quality {record['resampling']['jpeg_quality']}: a resize may have left no trace"
+                 " at that compression)")
     if record["box"] is not None:
         x0, y0, x1, y1 = record["box"]
         o = record["original_K"]
@@ -141,6 +144,7 @@ def _describe(image: str, record: dict[str, Any]) -> str:
 def run(args: argparse.Namespace) -> int:
     from ..apps.restore import draw_restoration, original_from_exif, restore_image, restore_photo
     from ..camera import Intrinsics
+    from ..cues.resampling import jpeg_caveat
     from ..io import ImageLoadError, load_image
     from ..solvers import CalibrationError
     from ..visualize import save_image_atomic
@@ -197,7 +201,7 @@ def run(args: argparse.Namespace) -> int:
     result, calibration, trace = restored.result, restored.calibration, restored.trace
     record = {
         "image": str(path), **result.to_dict(), "original_K_source": source, "calibration": calibration.to_dict(),
-        "resampling": trace.as_dict(),
+        "resampling": {**trace.as_dict(), **jpeg_caveat(trace, loaded.jpeg_quality)},
     }
 
     failed = False

@@ -114,6 +114,8 @@ __all__ = [
     "undo_enlargement",
     "undone_geometry",
     "undoes_enlargement",
+    "TRACE_MIN_JPEG_QUALITY",
+    "jpeg_caveat",
 ]
 
 #: smallest and largest enlargement reported (alias frequencies 0.029 .. 0.5 cycles / pixel)
@@ -757,6 +759,33 @@ def _strongest(traces: list[AxisTrace]) -> AxisTrace:
     """Of one axis's traces in the several signals: the detected one furthest over its
     threshold, else the one closest to it."""
     return max(traces, key=lambda t: (t.detected, t.margin))
+
+
+#: a JPEG compressed harder than this (IJG quality, :mod:`wildcam.jpeg`) often hides an enlargement's
+#: trace: the quantisation removes the fine detail the pattern lives in. Measured with
+#: ``bench_resampling.py --quality Q`` (session 31; the paper's edits at a long side of 640, re-saved
+#: at ``Q``), the share of edited photos found: 0.995 unsaved, 0.963 at 95, 0.833 at 90, 0.630 at 85
+#: and 0.345 at 75 (Pillow's default). A lower threshold finds more of them but misreads more genuine
+#: photos shrunk and saved again (MODEL.md, sessions 30 and 31)
+TRACE_MIN_JPEG_QUALITY = 90
+
+
+def jpeg_caveat(trace: ResamplingTrace, jpeg_quality: int | None) -> dict[str, object]:
+    """What the photo's JPEG compression means for ``trace``: ``{}`` when it is not a JPEG, else
+    ``{"jpeg_quality": q}``, with ``"may_hide_trace": True`` when no enlargement was found and
+    ``q < TRACE_MIN_JPEG_QUALITY``: the photo may be enlarged all the same.
+
+    >>> from wildcam.cues.resampling import AxisTrace, ResamplingTrace
+    >>> none = ResamplingTrace(AxisTrace(1.0, 3.0, False), AxisTrace(1.0, 2.0, False))
+    >>> jpeg_caveat(none, 75), jpeg_caveat(none, 95), jpeg_caveat(none, None)
+    ({'jpeg_quality': 75, 'may_hide_trace': True}, {'jpeg_quality': 95}, {})
+    """
+    if jpeg_quality is None:
+        return {}
+    out: dict[str, object] = {"jpeg_quality": int(jpeg_quality)}
+    if not trace.detected and jpeg_quality < TRACE_MIN_JPEG_QUALITY:
+        out["may_hide_trace"] = True
+    return out
 
 
 def undoes_enlargement(trace: ResamplingTrace, camera: str) -> bool:
