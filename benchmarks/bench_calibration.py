@@ -153,7 +153,7 @@ def fused_with_sigma(
     rec: dict, chosen: str, params: dict, use_field: bool = True, use_exif: bool = True, own_frame: bool = False,
     solves: dict | None = None,
 ) -> tuple[Intrinsics, float]:
-    """``(K, focal sigma)`` of :func:`wildcam.calibrator.fuse_intrinsics` of one record
+    """``(K, focal sigma)`` of :func:`wildcam.field_calibration.fuse_intrinsics` of one record
     (memoised); the EXIF focal is used when the photo has one and ``use_exif`` (the default
     product does, ``--method vp`` not). ``own_frame``: the prior of the record's own size, not
     of its ``frame_size`` (a shrunk-back copy read as a whole photo). ``solves``: the field's
@@ -165,7 +165,7 @@ def fused_with_sigma(
 def fused_fusion(rec: dict, chosen: str, params: dict, use_field: bool = True, use_exif: bool = True,
                  own_frame: bool = False, solves: dict | None = None,
                  vanishing_points: tuple[float, float] | None | str = "record") -> tuple:
-    """:func:`wildcam.calibrator.fuse_intrinsics`'s ``(K, model, fusion)`` of one record (memoised);
+    """:func:`wildcam.field_calibration.fuse_intrinsics`'s ``(K, model, fusion)`` of one record (memoised);
     ``vanishing_points``: ``(focal, confidence)`` or None instead of the record's own."""
     settings = FusionSettings.from_card(params)
     solves = solves or rec["solves"][params["solver_threshold"]]
@@ -197,7 +197,7 @@ UNDONE_VARIANT = {"simple": "f-simple", "auto": "fused", "full": "f-full"}
 def variant(rec: dict, name: str, params: dict, place: bool = True) -> tuple[Intrinsics, bool]:
     """``(K, field_failed)`` of one variant (:func:`plain_variant`); with ``place``, ``f-full``'s
     4-DoF answer whose crop was not placed gets the photo's chromatic centre merged into its
-    principal point, as :func:`wildcam.calibrator.finish_photo` does for ``--camera full``."""
+    principal point, as :func:`wildcam.staging.finish_photo` does for ``--camera full``."""
     k, failed = plain_variant(rec, name, params, place)
     if name == "f-full" and place and rec.get("chromatic") is not None and merges_chromatic(rec, params):
         k = chromatic_merged(k, rec["chromatic"])
@@ -306,7 +306,7 @@ _REFOCUSED: dict[tuple, Intrinsics] = {}
 
 def refocused(rec: dict, k: Intrinsics, note: dict, params: dict) -> Intrinsics:
     """``k`` (placed) with the copy's focal fused again, its vanishing points fitted at the placed
-    principal point, as :func:`wildcam.calibrator.refocused_at_placed_centre` does (memoised);
+    principal point, as :func:`wildcam.staging.refocused_at_placed_centre` does (memoised);
     ``params``: the copies' fusion settings."""
     undone = rec["undone"]
     if not note.get("used") or undone.get("vp_segments") is None:

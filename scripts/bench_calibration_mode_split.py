@@ -13,11 +13,14 @@ import sys
 from pathlib import Path
 
 import wildcam.calibrator
+import wildcam.field_calibration
 import wildcam.fusion
 
 
 def main() -> None:
-    wildcam.calibrator.fuse_focal = functools.partial(wildcam.fusion.fuse_focal, split_modes=True)
+    split = functools.partial(wildcam.fusion.fuse_focal, split_modes=True)
+    wildcam.field_calibration.fuse_focal = split  # fuse_intrinsics: every photo's fusion
+    wildcam.calibrator.fuse_focal = split  # the shared-camera fusion
     sys.argv = ["bench_calibration.py", *sys.argv[1:]]
     runpy.run_path(str(Path(__file__).resolve().parents[1] / "benchmarks" / "bench_calibration.py"),
                    run_name="__main__")

@@ -282,12 +282,12 @@ def test_a_given_trace_is_used_instead_of_detecting_again(monkeypatch):
     small = (round(640 / trace.scale[0]), round(480 / trace.scale[1]))
     cal = Calibrator(network=TwoSizePerfectNet([truth.transformed(to_smaller, *small), truth], 320), long_side=320)
     detected = cal.calibrate(edited, "auto")
-    import wildcam.calibrator as calibrator_module
+    import wildcam.staging as staging_module  # where the photo is staged and its trace read
 
     def no_second_detection(image):
         raise AssertionError("the trace was detected again")
 
-    monkeypatch.setattr(calibrator_module, "detect_resampling", no_second_detection)
+    monkeypatch.setattr(staging_module, "detect_resampling", no_second_detection)
     given = cal.calibrate(edited, "auto", trace=trace)
     assert given.intrinsics == detected.intrinsics and given.evidence["resampling"] == trace.as_dict()
     with pytest.raises(ValueError, match="traces"):

@@ -13,40 +13,31 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from .borders import Borders
 from .calibration import Calibration
 from .camera import Intrinsics
-from .camera_choice import choose_camera_model, departs_from_simple, quarter_turned_choice, simple_from_full
+from .camera_choice import quarter_turned_choice
 from .content import MIN_IMAGE_SIDE, blank_reason, check_image_size
-from .crop_placement import placed_principal_point, with_chromatic_centre
-from .cues.chromatic import ChromaticCentre, chromatic_centre
-from .cues.crop_position import CropLines, crop_lines
-from .cues.resampling import (
-    EXIF_FRAME_MIN_STRENGTH,
-    ResamplingTrace,
-    detect_resampling,
-    jpeg_caveat,
-    undoes_enlargement,
+from .cues.resampling import ResamplingTrace
+from .cues.vanishing import VanishingPointResult, estimate_from_vanishing_points
+from .field_calibration import (
+    CAMERA_MODELS,
+    METHODS,
+    CalibrationSettings,
+    calibrate_from_field,
+    field_answers_alone,
+    field_piece,
+    fuse_intrinsics,
+    solve_field,
 )
-from .cues.vanishing import VanishingPointResult, estimate_from_segments, estimate_from_vanishing_points
-from .enlargement import (
-    mapped_calibration,
-    undone_camera,
-    undone_copy,
-    undone_frame_size,
-    whole_photo_reading,
-)
-from .exif import exif_describes_frame, focal_from_exif
-from .framing import framed_calibration, photo_bars, shared_bars, trimmed_photo
-from .fusion import FocalEvidence, FusedFocal, FusionSettings, exif_evidence, fuse_focal
+from .framing import framed_calibration, shared_bars, trimmed_photo
+from .fusion import FocalEvidence, FusionSettings, fuse_focal
 from .io import LoadedImage, load_image
 from .model.field_offset import FieldOffset
 from .model.inference import fold_batchnorm
@@ -63,91 +54,43 @@ from .model.preprocess import (
     valid_output_size,
 )
 from .model.weights import load_network
-from .solvers import CalibrationError, SolverResult, solve_1dof, solve_4dof
+from .solvers import CalibrationError
+from .staging import (
+    PhotoWork,
+    blank_calibration,
+    copy_4dof,
+    finish_photo,
+    refocused_at_placed_centre,
+    stage_photo,
+    trace_for_calibration,
+    wants_chromatic,
+)
 
-__all__ = [
+__all__ = [  # the names moved to field_calibration and staging stay importable from here
     "CAMERA_MODELS",
     "METHODS",
     "MIN_IMAGE_SIDE",
     "Calibration",
     "CalibrationSettings",
     "Calibrator",
+    "PhotoWork",
     "blank_calibration",
+    "calibrate_from_field",
     "check_image_size",
+    "copy_4dof",
     "field_answers_alone",
     "field_piece",
+    "finish_photo",
     "fuse_intrinsics",
+    "refocused_at_placed_centre",
+    "solve_field",
+    "stage_photo",
     "trace_for_calibration",
     "wants_chromatic",
 ]
 
-CAMERA_MODELS = ("auto", "simple", "full")
-METHODS = ("fused", "field", "vp")
 #: a shared calibration fuses at most this many frames' vanishing points (the most trusted)
 MAX_SHARED_VP_EVIDENCE = 100
-
-
-def field_answers_alone(method: str, chosen: str, full: SolverResult | None, full_focal: str) -> bool:
-    """Whether the field's own solve is the answer: when asked for (``method="field"``), and for
-    a photo judged edited (``chosen == "full"``) unless its focal is to be fused
-    (``full_focal == "fused"``, from the weights' card)."""
-    return method == "field" or (chosen == "full" and full is not None and full_focal != "fused")
-
-
-def field_piece(settings: FusionSettings, solve: SolverResult) -> FocalEvidence:
-    """The field's focal evidence: the geometric mean of a solve's fx, fy (the focal itself for a
-    simple solve) with its inlier ratio."""
-    k = solve.intrinsics
-    return settings.field(math.sqrt(k.fx * k.fy), solve.inlier_ratio)
-
-
-def fuse_intrinsics(
-    size: tuple[int, int],
-    chosen: str,
-    full: SolverResult | None,
-    simple: SolverResult | None,
-    settings: FusionSettings,
-    *,
-    vanishing_points: tuple[float, float] | None = None,
-    exif: tuple[float, str] | None = None,
-    exif_full_frame: bool = False,
-    use_field: bool = True,
-    frame_size: tuple[int, int] | None = None,
-) -> tuple[Intrinsics, str, FusedFocal]:
-    """K from the fused focal: the FoV-60 prior, the field's focal (its 4-DoF solve for a photo
-    judged edited, else its 1-DoF one; unless ``use_field`` is False), the vanishing points'
-    ``(focal, confidence)`` and the EXIF ``(focal, method)`` when given (``exif_full_frame``:
-    the photo's frame is the one EXIF recorded, :func:`wildcam.exif.exif_describes_frame`).
-
-    Returns ``(K, camera model, fusion)``: an edited photo (``chosen == "full"`` with a full
-    solve) gets the field's aspect ``fy / fx`` and principal point, weighted towards the genuine
-    camera by ``settings.full_aspect_weight`` / ``full_centre_weight``, around the fused focal
-    (their geometric mean); otherwise K is the simple camera (square pixels, centred).
-
-    ``frame_size``: the ``(width, height)``, in this image's pixels, of the genuine photo's frame
-    that the FoV-60 prior refers to (default: ``size``; see :meth:`Calibrator.calibrate_batch`
-    for an enlarged photo).
-    """
-    width, height = size
-    edited = chosen == "full" and full is not None
-    pieces: list[FocalEvidence] = [settings.prior(*(frame_size or size))]
-    field_solve = full if edited else simple
-    if use_field and field_solve is not None:
-        pieces.append(field_piece(settings, field_solve))
-    if vanishing_points is not None and (vp := settings.vanishing_points(*vanishing_points)) is not None:
-        pieces.append(vp)
-    if exif is not None:
-        pieces.append(exif_evidence(*exif, full_frame=exif_full_frame))
-    fused = fuse_focal(pieces)
-    f = fused.focal
-    if edited:
-        assert full is not None
-        k = full.intrinsics
-        aspect = math.sqrt(k.fy / k.fx) ** settings.full_aspect_weight
-        cx = (width - 1) / 2.0 + settings.full_centre_weight * (k.cx - (width - 1) / 2.0)
-        cy = (height - 1) / 2.0 + settings.full_centre_weight * (k.cy - (height - 1) / 2.0)
-        return Intrinsics(f / aspect, f * aspect, cx, cy, width, height), "full", fused
-    return Intrinsics(f, f, (width - 1) / 2.0, (height - 1) / 2.0, width, height), "simple", fused
 
 
 class Calibrator:
@@ -284,68 +227,8 @@ class Calibrator:
             return None, vp
         return self.fusion.vanishing_points(vp.focal, vp.confidence, name), vp
 
-    @staticmethod
-    def solve_field(
-        field: np.ndarray,
-        cell_to_pixel: np.ndarray,
-        image_size: tuple[int, int],
-        camera: str = "auto",
-        *,
-        seed: int = 0,
-        threshold: float = 0.02,
-        auto_thresholds: dict[str, float] | None = None,
-        field_offset: FieldOffset | None = None,
-        long_side: int | None = None,
-    ) -> tuple[str, SolverResult | None, SolverResult | None]:
-        """Run the solvers a ``camera`` choice needs; returns ``(chosen model, full, simple)``.
-
-        ``threshold`` is the solvers' inlier threshold on tangents; ``auto_thresholds`` are the
-        keyword arguments of :func:`choose_camera_model`. ``field_offset`` (with the network's
-        input ``long_side``) moves the 4-DoF solve's principal point by minus the network's own
-        shift (:meth:`FieldOffset.shifted`); the 1-DoF solve is left as it is. With ``camera="simple"``, a field that
-        no 1-DoF camera fits gets the simple camera of its 4-DoF fit (:func:`simple_from_full`;
-        measured on the held-out folders this answers the wide KITTI frames whose field has its
-        principal point off centre); with ``camera="auto"`` too when that 4-DoF fit does not
-        depart from a simple camera (:func:`~wildcam.camera_choice.departs_from_simple`), which
-        would otherwise have been read as an edit for want of a 1-DoF solve.
-
-        Raises:
-            CalibrationError: no solver found a consistent camera.
-        """
-        if camera not in CAMERA_MODELS:
-            raise ValueError(f"camera must be one of {CAMERA_MODELS}, got {camera!r}")
-        kwargs = dict(seed=seed, cell_to_pixel=cell_to_pixel, image_size=image_size, threshold=threshold)
-        full = simple = None
-        errors = []
-        if camera in ("auto", "full"):
-            try:
-                full = solve_4dof(field, **kwargs)
-            except CalibrationError as exc:
-                errors.append(f"4-DoF: {exc}")
-        if camera in ("auto", "simple"):
-            try:
-                simple = solve_1dof(field, **kwargs)
-            except CalibrationError as exc:
-                errors.append(f"1-DoF: {exc}")
-        if camera == "simple" and simple is None:
-            # the field fits no centred square-pixel camera (typically its principal point is off,
-            # e.g. on very wide images): the simple camera of its 4-DoF fit is still an answer
-            try:
-                full = solve_4dof(field, **kwargs)
-                simple = simple_from_full(full, errors[-1])
-            except CalibrationError as exc:
-                errors.append(f"4-DoF: {exc}")
-        if full is None and simple is None:
-            raise CalibrationError("; ".join(errors))
-        if full is not None and field_offset is not None and long_side is not None:
-            full = field_offset.shifted(full, long_side)  # a translation: aspect and focal are kept
-        if camera == "auto" and simple is None and full is not None and not departs_from_simple(
-                full, auto_thresholds or {}):
-            # no 1-DoF camera fits, but the 4-DoF fit is a simple camera within the field's typical
-            # error: no sign of an edit, so the simple camera of that fit is the answer
-            simple = simple_from_full(full, errors[-1])
-        chosen = choose_camera_model(full, simple, **(auto_thresholds or {})) if camera == "auto" else camera
-        return chosen, full, simple
+    #: the solvers a camera choice needs (:func:`wildcam.field_calibration.solve_field`)
+    solve_field = staticmethod(solve_field)
 
     # -------------------------------------------------------------- public API
     def calibrate(
@@ -582,372 +465,6 @@ class Calibrator:
             self.fusion, self.fusion_undone, self.full_focal, self.solver_threshold, dict(self.auto_thresholds),
             self.field_offset, self.long_side,
         )
-
-
-@dataclass(frozen=True)
-class CalibrationSettings:
-    """What turns a predicted field into a calibration, besides the network: the weights' card
-    settings of :class:`Calibrator` (see its attributes). Plain data, so worker processes
-    (:mod:`wildcam.pipeline`) get a copy instead of the network."""
-
-    fusion: FusionSettings
-    fusion_undone: FusionSettings
-    full_focal: str
-    solver_threshold: float
-    auto_thresholds: dict[str, float]
-    field_offset: FieldOffset | None = None
-    long_side: int | None = None
-
-    def solver_options(self) -> dict[str, Any]:
-        """The keyword arguments of :meth:`Calibrator.solve_field` besides the field."""
-        return {"threshold": self.solver_threshold, "auto_thresholds": self.auto_thresholds,
-                "field_offset": self.field_offset, "long_side": self.long_side}
-
-
-def calibrate_from_field(
-    settings: CalibrationSettings,
-    size: tuple[int, int],
-    exif: dict[str, Any],
-    field: np.ndarray | None,
-    cell_to_pixel: np.ndarray | None,
-    camera: str = "auto",
-    *,
-    method: str = "fused",
-    use_exif: bool = True,
-    seed: int = 0,
-    frame_size: tuple[int, int] | None = None,
-    fusion: FusionSettings | None = None,
-    vanishing_points: VanishingPointResult | Callable[[], VanishingPointResult],
-    turned_field: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None,
-) -> Calibration:
-    """Calibrate an image of ``size = (width, height)`` with EXIF ``exif`` from its predicted
-    field (None with ``method="vp"``): the solvers, then, unless the field answers alone, the
-    fusion with the vanishing points, the EXIF focal and the FoV prior.
-
-    ``vanishing_points``: the image's :func:`~wildcam.cues.vanishing.estimate_from_vanishing_points`
-    result, or a function computing it (called only when the fusion needs it). ``frame_size``
-    and ``fusion`` as in :meth:`Calibrator.calibrate_with_field`. ``turned_field``: a function
-    giving the field of the image turned by 90 degrees; with ``camera="auto"``, the field of a
-    portrait-shaped image judged stretched by its aspect alone keeps the full camera only when
-    the turned image's field is stretched too (:func:`quarter_turned_choice`, reported as
-    ``evidence["quarter_turn"]``). None skips that check.
-    """
-    fusion = fusion or settings.fusion
-    width, height = size
-    chosen, full, simple, field_error = "simple", None, None, None
-    turn_check: dict[str, Any] | None = None
-    if field is not None:
-        try:
-            chosen, full, simple = Calibrator.solve_field(
-                field, cell_to_pixel, (width, height), camera, seed=seed, **settings.solver_options()
-            )
-        except CalibrationError as exc:
-            if method == "field":
-                raise
-            field_error = str(exc)
-    if camera == "auto" and turned_field is not None:
-        chosen, simple, turn_check = quarter_turned_choice(
-            chosen, full, simple, turned_field, (width, height), settings.auto_thresholds, seed=seed,
-            threshold=settings.solver_threshold,
-        )
-    if field_answers_alone(method, chosen, full, settings.full_focal):
-        solve = full if chosen == "full" else simple
-        assert solve is not None
-        sigma = fusion.field_sigma if chosen == "simple" else math.nan
-        evidence = {"field": {"focal": solve.intrinsics.fx, "sigma": sigma, "used": True, "weight": 1.0}}
-        if turn_check is not None:
-            evidence["quarter_turn"] = turn_check
-        return Calibration(
-            solve.intrinsics, chosen, camera, solve.inlier_ratio, field, cell_to_pixel, full, simple, method,
-            evidence, sigma,
-        )
-    vp = vanishing_points() if callable(vanishing_points) else vanishing_points
-    vp_answer = (vp.focal, vp.confidence) if vp.intrinsics is not None else None
-    frame = frame_size or (width, height)
-    exif_focal = focal_from_exif(exif, *frame) if use_exif and method != "vp" else None
-    intr, model, fused = fuse_intrinsics(
-        (width, height), chosen, full, simple, fusion,
-        vanishing_points=vp_answer, exif=exif_focal, exif_full_frame=exif_describes_frame(exif, *frame),
-        use_field=method != "vp", frame_size=frame_size,
-    )
-    evidence = dict(fused.evidence)
-    if field_error is not None:
-        evidence["field"] = {"used": False, "error": field_error}
-    if "vanishing_points" not in evidence:
-        evidence["vanishing_points"] = {"used": False, "reason": vp.reason or "confidence too low"}
-    if turn_check is not None:
-        evidence["quarter_turn"] = turn_check
-    solve = full if model == "full" else simple
-    ratio = solve.inlier_ratio if solve is not None else math.nan
-    return Calibration(intr, model, camera, ratio, field, cell_to_pixel, full, simple, method, evidence, fused.sigma,
-                       log_evidence=fused.log_evidence)
-
-
-@dataclass(frozen=True)
-class PhotoWork:
-    """One photo on its way through :meth:`Calibrator.calibrate_batch`, without its pixels.
-
-    Attributes:
-        size: ``(width, height)`` of the photo as given (as displayed).
-        exif: its EXIF metadata (:class:`~wildcam.io.LoadedImage`).
-        work_size: ``(width, height)`` of the image the network and the cues see: the photo, or
-            its shrunk-back copy when its resampling trace showed an enlargement.
-        to_photo: 3x3 map from the shrunk-back copy's pixels to the photo's; None when the photo
-            itself is calibrated.
-        trace: the photo's resampling trace (None when it was not looked for).
-        crop_lines: the photo's line segments on its shrunk-back copy and their Manhattan frame
-            (:func:`~wildcam.cues.crop_position.crop_lines`), to place the crop's principal
-            point (:func:`placed_principal_point`); None unless both axes were undone and the
-            answer may have a free principal point.
-        bars: the uniform bars trimmed off the photo as given (:func:`~wildcam.framing.photo_bars`); then
-            ``size`` and everything above are the trimmed photo's, and ``framed_size`` is the
-            ``(width, height)`` of the photo as given. None when nothing was trimmed.
-        chromatic: the photo's :func:`~wildcam.cues.chromatic.chromatic_centre`, measured with
-            ``crop_lines`` and for every photo when :func:`wants_chromatic`; None when not measured
-            or when it shows no lateral chromatic aberration.
-        blank: why the photo shows nothing to calibrate from (:func:`~wildcam.content.blank_reason`:
-            one colour, give or take the noise); None for a photo with content.
-        jpeg_quality: the photo file's JPEG quality (:attr:`~wildcam.io.LoadedImage.jpeg_quality`),
-            which says how far the trace's silence can be trusted (:func:`jpeg_caveat`).
-    """
-
-    size: tuple[int, int]
-    exif: dict[str, Any]
-    work_size: tuple[int, int]
-    to_photo: np.ndarray | None
-    trace: ResamplingTrace | None
-    crop_lines: CropLines | None = None
-    bars: Borders | None = None
-    framed_size: tuple[int, int] | None = None
-    chromatic: ChromaticCentre | None = None
-    blank: str | None = None
-    jpeg_quality: int | None = None
-
-
-def stage_photo(
-    item: LoadedImage,
-    camera: str = "auto",
-    *,
-    method: str = "fused",
-    undo_resampling: bool = True,
-    trace: ResamplingTrace | None = None,
-    use_exif: bool = True,
-    seed: int = 0,
-    trim_borders: bool = True,
-) -> tuple[PhotoWork, np.ndarray]:
-    """``(work, pixels)``: the first, network-free step of calibrating one photo. With
-    ``trim_borders``, uniform bars on two opposite edges (:func:`~wildcam.framing.photo_bars`) are trimmed first
-    and everything below is done on the content (``work.bars``). With the fused
-    method (and ``undo_resampling``) its resampling trace is detected (unless given as
-    ``trace``, and judged by :func:`trace_for_calibration`); an enlargement it shows is undone
-    (:func:`undone_copy`); when both axes were and ``camera`` is not ``"simple"``, the photo's
-    line segments on the copy and their Manhattan frame (found at ``seed``) are kept
-    (``work.crop_lines``) to place the crop's principal point. ``pixels`` (``(H, W, 3)`` uint8)
-    is what the network and the vanishing points then see. A blank photo
-    (:func:`~wildcam.content.blank_reason`) is staged as it is, with ``work.blank`` set."""
-    blank = blank_reason(item.pixels)
-    if blank is not None:
-        return PhotoWork(item.size, item.exif, item.size, None, None, blank=blank,
-                         jpeg_quality=item.jpeg_quality), item.pixels
-    bars = photo_bars(item, use_exif=use_exif) if trim_borders else None
-    if bars is not None:
-        framed_size = item.size
-        work, pixels = stage_photo(trimmed_photo(item, bars), camera, method=method, undo_resampling=undo_resampling,
-                                   trace=trace, use_exif=use_exif, seed=seed, trim_borders=False)
-        return dataclasses.replace(work, bars=bars, framed_size=framed_size), pixels
-    look = undo_resampling and method == "fused"
-    found = (trace if trace is not None else detect_resampling(item.pixels)) if look else None
-    if found is not None:
-        found = trace_for_calibration(item, found, use_exif=use_exif)
-    if found is not None and undoes_enlargement(found, camera):
-        undone, to_photo = undone_copy(item, found)
-        whole = found.beyond_2x  # an upscaled whole photo (see finish_photo): no crop to place
-        lines = crop_lines(item.pixels, found, seed=seed) if camera != "simple" and not whole else None
-        chromatic = chromatic_centre(item.pixels) if lines is not None or wants_chromatic(camera, method) else None
-        return PhotoWork(item.size, item.exif, undone.size, to_photo, found, lines, chromatic=chromatic,
-                         jpeg_quality=item.jpeg_quality), undone.pixels
-    chromatic = chromatic_centre(item.pixels) if wants_chromatic(camera, method) else None
-    return PhotoWork(item.size, item.exif, item.size, None, found, chromatic=chromatic,
-                     jpeg_quality=item.jpeg_quality), item.pixels
-
-
-def wants_chromatic(camera: str, method: str) -> bool:
-    """Whether :func:`stage_photo` measures every photo's chromatic centre: with ``camera="full"``
-    and the fused method, where a principal point is asked for (:func:`with_chromatic_centre`);
-    otherwise only photos whose crop is placed pay for it."""
-    return camera == "full" and method == "fused"
-
-
-def trace_for_calibration(item: LoadedImage, trace: ResamplingTrace, *, use_exif: bool = True) -> ResamplingTrace:
-    """``trace``, or ``trace`` set aside when it is weaker than
-    :data:`~wildcam.cues.resampling.EXIF_FRAME_MIN_STRENGTH` and the photo (with ``use_exif``)
-    has an EXIF focal for its own frame (:func:`~wildcam.exif.exif_describes_frame`): a camera's
-    metadata for the frame it wrote outweighs a faint periodic pattern. Measured with
-    ``bench_exif.py``: the one genuine photo the lower trace threshold flagged (a Canon SD300
-    frame, 1.72 x 1.41) keeps its EXIF focal again, and all 14 edited copies still show their
-    trace."""
-    if not (use_exif and trace.detected and trace.peak_strength < EXIF_FRAME_MIN_STRENGTH):
-        return trace
-    width, height = item.size
-    if exif_describes_frame(item.exif, width, height) and focal_from_exif(item.exif, width, height) is not None:
-        return trace.set_aside("weaker than the EXIF focal of the photo's own frame")
-    return trace
-
-
-def finish_photo(
-    settings: CalibrationSettings,
-    work: PhotoWork,
-    field: np.ndarray | None,
-    cell_to_pixel: np.ndarray | None,
-    camera: str = "auto",
-    *,
-    method: str = "fused",
-    use_exif: bool = True,
-    seed: int = 0,
-    vanishing_points: VanishingPointResult | Callable[[], VanishingPointResult],
-    turned_field: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None,
-) -> Calibration:
-    """The last step: :func:`calibrate_from_field` of the staged image (``work``, see
-    :func:`stage_photo`), mapped back to the photo when it was a shrunk-back copy (as a crop of
-    a genuine photo of the photo's own size: :func:`undone_camera`, ``fusion_undone``), with the
-    trace in ``evidence["resampling"]``. ``field``, ``vanishing_points`` and ``turned_field`` are
-    those of the staged image. A blank photo (``work.blank``) gets :func:`blank_calibration`."""
-    if work.blank is not None:
-        return blank_calibration(settings, work, camera, method=method, use_exif=use_exif)
-    placed = False  # whether the crop's principal point was placed (then the chromatic centre is in it)
-    if work.to_photo is None:
-        result = calibrate_from_field(
-            settings, work.size, work.exif, field, cell_to_pixel, camera, method=method, use_exif=use_exif,
-            seed=seed, vanishing_points=vanishing_points, turned_field=turned_field,
-        )
-    else:
-        assert work.trace is not None
-        if callable(vanishing_points):  # both readings below may ask for them: detect them once
-            vanishing_points = functools.cache(vanishing_points)
-
-        def undone(frame_size: tuple[int, int] | None) -> Calibration:
-            return calibrate_from_field(
-                settings, work.work_size, work.exif, field, cell_to_pixel, undone_camera(work.trace, camera),
-                method=method, use_exif=use_exif, seed=seed, frame_size=frame_size, fusion=settings.fusion_undone,
-                vanishing_points=vanishing_points, turned_field=turned_field,
-            )
-
-        def scene_evidence(frame_size: tuple[int, int] | None) -> float:  # the prior and the vanishing points
-            return calibrate_from_field(
-                settings, work.work_size, work.exif, None, None, "simple", method="vp", seed=seed,
-                frame_size=frame_size, fusion=settings.fusion_undone, vanishing_points=vanishing_points,
-            ).log_evidence
-
-        frame = undone_frame_size(work.trace, work.size)
-        reading = whole_photo_reading(work.trace, frame, scene_evidence) if method == "fused" else None
-        whole = reading is not None and reading[0]
-        copy = undone(None if whole else frame)
-        placed = not whole and work.crop_lines is not None and method != "field" and camera != "simple"
-        if placed and copy.full is None and field is not None:
-            # the field's principal point for the placement: the copy's 4-DoF solve with the
-            # network's own shift undone (solve_field), as every 4-DoF solve of the product
-            copy = dataclasses.replace(copy, full=copy_4dof(settings, field, cell_to_pixel, work.work_size, seed))
-        result = mapped_calibration(copy, work.to_photo, work.size, camera)  # "full" unless camera is "simple"
-        if placed:
-            result = placed_principal_point(result, work.crop_lines, work.to_photo, chromatic=work.chromatic)
-            if method == "fused":
-                copy_vps = vanishing_points() if callable(vanishing_points) else vanishing_points
-                result = refocused_at_placed_centre(
-                    settings, work, field, cell_to_pixel, result, copy_vps, frame, use_exif=use_exif, seed=seed
-                )
-        if reading is not None:
-            note = {"whole_photo": whole, "log_odds_whole_photo": reading[1]}
-            result = dataclasses.replace(result, evidence={**(result.evidence or {}), "reading": note})
-    if work.chromatic is not None and method == "fused" and result.camera_model == "full" and not placed:
-        result = with_chromatic_centre(result, work.chromatic)
-    if work.trace is not None:
-        evidence = {**(result.evidence or {}),
-                    "resampling": {**work.trace.as_dict(), **jpeg_caveat(work.trace, work.jpeg_quality)}}
-        result = dataclasses.replace(result, evidence=evidence)
-    if work.bars is not None:
-        assert work.framed_size is not None
-        result = framed_calibration(result, work.bars, work.framed_size)
-    return result
-
-
-def refocused_at_placed_centre(
-    settings: CalibrationSettings,
-    work: PhotoWork,
-    field: np.ndarray | None,
-    cell_to_pixel: np.ndarray | None,
-    result: Calibration,
-    vanishing_points: VanishingPointResult,
-    frame_size: tuple[int, int] | None,
-    *,
-    use_exif: bool = True,
-    seed: int = 0,
-) -> Calibration:
-    """``result`` (a photo enlarged on both axes, its crop's principal point placed by
-    :func:`placed_principal_point`) with its focal fused again, the shrunk-back copy's
-    ``vanishing_points`` fitted at the placed principal point instead of the copy's centre.
-
-    Two vanishing points fix the focal only with the principal point, and a crop's lies off its
-    centre. Measured on the paper's edits (12 photos per benchmark folder, the 87 copies
-    whose vanishing points answered, seed 0): median ``|log(f_vp / f)|`` 0.333 with the copy's
-    centre, 0.254 at the placed point, 0.218 at the true one (confidence >= 0.3: 0.117 / 0.050 /
-    0.033). The copy is fused as before (:func:`calibrate_from_field`, ``fusion_undone``, the prior
-    of ``frame_size``); only the vanishing points differ. ``evidence`` then holds that fusion, the
-    first one's vanishing points as ``vanishing_points_at_centre`` and the focal before as
-    ``principal_point.focal_before``. Unchanged when the placement measured nothing (the point is
-    the centre) or the vanishing points declined."""
-    note = (result.evidence or {}).get("principal_point", {})
-    if not note.get("used") or vanishing_points.intrinsics is None or work.to_photo is None:
-        return result
-    width, height = work.work_size
-    at_copy = result.intrinsics.transformed(np.linalg.inv(work.to_photo), width, height)
-    at_placed = estimate_from_segments(vanishing_points.segments, width, height, seed=seed,
-                                       principal_point=(at_copy.cx, at_copy.cy))
-    again = calibrate_from_field(
-        settings, work.work_size, work.exif, field, cell_to_pixel, "simple", method="fused", use_exif=use_exif,
-        seed=seed, frame_size=frame_size, fusion=settings.fusion_undone, vanishing_points=at_placed,
-    )
-    focal = again.intrinsics.fx
-    k = result.intrinsics
-    sx, sy = float(work.to_photo[0, 0]), float(work.to_photo[1, 1])
-    evidence = {**(result.evidence or {}), **(again.evidence or {}),
-                "vanishing_points_at_centre": (result.evidence or {}).get("vanishing_points", {}),
-                "principal_point": {**note, "focal_before": [k.fx, k.fy]}}
-    return dataclasses.replace(result, intrinsics=dataclasses.replace(k, fx=focal * sx, fy=focal * sy),
-                               evidence=evidence, focal_sigma=again.focal_sigma, log_evidence=again.log_evidence)
-
-
-def copy_4dof(settings: CalibrationSettings, field: np.ndarray, cell_to_pixel: np.ndarray | None,
-              size: tuple[int, int], seed: int = 0) -> SolverResult | None:
-    """The 4-DoF solve of a shrunk-back copy's field (``size``: the copy's ``(width, height)``),
-    with the card's field offset undone (:meth:`Calibrator.solve_field`); None when it fails."""
-    try:
-        return Calibrator.solve_field(field, cell_to_pixel, size, "full", seed=seed, **settings.solver_options())[1]
-    except CalibrationError:
-        return None
-
-
-def blank_calibration(settings: CalibrationSettings, work: PhotoWork, camera: str = "auto", *,
-                      method: str = "fused", use_exif: bool = True) -> Calibration:
-    """The answer for a photo that shows nothing (``work.blank``): what needs no pixels, the
-    FoV-60 prior fused with the photo's EXIF focal when it has one (and ``use_exif``), as a simple
-    camera; ``evidence`` says why the field and the vanishing points were not used.
-
-    Raises:
-        CalibrationError: ``method="field"``, which answers from the pixels alone.
-    """
-    assert work.blank is not None
-    if method == "field":
-        raise CalibrationError(f"{work.blank}: there is nothing to read the camera from")
-    width, height = work.size
-    exif_focal = focal_from_exif(work.exif, width, height) if use_exif and method != "vp" else None
-    intr, model, fused = fuse_intrinsics(
-        work.size, "simple", None, None, settings.fusion, exif=exif_focal,
-        exif_full_frame=exif_describes_frame(work.exif, width, height), use_field=False,
-    )
-    skipped = {"used": False, "reason": work.blank}
-    evidence = {**fused.evidence, "field": skipped, "vanishing_points": skipped}
-    return Calibration(intr, model, camera, math.nan, None, None, None, None, method, evidence, fused.sigma,
-                       log_evidence=fused.log_evidence)
 
 
 def _as_loaded(image: Any) -> LoadedImage:

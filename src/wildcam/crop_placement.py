@@ -81,7 +81,7 @@ def placed_principal_point(result: Calibration, lines: CropLines, to_photo: np.n
     with its principal point placed by :func:`crop_principal_point` from the photo's ``lines``
     (:func:`~wildcam.cues.crop_position.crop_lines`, kept as ``crop_lines``), the field's 4-DoF
     solve ``result.full`` (the copy's, with the network's shift undone:
-    :func:`wildcam.calibrator.copy_4dof`; None when it failed) giving its second measurement.
+    :func:`wildcam.staging.copy_4dof`; None when it failed) giving its second measurement.
     The calibration's focal is estimated, so the placement refits it within ``focal_sigma``.
     ``evidence["principal_point"]`` says how."""
     result = dataclasses.replace(result, crop_lines=lines, chromatic=chromatic)

@@ -122,7 +122,7 @@ class FusedFocal:
         evidence: everything considered, by name: focal, sigma, weight share, kept or not.
         log_evidence: ``log`` of the integral over ``log f`` of the product of the pieces'
             densities: how well the pieces agree, comparable between fusions of the same cues
-            under two priors (a Bayes factor; see :func:`wildcam.calibrator.finish_photo`).
+            under two priors (a Bayes factor; see :func:`wildcam.staging.finish_photo`).
     """
 
     focal: float

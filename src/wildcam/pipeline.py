@@ -5,11 +5,11 @@ the network. For a folder of photos (a video's frames, a dataset) :func:`calibra
 each photo's calibration into its steps and runs them where they go fastest:
 
 1. in a worker process: decode the file, look for an enlargement's trace and undo it
-   (:func:`~wildcam.calibrator.stage_photo`), resize for the network
+   (:func:`~wildcam.staging.stage_photo`), resize for the network
    (:func:`~wildcam.model.preprocess.resize_for_network`), find the vanishing points;
 2. in this process: the network, on batches of up to ``batch_size`` photos (on the
    calibrator's device, e.g. a GPU);
-3. in a worker process: the solvers and the fusion (:func:`~wildcam.calibrator.finish_photo`).
+3. in a worker process: the solvers and the fusion (:func:`~wildcam.staging.finish_photo`).
    A portrait-shaped photo whose field is judged stretched by its aspect alone needs the field
    of the photo turned by 90 degrees (the quarter-turn check of
    :func:`~wildcam.camera_choice.quarter_turned_choice`): step 3 then asks for it, this process
@@ -22,7 +22,7 @@ with the network batched).
 
 Workers are started with ``spawn`` (a fork of a process that has run torch's thread pools can
 hang) and each uses one thread; they get the calibrator's settings
-(:class:`~wildcam.calibrator.CalibrationSettings`), never the network, and exchange only the
+(:class:`~wildcam.field_calibration.CalibrationSettings`), never the network, and exchange only the
 resized photo (uint8), the field and the answer with this process. At most
 ``2 * batch_size + workers`` photos are in flight, so memory stays bounded however long the
 input.
@@ -45,20 +45,13 @@ import cv2
 import numpy as np
 import torch
 
-from .calibrator import (
-    CAMERA_MODELS,
-    METHODS,
-    Calibration,
-    CalibrationSettings,
-    Calibrator,
-    PhotoWork,
-    _as_loaded,
-    finish_photo,
-    stage_photo,
-)
+from .calibration import Calibration
+from .calibrator import Calibrator, _as_loaded
 from .cues.vanishing import VanishingPointResult, estimate_from_vanishing_points
+from .field_calibration import CAMERA_MODELS, METHODS, CalibrationSettings
 from .model.preprocess import ImageLayout, normalise_resized, resize_for_network
 from .solvers import CalibrationError
+from .staging import PhotoWork, finish_photo, stage_photo
 
 __all__ = ["PhotoOutcome", "calibrate_many"]
 
@@ -147,7 +140,7 @@ def _no_vanishing_points() -> VanishingPointResult:
 
 class _TurnedFieldNeeded(Exception):
     """Step 3 needs the field of the photo turned by 90 degrees (the quarter-turn check of
-    :func:`~wildcam.calibrator.calibrate_from_field`), which only this process's network gives."""
+    :func:`~wildcam.field_calibration.calibrate_from_field`), which only this process's network gives."""
 
 
 @dataclass(frozen=True)

@@ -133,7 +133,7 @@ DEFAULT_MIN_STRENGTH = 12.8
 #: the strength (as :data:`DEFAULT_MIN_STRENGTH`) a trace must reach on one axis to overrule EXIF
 #: that describes the photo's own frame (the camera's focal for the frame as shot): the former
 #: default. A weaker trace on such a photo is set aside (:meth:`ResamplingTrace.set_aside`) by
-#: :func:`wildcam.calibrator.trace_for_calibration`: it is the one false alarm the lower threshold
+#: :func:`wildcam.staging.trace_for_calibration`: it is the one false alarm the lower threshold
 #: added on the benchmark folders, and edits that keep their EXIF are rare
 EXIF_FRAME_MIN_STRENGTH = 16.0
 #: once one axis shows a trace, the other's peak counts from this height if it is at least
