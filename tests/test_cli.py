@@ -61,6 +61,15 @@ def test_text_output_and_save_field(capsys, tmp_path):
         assert im.size == (640, 480)
 
 
+def test_text_line_gives_the_focal_spread_from_the_json_sigma(capsys):
+    code, records, err = run_cli(capsys, "calibrate", TUM, "--json")
+    assert code == 0, err
+    assert main(["calibrate", str(TUM)]) == 0
+    line = capsys.readouterr().out
+    spread = round(100 * (np.exp(records[0]["focal_sigma"]) - 1))
+    assert f"focal +-{spread} % (1 sigma)" in line and "inliers" not in line
+
+
 def test_a_field_drawing_that_cannot_be_written_fails_before_any_work(capsys, tmp_path):
     for target, message in ((tmp_path / "field.txt", "cannot write images with suffix '.txt'"),
                             (tmp_path / "nowhere" / "field.png", "does not exist")):

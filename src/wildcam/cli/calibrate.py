@@ -111,8 +111,18 @@ def _describe(record: dict[str, Any]) -> str:
     return (
         f"{record['image']}: fx={record['fx']:.2f} fy={record['fy']:.2f} cx={record['cx']:.2f} cy={record['cy']:.2f} "
         f"({record['width']}x{record['height']}, {record['camera']} camera, FoV {record['fov_x']:.1f}x"
-        f"{record['fov_y']:.1f} deg, inliers {record['inlier_ratio']:.2f}{trimmed})"
+        f"{record['fov_y']:.1f} deg, {_confidence(record)}{trimmed})"
     )
+
+
+def _confidence(record: dict[str, Any]) -> str:
+    """The answer's confidence for the text line: the focal's one-sigma spread in per cent (from
+    ``focal_sigma``, which ranks the errors on held-out cameras: ``bench_uncertainty.py``), or the
+    field's inlier ratio when there is no sigma (``--method field``)."""
+    sigma = record.get("focal_sigma")
+    if isinstance(sigma, (int, float)) and math.isfinite(sigma) and sigma > 0:
+        return f"focal +-{100.0 * math.expm1(sigma):.0f} % (1 sigma)"
+    return f"field inliers {record['inlier_ratio']:.2f}"
 
 
 #: what a folder given as IMAGE contributes, by suffix (other files in it are left alone)
