@@ -65,9 +65,10 @@ def quality_from_table(table: Sequence[int]) -> int:
 
 
 def jpeg_quality(image: Image.Image) -> int | None:
-    """The IJG quality of an opened JPEG file (:func:`quality_from_table` of its luminance table);
-    None for any other format or a JPEG without a usable table."""
-    if image.format != "JPEG":
+    """The IJG quality of an opened JPEG file (:func:`quality_from_table` of its luminance table;
+    also for MPO, the JPEG container some cameras write); None for any other format or a JPEG
+    without a usable table."""
+    if image.format not in ("JPEG", "MPO"):
         return None
     tables = getattr(image, "quantization", None) or {}
     table = tables.get(0)

@@ -99,6 +99,7 @@ __all__ = [
     "INTERPOLATED_MIN_LEVELS",
     "INTERPOLATING_SIGNALS",
     "SIGNALS",
+    "TRACE_MIN_JPEG_QUALITY",
     "AxisTrace",
     "ColumnSignal",
     "ResamplingTrace",
@@ -108,14 +109,13 @@ __all__ = [
     "detect_resampling",
     "grey_levels",
     "integer_period",
+    "jpeg_caveat",
     "predictor_signal",
     "repeat_signal",
     "smoothness_signal",
     "undo_enlargement",
     "undone_geometry",
     "undoes_enlargement",
-    "TRACE_MIN_JPEG_QUALITY",
-    "jpeg_caveat",
 ]
 
 #: smallest and largest enlargement reported (alias frequencies 0.029 .. 0.5 cycles / pixel)
