@@ -772,18 +772,21 @@ TRACE_MIN_JPEG_QUALITY = 90
 
 def jpeg_caveat(trace: ResamplingTrace, jpeg_quality: int | None) -> dict[str, object]:
     """What the photo's JPEG compression means for ``trace``: ``{}`` when it is not a JPEG, else
-    ``{"jpeg_quality": q}``, with ``"may_hide_trace": True`` when no enlargement was found and
-    ``q < TRACE_MIN_JPEG_QUALITY``: the photo may be enlarged all the same.
+    ``{"jpeg_quality": q}``, with ``"may_hide_trace": True`` when no enlargement was found (none
+    seen, not one set aside) and ``q < TRACE_MIN_JPEG_QUALITY``: the photo may be enlarged all the
+    same.
 
     >>> from wildcam.cues.resampling import AxisTrace, ResamplingTrace
     >>> none = ResamplingTrace(AxisTrace(1.0, 3.0, False), AxisTrace(1.0, 2.0, False))
     >>> jpeg_caveat(none, 75), jpeg_caveat(none, 95), jpeg_caveat(none, None)
     ({'jpeg_quality': 75, 'may_hide_trace': True}, {'jpeg_quality': 95}, {})
+    >>> jpeg_caveat(none.set_aside("EXIF describes the frame"), 75)
+    {'jpeg_quality': 75}
     """
     if jpeg_quality is None:
         return {}
     out: dict[str, object] = {"jpeg_quality": int(jpeg_quality)}
-    if not trace.detected and jpeg_quality < TRACE_MIN_JPEG_QUALITY:
+    if not trace.detected and trace.set_aside_because is None and jpeg_quality < TRACE_MIN_JPEG_QUALITY:
         out["may_hide_trace"] = True
     return out
 
