@@ -29,7 +29,6 @@ from .cues.resampling import (
     EXIF_FRAME_MIN_STRENGTH,
     ResamplingTrace,
     detect_resampling,
-    jpeg_caveat,
     undoes_enlargement,
 )
 from .cues.vanishing import VanishingPointResult, estimate_from_segments
@@ -83,7 +82,7 @@ class PhotoWork:
         blank: why the photo shows nothing to calibrate from (:func:`~wildcam.content.blank_reason`:
             one colour, give or take the noise); None for a photo with content.
         jpeg_quality: the photo file's JPEG quality (:attr:`~wildcam.io.LoadedImage.jpeg_quality`),
-            which says how far the trace's silence can be trusted (:func:`jpeg_caveat`).
+            which says how far the trace's silence can be trusted (:func:`~wildcam.cues.resampling.jpeg_caveat`).
     """
 
     size: tuple[int, int]
@@ -236,8 +235,7 @@ def finish_photo(
     if work.chromatic is not None and method == "fused" and result.camera_model == "full" and not placed:
         result = with_chromatic_centre(result, work.chromatic)
     if work.trace is not None:
-        evidence = {**(result.evidence or {}),
-                    "resampling": {**work.trace.as_dict(), **jpeg_caveat(work.trace, work.jpeg_quality)}}
+        evidence = {**(result.evidence or {}), "resampling": work.trace.as_dict(work.jpeg_quality)}
         result = dataclasses.replace(result, evidence=evidence)
     if work.bars is not None:
         assert work.framed_size is not None

@@ -144,7 +144,6 @@ def _describe(image: str, record: dict[str, Any]) -> str:
 def run(args: argparse.Namespace) -> int:
     from ..apps.restore import draw_restoration, original_from_exif, restore_image, restore_photo
     from ..camera import Intrinsics
-    from ..cues.resampling import jpeg_caveat
     from ..io import ImageLoadError, load_image
     from ..solvers import CalibrationError
     from ..visualize import save_image_atomic
@@ -201,7 +200,7 @@ def run(args: argparse.Namespace) -> int:
     result, calibration, trace = restored.result, restored.calibration, restored.trace
     record = {
         "image": str(path), **result.to_dict(), "original_K_source": source, "calibration": calibration.to_dict(),
-        "resampling": {**trace.as_dict(), **jpeg_caveat(trace, loaded.jpeg_quality)},
+        "resampling": trace.as_dict(loaded.jpeg_quality),
     }
 
     failed = False

@@ -329,7 +329,10 @@ class ResamplingTrace:
         """``(sx, sy)``: the enlargement per axis, 1 where none was detected."""
         return (self.x.factor if self.x.detected else 1.0, self.y.factor if self.y.detected else 1.0)
 
-    def as_dict(self) -> dict[str, object]:
+    def as_dict(self, jpeg_quality: int | None = None) -> dict[str, object]:
+        """The JSON report of the trace; ``jpeg_quality``: the photo file's
+        (:attr:`~wildcam.io.LoadedImage.jpeg_quality`), reported with what it means for the trace
+        (:func:`jpeg_caveat`)."""
         out: dict[str, object] = {
             "detected": self.detected,
             "scale": [round(v, 4) for v in self.scale],
@@ -343,7 +346,7 @@ class ResamplingTrace:
             out["beyond_2x"] = [self.x.aliased, self.y.aliased]
         if self.set_aside_because:
             out["set_aside"] = self.set_aside_because
-        return out
+        return {**out, **jpeg_caveat(self, jpeg_quality)}
 
 
 def _whitened_spectrum(signal: np.ndarray, jpeg_bands: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
