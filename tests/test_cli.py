@@ -70,6 +70,40 @@ def test_text_line_gives_the_focal_spread_from_the_json_sigma(capsys):
     assert f"focal +-{spread} % (1 sigma)" in line and "inliers" not in line
 
 
+def test_colmap_cameras_match_the_json_and_skip_failed_photos(capsys, tmp_path):
+    from wildcam.data import read_colmap_cameras
+
+    target = tmp_path / "cameras.txt"
+    broken = tmp_path / "broken.jpg"
+    broken.write_bytes(TUM.read_bytes()[:3000])
+    code, records, err = run_cli(capsys, "calibrate", TUM, broken, HOLOLENS, "--camera", "full", "--json",
+                                 "--colmap", target)
+    assert code == 1 and "broken.jpg" in err and "Traceback" not in err
+    cameras = read_colmap_cameras(target)
+    assert [r["colmap_camera_id"] for r in records] == [1, 2] and sorted(cameras) == [1, 2]
+    for record in records:
+        _, intrinsics, dist = cameras[record["colmap_camera_id"]]
+        assert dist is None
+        got = (intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, intrinsics.width, intrinsics.height)
+        want = tuple(record[key] for key in ("fx", "fy", "cx", "cy", "width", "height"))
+        assert np.allclose(got, want, rtol=0, atol=1e-9)
+    assert f"# camera 2: {HOLOLENS}" in target.read_text()
+    # nothing calibrated: the file already there is kept
+    code, _, err = run_cli(capsys, "calibrate", broken, "--colmap", target)
+    assert code == 1 and "nothing written" in err and sorted(read_colmap_cameras(target)) == [1, 2]
+    # one camera for frames calibrated together
+    code, records, err = run_cli(capsys, "calibrate", "--shared", TUM, TUM, "--json", "--colmap", target)
+    assert code == 0, err
+    (model, intrinsics, _), = read_colmap_cameras(target).values()
+    assert model == "SIMPLE_PINHOLE" and np.isclose(intrinsics.fx, records[0]["fx"], rtol=0, atol=1e-9)
+
+
+def test_a_colmap_file_that_cannot_be_written_fails_before_any_work(capsys, tmp_path):
+    for target, message in ((tmp_path, "is a directory"), (tmp_path / "nowhere" / "c.txt", "does not exist")):
+        code, records, err = run_cli(capsys, "calibrate", TUM, "--colmap", target, "--json")
+        assert code == 2 and records == [] and message in err and "Traceback" not in err, err
+
+
 def test_a_field_drawing_that_cannot_be_written_fails_before_any_work(capsys, tmp_path):
     for target, message in ((tmp_path / "field.txt", "cannot write images with suffix '.txt'"),
                             (tmp_path / "nowhere" / "field.png", "does not exist")):

@@ -457,6 +457,20 @@ def test_read_colmap_converts_principal_point(tmp_path):
     assert everything["img5.jpg"].distorted and everything["img5.jpg"].meta["model"] == "OPENCV_FISHEYE"
 
 
+def test_colmap_cameras_text_reads_back_exactly(tmp_path):
+    from wildcam.camera import colmap_cameras_text
+    from wildcam.data import read_colmap_cameras
+
+    square = Intrinsics(523.3244956461826, 523.3244956461826, 319.5, 239.5, 640, 480)
+    stretched = Intrinsics(700.125, 650.5, 301.25, 260.75, 640, 480)
+    path = tmp_path / "cameras.txt"
+    path.write_text(colmap_cameras_text([(square, "a b.jpg"), (stretched, "line\nbreak.png")]))
+    cameras = read_colmap_cameras(path)
+    assert cameras == {1: ("SIMPLE_PINHOLE", square, None), 2: ("PINHOLE", stretched, None)}
+    text = path.read_text()
+    assert "# camera 1: a b.jpg\n" in text and "# camera 2: line break.png\n" in text  # one comment line each
+
+
 def test_read_kitti_odometry_and_raw(tmp_path):
     seq = tmp_path / "sequences" / "00"
     p0 = [718.856, 0, 607.1928, 0, 0, 718.856, 185.2157, 0, 0, 0, 1, 0]

@@ -24,6 +24,7 @@ import numpy as np
 
 __all__ = [
     "Intrinsics",
+    "colmap_cameras_text",
     "resize_transform",
     "crop_transform",
     "pad_transform",
@@ -245,6 +246,30 @@ class Intrinsics:
         )
         path.write_text(text)
         return path
+
+
+def colmap_cameras_text(cameras: list[tuple[Intrinsics, str]]) -> str:
+    """The text of a COLMAP ``cameras.txt`` holding ``cameras``, ``(intrinsics, label)`` each.
+
+    Camera ``i`` (from 1, in the list's order) is preceded by a comment ``# camera i: label``
+    (e.g. the photo's file name: COLMAP's ``images.txt`` refers to cameras by id). A camera with
+    ``fx == fy`` is written as ``SIMPLE_PINHOLE``, any other as ``PINHOLE``; principal points in
+    COLMAP's convention (:meth:`Intrinsics.to_colmap`: ours plus 0.5).
+
+    >>> cam = Intrinsics(500.0, 500.0, 319.5, 239.5, 640, 480)
+    >>> print(colmap_cameras_text([(cam, "a.jpg")]).splitlines()[-1])
+    1 SIMPLE_PINHOLE 640 480 500.0 320.0 240.0
+    """
+    lines = [
+        "# Camera list with one line of data per camera:",
+        "#   CAMERA_ID, MODEL, WIDTH, HEIGHT, PARAMS[]",
+        f"# Number of cameras: {len(cameras)}",
+        "# written by wildcam (principal points in COLMAP's convention: pixel centres at +0.5)",
+    ]
+    for camera_id, (intrinsics, label) in enumerate(cameras, start=1):
+        model = "SIMPLE_PINHOLE" if intrinsics.fx == intrinsics.fy else "PINHOLE"
+        lines += [f"# camera {camera_id}: {' '.join(label.split())}", intrinsics.to_colmap(camera_id, model)]
+    return "\n".join(lines) + "\n"
 
 
 def _fov(size: int, c: float, f: float) -> float:

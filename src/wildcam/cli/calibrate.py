@@ -8,7 +8,16 @@ import os
 from pathlib import Path
 from typing import Any
 
-from .common import EXIT_OK, EXIT_SOME_FAILED, add_model_options, check_image_output, emit_json, fail, warn
+from .common import (
+    EXIT_OK,
+    EXIT_SOME_FAILED,
+    add_model_options,
+    check_image_output,
+    check_text_output,
+    emit_json,
+    fail,
+    warn,
+)
 
 __all__ = ["add_parser"]
 
@@ -78,6 +87,14 @@ def add_parser(subparsers: Any) -> None:
         type=Path,
         help="draw the predicted incidence field over the image (several images: the image name is "
         "appended to the file name)",
+    )
+    p.add_argument(
+        "--colmap",
+        metavar="TXT",
+        type=Path,
+        help="also write the cameras as a COLMAP cameras.txt (one camera per photo, in the order given, "
+        "its file name in a comment; with --shared one camera; principal points in COLMAP's convention, "
+        "+0.5); written once all photos are done, and only if one was calibrated",
     )
     p.add_argument(
         "--workers",
@@ -162,8 +179,9 @@ def run(args: argparse.Namespace) -> int:
     if args.frames is not None and (not args.shared or args.frames < 1):
         return fail(f"--frames needs --shared and at least 1 frame, got {args.frames}"
                     + ("" if args.shared else " without --shared"))
-    try:  # before any work: a drawing that cannot be written fails now, not after the network ran
+    try:  # before any work: an output that cannot be written fails now, not after the network ran
         check_image_output(args.save_field, "--save-field")
+        check_text_output(args.colmap, "--colmap")
     except ValueError as exc:
         return fail(str(exc))
     args.images, folder_errors = expand_folders(args.images, videos=args.shared)
@@ -187,6 +205,7 @@ def run(args: argparse.Namespace) -> int:
         args.workers = cpus
     failed = len(folder_errors)
     many = len(args.images) > 1
+    cameras: list[tuple[Any, str]] = []  # for --colmap: (intrinsics, image name) of each photo done
     outcomes = calibrate_many(
         args.images, calibrator, args.camera, method=args.method, use_exif=args.exif, seed=args.seed,
         undo_resampling=args.resampling, trim_borders=args.trim_borders, batch_size=args.batch_size,
@@ -207,6 +226,9 @@ def run(args: argparse.Namespace) -> int:
         }
         if args.exif and args.method != "field":
             record["exif_check"] = exif_agreement(result)
+        if args.colmap is not None:
+            cameras.append((result.intrinsics, str(path)))
+            record["colmap_camera_id"] = len(cameras)
         if args.save_field is not None and result.field is None:
             why = (result.evidence or {}).get("field", {}).get("reason") or f"--method {args.method} predicts none"
             warn(f"{path}: no field to draw for --save-field ({why})")
@@ -224,7 +246,29 @@ def run(args: argparse.Namespace) -> int:
             emit_json(record)
         else:
             print(_describe(record), flush=True)
+    if not write_colmap(args.colmap, cameras):
+        failed += 1
     return EXIT_SOME_FAILED if failed else EXIT_OK
+
+
+def write_colmap(path: Path | None, cameras: list[tuple[Any, str]]) -> bool:
+    """Write ``--colmap``'s cameras.txt (:func:`~wildcam.camera.colmap_cameras_text`) in one
+    piece; nothing when ``path`` is None or no photo was calibrated (an existing file is kept).
+    False, after an error line, when it cannot be written."""
+    from ..camera import colmap_cameras_text
+    from ..io import write_bytes_atomic
+
+    if path is None:
+        return True
+    if not cameras:
+        warn(f"--colmap {path}: no photo was calibrated, nothing written")
+        return True
+    try:
+        write_bytes_atomic(path, colmap_cameras_text(cameras).encode())
+    except OSError as exc:
+        fail(f"--colmap {path}: cannot write the cameras ({exc})", code=EXIT_SOME_FAILED)
+        return False
+    return True
 
 
 def exif_agreement(result: Any) -> dict[str, Any]:
@@ -283,8 +327,13 @@ def _run_shared(args: argparse.Namespace, calibrator: Any) -> int:
         **result.to_dict(),
         "k_for": "displayed images (EXIF orientation applied)",
     }
+    if args.colmap is not None:
+        record["colmap_camera_id"] = 1
     if args.json:
         emit_json(record)
     else:
         print(_describe({**record, "image": f"{len(loaded)} frames"}), flush=True)
+    names = ", ".join(str(item.path) for item in loaded)
+    if not write_colmap(args.colmap, [(result.intrinsics, f"shared by {len(loaded)} frames: {names}")]):
+        failed += 1
     return EXIT_SOME_FAILED if failed else EXIT_OK

@@ -14,6 +14,7 @@ __all__ = [
     "EXIT_USAGE",
     "add_model_options",
     "check_image_output",
+    "check_text_output",
     "fail",
     "warn",
     "emit_json",
@@ -108,12 +109,20 @@ def check_image_output(path: Path | None, option: str) -> None:
         return
     import cv2
 
+    check_text_output(path, option)
+    if not cv2.haveImageWriter(str(path)):
+        raise ValueError(
+            f"{option} {path}: cannot write images with suffix {path.suffix or '(none)'!r} (use .png or .jpg)"
+        )
+
+
+def check_text_output(path: Path | None, option: str) -> None:
+    """Raise ValueError unless a file can be written at ``path`` (its folder exists, it is not a
+    directory)."""
+    if path is None:
+        return
     folder = path.parent if str(path.parent) else Path(".")
     if not folder.is_dir():
         raise ValueError(f"{option} {path}: the folder {folder} does not exist")
     if path.is_dir():
         raise ValueError(f"{option} {path}: is a directory")
-    if not cv2.haveImageWriter(str(path)):
-        raise ValueError(
-            f"{option} {path}: cannot write images with suffix {path.suffix or '(none)'!r} (use .png or .jpg)"
-        )

@@ -43,6 +43,7 @@ __all__ = [
     "load_image",
     "load_shared_sources",
     "read_colmap",
+    "read_colmap_cameras",
     "read_kitti",
     "read_manifest",
     "read_table",
@@ -145,6 +146,25 @@ def _text_lines(path: Path) -> list[str]:
     return [line.strip() for line in path.read_text().splitlines()]
 
 
+def read_colmap_cameras(path: str | Path) -> dict[int, tuple[str, Intrinsics, tuple | None]]:
+    """The cameras of a COLMAP ``cameras.txt``: ``{camera_id: (model, intrinsics, distortion)}``,
+    intrinsics in the OpenCV convention (``c_opencv = c_colmap - 0.5``), distortion as
+    :func:`read_colmap` reports it (None for a pinhole camera). Reads what ``wildcam calibrate
+    --colmap`` writes."""
+    path = Path(path)
+    cameras: dict[int, tuple[str, Intrinsics, tuple | None]] = {}
+    for line in _text_lines(path):
+        if not line or line.startswith("#"):
+            continue
+        tok = line.split()
+        model, width, height = tok[1], int(tok[2]), int(tok[3])
+        if model not in _COLMAP_PINHOLE and model not in _COLMAP_FISHEYE:
+            raise ValueError(f"unsupported COLMAP camera model {model!r} in {path}")
+        intr, dist = _colmap_camera(model, width, height, tok[4:])
+        cameras[int(tok[0])] = (model, intr, dist)
+    return cameras
+
+
 def read_colmap(folder: str | Path, *, images_dir: str | Path | None = None, source: str | None = None,
                 include_distorted: bool = False) -> list[ImageRecord]:
     """Records of a COLMAP text model.
@@ -168,17 +188,7 @@ def read_colmap(folder: str | Path, *, images_dir: str | Path | None = None, sou
     if source is None:
         source = folder.parent.parent.name if folder.parent.name == "sparse" else folder.name
 
-    cameras: dict[int, tuple[str, Intrinsics, tuple | None]] = {}
-    for line in _text_lines(folder / "cameras.txt"):
-        if not line or line.startswith("#"):
-            continue
-        tok = line.split()
-        model, width, height = tok[1], int(tok[2]), int(tok[3])
-        if model not in _COLMAP_PINHOLE and model not in _COLMAP_FISHEYE:
-            raise ValueError(f"unsupported COLMAP camera model {model!r} in {folder / 'cameras.txt'}")
-        intr, dist = _colmap_camera(model, width, height, tok[4:])
-        cameras[int(tok[0])] = (model, intr, dist)
-
+    cameras = read_colmap_cameras(folder / "cameras.txt")
     records = []
     lines = _text_lines(folder / "images.txt")
     i = 0
