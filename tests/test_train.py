@@ -16,6 +16,7 @@ import torch
 from PIL import Image
 
 import wildcam.train as training
+import wildcam.training_data as training_data
 from wildcam.camera import Intrinsics
 from wildcam.incidence import incidence_field
 from wildcam.model.preprocess import image_layout, output_grid_intrinsics
@@ -327,7 +328,7 @@ def test_balanced_sources_draw_each_camera_equally_often(tmp_path, monkeypatch, 
         drawn.append(intr.fx)
         return image, intr, None
 
-    monkeypatch.setattr(training, "augment_image", spy)
+    monkeypatch.setattr(training_data, "augment_image", spy)
     cfg = TrainConfig(p_calibrated=1.0, balance_sources=balance, batch_size=8, long_sides=[64])
     stream = TrainingStream(cfg, [], video + single)
     for step in range(50):

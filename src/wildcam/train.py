@@ -6,14 +6,7 @@ calibrated images given by source name, with the paper's resize-crop augmentatio
 horizontal flips. Each batch shares one long side and one aspect ratio so little is padded;
 every sample's K is carried exactly through each edit to the network's output grid.
 
-Loss (per valid output cell, padded cells masked out):
-
-* ``tangent``: L1 between predicted and true ray tangents ``(v1 / v3, v2 / v3)`` — the
-  quantity the solvers threshold;
-* ``focal``: per image and axis, the least-squares slope of the predicted tangents over the
-  pixel coordinate against the true slope ``1 / f``, as a relative error — directly ``e_f``;
-* ``centre``: the principal point implied by the same fits, in e_b units;
-* ``cosine``: the paper's ``1 - cos`` between unit rays (small weight).
+Loss: :func:`wildcam.training_loss.field_loss` (tangents, per-image focal and centre fits, cosine).
 
 Validation: rendered views of held-out panoramas, and real photos of every calibrated source
 not used for training (whole cameras held out), e_f per source with the 1-DoF and 4-DoF
@@ -32,46 +25,38 @@ import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
-import torch.nn.functional as F
-from PIL import Image
 
-from .camera import Intrinsics
-from .data.augment import (
-    AugmentConfig,
-    PhotometricConfig,
-    augment_image,
-    crop,
-    photometric_jitter,
-    random_hflip,
-    soften,
-    undistort,
-)
-from .data.datasets import ImageRecord, load_image, load_shared_sources
-from .data.panorama import (
-    Equirect,
-    ViewConfig,
-    decoded_size,
-    draw_focal_per_side,
-    load_equirect,
-    min_panorama_width,
-    panorama_paths,
-    render_view,
-    sample_view_params,
-)
-from .incidence import incidence_field
-from .metrics import e_b, e_f
+from .data.datasets import load_shared_sources
+from .data.panorama import panorama_paths
 from .model.network import IncidenceNet
-from .model.preprocess import image_layout, output_grid_intrinsics, output_size, prepare_image, valid_output_size
 from .model.weights import load_network, save_network
-from .solvers import CalibrationError
+from .training_data import TrainingStream, batch_valid_size, make_batch, photos_by_source, view_config
+from .training_loss import field_lines, field_loss
+from .training_validation import ValidationSet, evaluate, real_validation_set, view_validation_set
 
-__all__ = ["TrainConfig", "train", "load_config"]
+__all__ = [
+    "TrainConfig",
+    "train",
+    "load_config",
+    # moved to wildcam.training_data, wildcam.training_loss and wildcam.training_validation,
+    # importable from here as before
+    "TrainingStream",
+    "ValidationSet",
+    "batch_valid_size",
+    "evaluate",
+    "field_lines",
+    "field_loss",
+    "make_batch",
+    "photos_by_source",
+    "real_validation_set",
+    "view_config",
+    "view_validation_set",
+]
 
 
 @dataclass
@@ -175,311 +160,6 @@ def load_config(path: str | Path) -> TrainConfig:
     if unknown:
         raise ValueError(f"unknown config key(s) {sorted(unknown)}; valid: {sorted(known)}")
     return TrainConfig(**data)
-
-
-def view_config(options: dict[str, Any]) -> ViewConfig:
-    """A :class:`ViewConfig` with ``options`` over its defaults (lists from JSON become tuples).
-
-    Raises:
-        ValueError: an option that ViewConfig does not have.
-    """
-    unknown = set(options) - set(ViewConfig.__dataclass_fields__)
-    if unknown:
-        raise ValueError(f"unknown view_options: {sorted(unknown)}")
-    return ViewConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in options.items()})
-
-
-# ------------------------------------------------------------------------------------ data stream
-def photos_by_source(records: list[ImageRecord]) -> list[list[int]]:
-    """Indices into ``records`` grouped by top-level source (``"exif_consumer/canon"`` ->
-    ``"exif_consumer"``), groups in sorted order of their names.
-
-    >>> from wildcam.camera import Intrinsics
-    >>> k = Intrinsics(100.0, 100.0, 49.5, 49.5, 100, 100)
-    >>> names = [("a", "kitti"), ("b", "exif/x"), ("c", "exif/y"), ("d", "kitti")]
-    >>> recs = [ImageRecord(Path(n), k, s) for n, s in names]
-    >>> photos_by_source(recs)
-    [[1, 2], [0, 3]]
-    """
-    groups: dict[str, list[int]] = {}
-    for k, record in enumerate(records):
-        groups.setdefault(record.source.split("/")[0], []).append(k)
-    return [groups[name] for name in sorted(groups)]
-
-
-class TrainingStream:
-    """Deterministic batches: batch ``step`` depends only on ``(seed, step)``."""
-
-    def __init__(self, cfg: TrainConfig, panoramas: list[Path], calibrated: list[ImageRecord]) -> None:
-        self.cfg = cfg
-        self.panoramas = panoramas
-        self.calibrated = calibrated
-        self.view_config = view_config(cfg.view_options)
-        self._pano_cache: dict[int, Equirect] = {}
-        self._image_cache: dict[int, tuple[np.ndarray, Intrinsics]] = {}
-        self._by_source = photos_by_source(calibrated)
-        self._pano_widths: np.ndarray | None = None
-        self.photometric = PhotometricConfig()
-
-    def panorama_widths(self) -> np.ndarray:
-        """``(n,)`` width of each panorama as :meth:`panorama` decodes it (from the file headers)."""
-        if self._pano_widths is None:
-            widths = []
-            for path in self.panoramas:
-                with Image.open(path) as im:
-                    widths.append(decoded_size(im.width, im.height, self.cfg.pano_max_width)[0])
-            self._pano_widths = np.asarray(widths, dtype=np.float64)
-        return self._pano_widths
-
-    def _panorama_for(self, rng: np.random.Generator, config: ViewConfig) -> tuple[int, float | None]:
-        """``(panorama index, pre-drawn normalised focal or None)`` of the next view: with
-        ``match_panorama_to_fov`` the focal is drawn first and the panorama uniformly among those
-        fine enough for it (the finest when none is), else a uniformly random panorama."""
-        if not self.cfg.match_panorama_to_fov:
-            return int(rng.integers(len(self.panoramas))), None
-        focal = draw_focal_per_side(rng, config)
-        widths = self.panorama_widths()
-        fine = np.flatnonzero(widths >= min_panorama_width(focal, config))
-        if fine.size == 0:
-            fine = np.flatnonzero(widths == widths.max())
-        return int(fine[rng.integers(fine.size)]), focal
-
-    def panorama(self, k: int) -> Equirect:
-        if k not in self._pano_cache:
-            self._pano_cache[k] = load_equirect(self.panoramas[k], max_width=self.cfg.pano_max_width)
-        return self._pano_cache[k]
-
-    def _aspect(self, rng: np.random.Generator) -> float:
-        vc = self.view_config
-        if rng.random() < vc.p_aspect_continuous:
-            lo, hi = min(vc.aspects), max(vc.aspects)
-            return float(math.exp(rng.uniform(math.log(lo), math.log(hi))))
-        weights = np.asarray(vc.aspect_weights, dtype=np.float64)
-        return float(vc.aspects[rng.choice(len(vc.aspects), p=weights / weights.sum())])
-
-    def _min_view_long_side(self, long_side: int) -> int:
-        if self.cfg.max_view_upsampling is None:
-            return min(self.view_config.min_long_side, long_side)
-        return max(16, min(long_side, math.ceil(long_side / self.cfg.max_view_upsampling)))
-
-    def _view(self, rng: np.random.Generator, long_side: int, aspect: float) -> tuple[np.ndarray, Intrinsics]:
-        config = replace(
-            self.view_config,
-            long_side=long_side,
-            aspects=(aspect,),
-            aspect_weights=(1.0,),
-            p_aspect_continuous=0.0,
-            min_long_side=self._min_view_long_side(long_side),
-        )
-        k, focal = self._panorama_for(rng, config)
-        pano = self.panorama(k)
-        spec = sample_view_params(rng, pano.width, config, focal=focal)
-        image = render_view(pano, spec.intr, spec.R)
-        if self.cfg.soften_wide_views > 0:
-            intr = spec.intr
-            fov = math.degrees(2.0 * math.atan(0.5 * max(intr.width, intr.height) / max(intr.fx, intr.fy)))
-            if rng.random() < self.cfg.soften_wide_views * min(1.0, max(0.0, (fov - 40.0) / 50.0)):
-                image = soften(image, float(rng.uniform(*self.cfg.soften_range)))
-        image, intr, _ = random_hflip(image, spec.intr, rng)
-        return photometric_jitter(image, rng, self.photometric), intr
-
-    def _photo(self, rng: np.random.Generator, long_side: int, aspect: float) -> tuple[np.ndarray, Intrinsics]:
-        if self.cfg.balance_sources:
-            members = self._by_source[int(rng.integers(len(self._by_source)))]
-            k = members[int(rng.integers(len(members)))]
-        else:
-            k = int(rng.integers(len(self.calibrated)))
-        if k not in self._image_cache:
-            record = self.calibrated[k]
-            image, intr = load_image(record.path), record.intr
-            if record.dist is not None:
-                image, intr = undistort(image, intr, record.dist)
-            self._image_cache[k] = (image, intr)
-        image, intr = self._image_cache[k]
-        image, intr, _ = augment_image(
-            image, intr, rng, AugmentConfig(long_side=long_side, p_resize_crop=self.cfg.real_edit_probability))
-        # crop to the batch's aspect ratio at a random offset (exact: a crop only shifts c)
-        h, w = image.shape[:2]
-        cw, ch = (w, max(8, round(w / aspect))) if w / h < aspect else (max(8, round(h * aspect)), h)
-        cw, ch = min(cw, w), min(ch, h)
-        x0, y0 = int(rng.integers(w - cw + 1)), int(rng.integers(h - ch + 1))
-        image, intr, _ = crop(image, intr, x0, y0, cw, ch)
-        return image, intr
-
-    def batch(self, step: int) -> tuple[int, list[tuple[np.ndarray, Intrinsics]]]:
-        """``(long side, samples)`` of batch ``step``."""
-        rng = np.random.default_rng([self.cfg.seed, step])
-        long_side = int(rng.choice(self.cfg.long_sides))
-        aspect = self._aspect(rng)
-        samples = []
-        for _ in range(self.cfg.batch_size):
-            use_photo = self.calibrated and rng.random() < self.cfg.p_calibrated
-            samples.append(self._photo(rng, long_side, aspect) if use_photo else self._view(rng, long_side, aspect))
-        return long_side, samples
-
-
-def make_batch(
-    samples: list[tuple[np.ndarray, Intrinsics]], long_side: int, stride: int
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Network inputs and targets of a list of ``(image, K)``.
-
-    Returns ``images (B, 3, Hc, Wc)``, ``tangents (B, 2, hc, wc)`` (true, on the output grid),
-    ``mask (B, 1, hc, wc)`` (1 on cells inside the image) and ``grid_k (B, 4)`` = the output
-    grid's ``(fx, fy, cx, cy)`` in cells. Every image is padded at the bottom/right only, to the
-    largest padded size of the batch, which does not change its K.
-    """
-    prepared = [prepare_image(image, long_side) for image, _ in samples]
-    wc = max(p.padded_size[0] for p in prepared)
-    hc = max(p.padded_size[1] for p in prepared)
-    images = torch.zeros(len(samples), 3, hc, wc)
-    tangents = torch.zeros(len(samples), 2, hc // stride, wc // stride)
-    mask = torch.zeros(len(samples), 1, hc // stride, wc // stride)
-    grid_k = torch.zeros(len(samples), 4, dtype=torch.float64)
-    for i, (prep, (_, intr)) in enumerate(zip(prepared, samples, strict=True)):
-        _, hp, wp = prep.tensor.shape
-        images[i, :, :hp, :wp] = prep.tensor
-        grid = output_grid_intrinsics(prep, intr, stride)
-        wo, ho = output_size(prep, stride)
-        grid = grid.padded(right=wc // stride - wo, bottom=hc // stride - ho)
-        field = incidence_field(grid, normalize=False)
-        tangents[i] = torch.from_numpy(field[..., :2]).permute(2, 0, 1)
-        wv, hv = valid_output_size(prep, stride)
-        mask[i, :, :hv, :wv] = 1.0
-        grid_k[i] = torch.tensor([grid.fx, grid.fy, grid.cx, grid.cy], dtype=torch.float64)
-    return images, tangents, mask, grid_k
-
-
-def batch_valid_size(samples: list[tuple[np.ndarray, Intrinsics]], long_side: int) -> torch.Tensor:
-    """``(B, 2)`` width and height, in network-input pixels, of each sample's unpadded part in
-    :func:`make_batch`'s images (what :meth:`IncidenceNet.forward_tangents` takes as ``valid_size``)."""
-    sizes = [image_layout(image.shape[1], image.shape[0], long_side).resized_size for image, _ in samples]
-    return torch.tensor(sizes, dtype=torch.float32)
-
-
-# ------------------------------------------------------------------------------------------ loss
-def _axis_fit(coord: torch.Tensor, t: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Weighted least squares ``t = a coord + c`` per image over masked cells; ``(B,)`` each."""
-    n = mask.sum(dim=(1, 2, 3)).clamp_min(1.0)
-    cm = (mask * coord).sum(dim=(1, 2, 3)) / n
-    tm = (mask * t).sum(dim=(1, 2, 3)) / n
-    dc = coord - cm[:, None, None, None]
-    a = (mask * dc * (t - tm[:, None, None, None])).sum(dim=(1, 2, 3)) / (mask * dc * dc).sum(dim=(1, 2, 3)).clamp_min(
-        1e-9
-    )
-    return a, tm - a * cm
-
-
-def field_lines(
-    tangents: torch.Tensor, mask: torch.Tensor
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Per-image least-squares lines ``tx = ax * col + bx`` and ``ty = ay * row + by`` of
-    ``(B, 2, h, w)`` tangents over the masked cells (``col, row`` in cells); ``(B,)`` each."""
-    B, _, h, w = tangents.shape
-    xs = torch.arange(w, dtype=tangents.dtype, device=tangents.device).view(1, 1, 1, w).expand(B, 1, h, w)
-    ys = torch.arange(h, dtype=tangents.dtype, device=tangents.device).view(1, 1, h, 1).expand(B, 1, h, w)
-    ax, bx = _axis_fit(xs, tangents[:, :1], mask)
-    ay, by = _axis_fit(ys, tangents[:, 1:], mask)
-    return ax, bx, ay, by
-
-
-def field_loss(
-    pred: torch.Tensor, true: torch.Tensor, mask: torch.Tensor, grid_k: torch.Tensor, cfg: TrainConfig
-) -> tuple[torch.Tensor, dict[str, float]]:
-    """Total loss and its parts; ``pred``/``true`` are ``(B, 2, h, w)`` tangents."""
-    n = mask.sum().clamp_min(1.0)
-    tangent = ((pred - true).abs() * mask).sum() / (2 * n)
-    ones = torch.ones_like(pred[:, :1])
-    pred_rays = F.normalize(torch.cat([pred, ones], 1), dim=1)
-    true_rays = F.normalize(torch.cat([true, ones], 1), dim=1)
-    cosine = ((1.0 - (pred_rays * true_rays).sum(1, keepdim=True)) * mask).sum() / n
-    fx, fy, cx, cy = (grid_k[:, k].to(pred.dtype) for k in range(4))
-    ax, bx, ay, by = field_lines(pred, mask)
-    focal = ((ax * fx - 1).abs() + (ay * fy - 1).abs()).mean() / 2
-    # principal point: the fitted tangent at the true centre should be 0; times the true focal
-    # that is the centre's shift in cells (to first order), here in e_b units (2 dc / size).
-    wv = mask[:, 0].amax(dim=1).sum(dim=-1).clamp_min(1.0)  # valid width in cells
-    hv = mask[:, 0].amax(dim=2).sum(dim=-1).clamp_min(1.0)
-    shift_x = (ax * cx + bx) * fx * 2 / wv
-    shift_y = (ay * cy + by) * fy * 2 / hv
-    zero = torch.zeros_like(shift_x)
-    centre = (
-        F.smooth_l1_loss(shift_x, zero, beta=0.05, reduction="none")
-        + F.smooth_l1_loss(shift_y, zero, beta=0.05, reduction="none")
-    ).mean() / 2
-    total = cfg.w_tangent * tangent + cfg.w_focal * focal + cfg.w_centre * centre + cfg.w_cosine * cosine
-    parts = {
-        k: float(v.detach())
-        for k, v in (("tangent", tangent), ("focal", focal), ("centre", centre), ("cosine", cosine))
-    }
-    return total, parts
-
-
-# ------------------------------------------------------------------------------------ validation
-@dataclass
-class ValidationSet:
-    """Fixed images with true K: ``items`` is a list of ``(source, image, K)``."""
-
-    items: list[tuple[str, np.ndarray, Intrinsics]]
-
-
-def real_validation_set(cfg: TrainConfig) -> ValidationSet:
-    """Up to ``val_images_per_source`` evenly spaced photos of every undistorted calibrated
-    source that is not a training source."""
-    sources = load_shared_sources(cfg.calibrated_root)
-    items = []
-    for name, records in sorted(sources.items()):
-        if name.split("/")[0] in cfg.train_sources or name in cfg.train_sources:
-            continue
-        picks = np.linspace(0, len(records) - 1, min(cfg.val_images_per_source, len(records))).round().astype(int)
-        for k in sorted(set(picks.tolist())):
-            items.append((name, load_image(records[k].path), records[k].intr))
-    return ValidationSet(items)
-
-
-def view_validation_set(cfg: TrainConfig, panoramas: list[Path]) -> ValidationSet:
-    stream = TrainingStream(replace(cfg, soften_wide_views=0.0), panoramas, [])
-    stream.photometric = PhotometricConfig(p_gray=0.0, p_blur=0.0, p_noise=0.0, p_jpeg=0.0)
-    rng = np.random.default_rng([cfg.seed, 999_999])
-    items = []
-    for _ in range(cfg.val_views):
-        image, intr = stream._view(rng, 320, stream._aspect(rng))
-        items.append(("views", image, intr))
-    return ValidationSet(items)
-
-
-def evaluate(network: IncidenceNet, data: ValidationSet, long_side: int = 320) -> dict[str, Any]:
-    """Per-source mean e_f (1-DoF and 4-DoF) and e_b (4-DoF), their mean over sources, and the
-    median signed focal ratio."""
-    from .calibrator import Calibrator  # the one field -> K path, shared with inference
-
-    calibrator = Calibrator(network=network, long_side=long_side)
-    per_source: dict[str, dict[str, list[float]]] = {}
-    fields = calibrator.predict_fields([image for _, image, _ in data.items])
-    for (source, image, truth), (field_, cell_to_pixel) in zip(data.items, fields, strict=True):
-        stats = per_source.setdefault(
-            source, {"e_f_simple": [], "e_f_full": [], "e_b_full": [], "ratio": [], "failed": []}
-        )
-        size = (image.shape[1], image.shape[0])
-        for camera, key in (("simple", "e_f_simple"), ("full", "e_f_full")):
-            try:
-                _, full, simple = Calibrator.solve_field(field_, cell_to_pixel, size, camera)
-                est = (simple if camera == "simple" else full).intrinsics
-                stats["failed"].append(0.0)
-            except CalibrationError:  # counted, and scored as the FoV-60 guess
-                est = Intrinsics.from_fov(60.0, *size)
-                stats["failed"].append(1.0)
-            stats[key].append(e_f(est, truth))
-            if camera == "full":
-                stats["e_b_full"].append(e_b(est, truth))
-            else:
-                stats["ratio"].append(est.fx / truth.fx)
-    table = {
-        s: {k: float(np.mean(v)) if k != "ratio" else float(np.median(v)) for k, v in d.items()}
-        for s, d in per_source.items()
-    }
-    keys = ("e_f_simple", "e_f_full", "e_b_full", "failed")
-    summary = {k: float(np.mean([t[k] for t in table.values()])) for k in keys}
-    return {"per_source": table, **summary}
 
 
 # ---------------------------------------------------------------------------------------- train

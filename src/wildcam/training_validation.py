@@ -1,0 +1,91 @@
+"""Validation during training: fixed held-out images (real photos of cameras not trained on,
+rendered views of held-out panoramas) and their per-source e_f / e_b through the one field -> K
+path of inference (:func:`evaluate`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from .camera import Intrinsics
+from .data.augment import PhotometricConfig
+from .data.datasets import load_image, load_shared_sources
+from .metrics import e_b, e_f
+from .model.network import IncidenceNet
+from .solvers import CalibrationError
+from .training_data import TrainingStream
+
+if TYPE_CHECKING:
+    from .train import TrainConfig
+
+__all__ = ["ValidationSet", "evaluate", "real_validation_set", "view_validation_set"]
+
+
+@dataclass
+class ValidationSet:
+    """Fixed images with true K: ``items`` is a list of ``(source, image, K)``."""
+
+    items: list[tuple[str, np.ndarray, Intrinsics]]
+
+
+def real_validation_set(cfg: TrainConfig) -> ValidationSet:
+    """Up to ``val_images_per_source`` evenly spaced photos of every undistorted calibrated
+    source that is not a training source."""
+    sources = load_shared_sources(cfg.calibrated_root)
+    items = []
+    for name, records in sorted(sources.items()):
+        if name.split("/")[0] in cfg.train_sources or name in cfg.train_sources:
+            continue
+        picks = np.linspace(0, len(records) - 1, min(cfg.val_images_per_source, len(records))).round().astype(int)
+        for k in sorted(set(picks.tolist())):
+            items.append((name, load_image(records[k].path), records[k].intr))
+    return ValidationSet(items)
+
+
+def view_validation_set(cfg: TrainConfig, panoramas: list[Path]) -> ValidationSet:
+    stream = TrainingStream(replace(cfg, soften_wide_views=0.0), panoramas, [])
+    stream.photometric = PhotometricConfig(p_gray=0.0, p_blur=0.0, p_noise=0.0, p_jpeg=0.0)
+    rng = np.random.default_rng([cfg.seed, 999_999])
+    items = []
+    for _ in range(cfg.val_views):
+        image, intr = stream._view(rng, 320, stream._aspect(rng))
+        items.append(("views", image, intr))
+    return ValidationSet(items)
+
+
+def evaluate(network: IncidenceNet, data: ValidationSet, long_side: int = 320) -> dict[str, Any]:
+    """Per-source mean e_f (1-DoF and 4-DoF) and e_b (4-DoF), their mean over sources, and the
+    median signed focal ratio."""
+    from .calibrator import Calibrator  # the one field -> K path, shared with inference
+
+    calibrator = Calibrator(network=network, long_side=long_side)
+    per_source: dict[str, dict[str, list[float]]] = {}
+    fields = calibrator.predict_fields([image for _, image, _ in data.items])
+    for (source, image, truth), (field_, cell_to_pixel) in zip(data.items, fields, strict=True):
+        stats = per_source.setdefault(
+            source, {"e_f_simple": [], "e_f_full": [], "e_b_full": [], "ratio": [], "failed": []}
+        )
+        size = (image.shape[1], image.shape[0])
+        for camera, key in (("simple", "e_f_simple"), ("full", "e_f_full")):
+            try:
+                _, full, simple = Calibrator.solve_field(field_, cell_to_pixel, size, camera)
+                est = (simple if camera == "simple" else full).intrinsics
+                stats["failed"].append(0.0)
+            except CalibrationError:  # counted, and scored as the FoV-60 guess
+                est = Intrinsics.from_fov(60.0, *size)
+                stats["failed"].append(1.0)
+            stats[key].append(e_f(est, truth))
+            if camera == "full":
+                stats["e_b_full"].append(e_b(est, truth))
+            else:
+                stats["ratio"].append(est.fx / truth.fx)
+    table = {
+        s: {k: float(np.mean(v)) if k != "ratio" else float(np.median(v)) for k, v in d.items()}
+        for s, d in per_source.items()
+    }
+    keys = ("e_f_simple", "e_f_full", "e_b_full", "failed")
+    summary = {k: float(np.mean([t[k] for t in table.values()])) for k in keys}
+    return {"per_source": table, **summary}
