@@ -6,7 +6,7 @@ mean ``|log(f_field / f)|`` of the field's 1-DoF focal and its signed mean. ``--
 every 9th training panorama instead: equal figures mean that the network fits the panoramas it
 was trained on no better than unseen ones (it underfits them).
 
-Run: ``python scripts/field_on_panorama_views.py [--train] [--views 3] [--seed 5]``.
+Run: ``python scripts/field_on_panorama_views.py [--train] [--views 3] [--seed 5] [--weights W]``.
 """
 
 from __future__ import annotations
@@ -32,9 +32,10 @@ def main() -> None:
     parser.add_argument("--train", action="store_true", help="training panoramas instead of held-out ones")
     parser.add_argument("--views", type=int, default=3, help="views per panorama and field of view")
     parser.add_argument("--seed", type=int, default=5)
+    parser.add_argument("--weights", help="weights file (default: the shipped model)")
     args = parser.parse_args()
 
-    calibrator = Calibrator()
+    calibrator = Calibrator(args.weights)
     options = calibrator.settings().solver_options()
     paths = panorama_paths(args.root)
     held_out = paths[::10]
