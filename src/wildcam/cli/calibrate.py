@@ -333,7 +333,8 @@ def _run_shared(args: argparse.Namespace, calibrator: Any) -> int:
         emit_json(record)
     else:
         print(_describe({**record, "image": f"{len(loaded)} frames"}), flush=True)
-    names = ", ".join(str(item.path) for item in loaded)
-    if not write_colmap(args.colmap, [(result.intrinsics, f"shared by {len(loaded)} frames: {names}")]):
-        failed += 1
+    if args.colmap is not None:
+        names = ", ".join(str(item.path) for item in loaded)
+        if not write_colmap(args.colmap, [(result.intrinsics, f"shared by {len(loaded)} frames: {names}")]):
+            failed += 1
     return EXIT_SOME_FAILED if failed else EXIT_OK
