@@ -16,16 +16,15 @@ from wildcam import Intrinsics
 from wildcam.cues.lines import detect_line_segments, segment_lengths
 from wildcam.cues.vanishing import (
     VanishingPointOptions,
-    camera_roll,
     detect_vanishing_points,
     estimate_from_segments,
     estimate_from_vanishing_points,
     fit_vanishing_point,
     focal_from_orthogonal_vps,
     orthocentre_and_focal,
-    principal_point_given_focal,
     segment_vp_residuals,
 )
+from wildcam.cues.vp_principal_point import camera_roll, principal_point_given_focal
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "calibrated"  # as in conftest.py
 W, H = 640, 480

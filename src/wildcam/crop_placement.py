@@ -110,7 +110,7 @@ def crop_principal_point(
     a finite positive number, as a calibration without one reports) when ``intrinsics``' focal
     is known (restore Case 1, the original's); else its log-space sigma,
     and the vanishing points fit the focal too, with that prior, instead of bending the
-    principal point to a wrong focal (:func:`~wildcam.cues.vanishing.principal_point_given_focal`).
+    principal point to a wrong focal (:func:`~wildcam.cues.vp_principal_point.principal_point_given_focal`).
     Measured with the calibration's own ``focal_sigma`` against a fixed focal, on the placed
     photos of the paper's edits (worse-axis error in half the side, mean over folders): 12 per
     folder seed 0 0.289 -> 0.274, seed 1 0.315 -> 0.309; 20 per folder seed 2 0.282 -> 0.270.

@@ -14,7 +14,7 @@ enlarged frame.
 The photo's vanishing points say more. Shrunk back by the trace's factors the photo is a crop of
 the original at the original's scale, so at the original's focal its Manhattan directions are
 orthogonal only around the true principal point
-(:func:`~wildcam.cues.vanishing.principal_point_given_focal`). The segments come from the
+(:func:`~wildcam.cues.vp_principal_point.principal_point_given_focal`). The segments come from the
 enlarged photo itself, mapped onto the shrunk-back copy (:func:`crop_segments`; a resize keeps
 lines straight, and the photo has more pixels than the copy); :func:`crop_lines` keeps them with
 their Manhattan frame, found once for placing the crop at several focals (the fused one, a known
@@ -44,7 +44,8 @@ import numpy as np
 from .chromatic import ChromaticCentre
 from .lines import detect_line_segments
 from .resampling import ResamplingTrace, undone_geometry
-from .vanishing import VanishingPointResult, estimate_from_segments, principal_point_given_focal
+from .vanishing import VanishingPointResult, estimate_from_segments
+from .vp_principal_point import principal_point_given_focal
 
 __all__ = [
     "FIELD_CENTRE_SIGMA",
@@ -171,7 +172,7 @@ def locate_principal_point(lines: CropLines, focal: float, focal_sigma: float | 
         lines: :func:`crop_lines` of the photo.
         focal: the copy's focal length in pixels (square pixels: the original's focal).
         focal_sigma: None when ``focal`` is known (restore Case 1); else its log-space sigma,
-            and the focal is fitted too (:func:`~wildcam.cues.vanishing.principal_point_given_focal`).
+            and the focal is fitted too (:func:`~wildcam.cues.vp_principal_point.principal_point_given_focal`).
     """
     vp, crop = lines.vanishing_points, lines.segments
     if vp is None:
