@@ -23,7 +23,7 @@ With ``--downscales`` it measures false alarms on genuine photos *shrunk* by com
 (0.9, 5/6 and 25/32 (1920 and 2048 px brought to 1600), 0.8, 0.75, 2/3, 0.6, 0.5; the same photos
 at a long side of at most 640, then shrunk with OpenCV's area and bilinear and PIL's bicubic and
 Lanczos kernels): the share of photos the trace reads as enlarged, per ratio and kernel, with the
-exactness check (:func:`wildcam.cues.resampling.column_exactness`) and, in the same run, without
+exactness check (:func:`wildcam.cues.resampling_checks.column_exactness`) and, in the same run, without
 it (``exact=False``, the trace before session 18). A shrink by ``p / q`` (lowest terms) repeats
 its kernel's phases every ``p`` output pixels, the pattern an enlargement leaves, and small ``p``
 (3 for 0.75 and 0.6, 4 for 0.8, 5 for 5/6, 9 for 0.9) shows it clearly.

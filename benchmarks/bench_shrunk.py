@@ -4,7 +4,7 @@ the trace without it, in one run.
 A shrink by ``p / q`` (lowest terms) repeats its kernel's phases every ``p`` pixels, the pattern
 an enlargement leaves, so the trace can read a shrunk genuine photo as a crop of an enlargement
 and calibrate it as one. Since session 18 a reading counts only where some columns are exact
-linear mixes of their neighbours (:func:`wildcam.cues.resampling.column_exactness`), which an
+linear mixes of their neighbours (:func:`wildcam.cues.resampling_checks.column_exactness`), which an
 enlargement makes and a shrink does not. Photos over 1600 px are commonly brought to 1600 (as the
 data in ``shared/data`` were): 1920 -> 1600 is 5/6, 2048 -> 1600 is 25/32.
 

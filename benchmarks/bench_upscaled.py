@@ -19,7 +19,7 @@ With ``--zoom`` each enlargement is cropped back to the photo's size, centred: a
 the paper's edit with one factor on both axes and no offset. There the trace is what tells the
 zoom (``no trace`` reads the crop as a genuine photo, its focal ``factor`` times too short if the
 content is read right). Session 29's rule for uniform readings at a shrink's short period
-(:func:`wildcam.cues.resampling.integer_period`) takes the trace from such zooms at simple ratios
+(:func:`wildcam.cues.resampling_checks.integer_period`) takes the trace from such zooms at simple ratios
 (1.25, 4/3, 1.5) whose columns are not clearly exact; this measures what that costs.
 """
 

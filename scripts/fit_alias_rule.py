@@ -3,7 +3,7 @@
 An enlargement by ``s > 2`` leaves its periodic pattern at the frequency of ``s / (s - 1)``, so
 :func:`wildcam.cues.resampling.detect_resampling` reads it as that (a reading in ``(1, 2)``). The
 rule (``ALIAS_READINGS``, ``ALIAS_MAX_SCORE``) takes a reading as its alias when the photo is
-band-limited at the alias's cut-off (:func:`~wildcam.cues.resampling.band_limit_score`).
+band-limited at the alias's cut-off (:func:`~wildcam.cues.resampling_checks.band_limit_score`).
 
 Each photo is brought to a long side of 640 (area averaging, which leaves no trace), then,
 ``--trials`` times, enlarged per axis by U(1.05, 2) (half the trials) or U(2.2, 6), with one of
@@ -31,7 +31,7 @@ import cv2
 import numpy as np
 from PIL import Image
 
-from wildcam.cues import resampling
+from wildcam.cues import resampling, resampling_checks
 from wildcam.cues.lines import to_grey
 
 REPO = Path(__file__).resolve().parents[1]
@@ -80,7 +80,7 @@ def measure(job: tuple[str, Path, int, int]) -> list[tuple[str, float, float, fl
         trace = resampling.detect_resampling(big, dealias=False)
         for axis, found, truth in ((1, trace.x, sx), (0, trace.y, sy)):
             if found.detected:
-                score = resampling.band_limit_score(resampling._lines(grey, axis), found.factor)
+                score = resampling_checks.band_limit_score(resampling._lines(grey, axis), found.factor)
                 out.append((split, float(truth), found.factor, score))
     return out
 
@@ -90,9 +90,9 @@ def main() -> None:
     parser.add_argument("--root", type=Path, default=REPO.parent / "shared" / "data" / "calibrated")
     parser.add_argument("--per-folder", type=int, default=40)
     parser.add_argument("--trials", type=int, default=4, help="edits per photo (half of them over 2)")
-    parser.add_argument("--readings", default=",".join(map(str, resampling.ALIAS_READINGS)),
+    parser.add_argument("--readings", default=",".join(map(str, resampling_checks.ALIAS_READINGS)),
                         help="the rule's range of readings (default: the module's)")
-    parser.add_argument("--max-score", type=float, default=resampling.ALIAS_MAX_SCORE)
+    parser.add_argument("--max-score", type=float, default=resampling_checks.ALIAS_MAX_SCORE)
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
     low, high = (float(v) for v in args.readings.split(","))

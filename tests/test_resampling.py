@@ -17,7 +17,7 @@ from test_calibrator import PerfectNet
 
 from wildcam.calibrator import Calibrator
 from wildcam.camera import Intrinsics
-from wildcam.cues import resampling
+from wildcam.cues import resampling, resampling_checks
 from wildcam.cues.resampling import axis_trace, detect_resampling, predictor_signal, undo_enlargement
 from wildcam.data.augment import random_resize_crop
 from wildcam.enlargement import WHOLE_PHOTO_LOG_ODDS
@@ -91,9 +91,9 @@ def test_band_limit_score_separates_an_enlargement_from_its_alias(interpolation,
     for factor, alias in factors:
         big = cv2.resize(lines, (round(480 * factor), 64), interpolation=interpolation)[:, :1200]
         reading = factor if factor < 2 else factor / (factor - 1)
-        score = resampling.band_limit_score(big, reading)
-        assert (score < resampling.ALIAS_MAX_SCORE) == alias, (factor, score)
-    assert np.isnan(resampling.band_limit_score(lines, 1.05))  # no band above the reading's cut-off
+        score = resampling_checks.band_limit_score(big, reading)
+        assert (score < resampling_checks.ALIAS_MAX_SCORE) == alias, (factor, score)
+    assert np.isnan(resampling_checks.band_limit_score(lines, 1.05))  # no band above the reading's cut-off
 
 
 def test_a_genuine_photo_shows_no_trace():
@@ -471,7 +471,8 @@ def test_whole_photo_reading_compares_the_scene_evidence_of_the_two_priors():
 def test_column_exactness_finds_an_enlargements_dependent_columns():
     """Enlarged columns are exact mixes of their neighbours, for every kernel and factor here."""
     from wildcam.cues.lines import to_grey
-    from wildcam.cues.resampling import MAX_EXACTNESS, _lines, column_exactness
+    from wildcam.cues.resampling import _lines
+    from wildcam.cues.resampling_checks import MAX_EXACTNESS, column_exactness
 
     photo = _texture(3, 640, 480)
     for interpolation in (cv2.INTER_LINEAR, cv2.INTER_CUBIC, cv2.INTER_LANCZOS4):
@@ -521,7 +522,7 @@ def test_a_uniform_reading_counts_on_both_axes_or_on_neither(monkeypatch):
 
 def test_integer_period_finds_the_short_whole_pixel_periods_a_shrink_leaves():
     """A shrink by p / q repeats its kernel's phases every p pixels: readings 1 / (1 - k / p)."""
-    from wildcam.cues.resampling import integer_period
+    from wildcam.cues.resampling_checks import integer_period
 
     assert integer_period(1.5, 640) == (1, 3)  # 0.75 (or 0.6) shrunk
     assert integer_period(1.25, 480) == (1, 5)  # 5/6
@@ -537,7 +538,7 @@ def test_integer_period_finds_the_short_whole_pixel_periods_a_shrink_leaves():
 def test_a_uniform_reading_at_a_short_period_needs_a_clearer_exactness(monkeypatch):
     """A uniform reading at a shrink's period must show exact columns more clearly (session 29);
     other readings, a stretch at 4/3 (4:3 to 16:9) among them, keep the ordinary limit."""
-    from wildcam.cues.resampling import INTEGER_PERIOD_MAX_EXACTNESS, MAX_EXACTNESS
+    from wildcam.cues.resampling_checks import INTEGER_PERIOD_MAX_EXACTNESS, MAX_EXACTNESS
 
     lines = {1: np.zeros((4, 640)), 0: np.zeros((4, 480))}
     between = (INTEGER_PERIOD_MAX_EXACTNESS + MAX_EXACTNESS) / 2.0  # passes the one, fails the other

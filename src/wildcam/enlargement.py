@@ -52,7 +52,7 @@ def undone_frame_size(trace: ResamplingTrace, photo_size: tuple[int, int]) -> tu
 
     The paper's edit enlarges by up to 2 and crops back to the photo's size, so the copy is a
     crop of a genuine frame of ``photo_size``. An enlargement by more than 2 (4.3-9, see
-    :data:`~wildcam.cues.resampling.ALIAS_READINGS`) cropped back would show 1/19-1/81 of that
+    :data:`~wildcam.cues.resampling_checks.ALIAS_READINGS`) cropped back would show 1/19-1/81 of that
     frame; an upscaled whole photo is the likelier origin, so the copy is its own frame."""
     return None if trace.beyond_2x else photo_size
 

@@ -1,0 +1,210 @@
+"""Tests that tell an enlargement's periodic pattern from its look-alikes.
+
+:mod:`wildcam.cues.resampling` reads an enlargement's factor from the peak its interpolation
+leaves in a column signal's spectrum. Two other things raise the same peak, and these
+measurements on the photo's lines (``(rows, n)`` grey levels along one axis) tell them apart:
+
+* an enlargement by ``s > 2`` reads as its alias ``s / (s - 1)``; the photo's band limit says
+  which of the two it was (:func:`band_limit_score`, :data:`ALIAS_READINGS`);
+* a shrink by ``p / q`` repeats its kernel's phases every ``p`` output pixels; only an
+  enlargement makes some columns exact linear mixes of their neighbours
+  (:func:`column_exactness`), and a shrink's readings lie at short whole-pixel periods
+  (:func:`integer_period`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = [
+    "ALIAS_MAX_SCORE",
+    "ALIAS_READINGS",
+    "EXACT_FLOOR",
+    "EXACT_PHASE_BINS",
+    "EXACT_TAPS",
+    "INTEGER_PERIOD_BINS",
+    "INTEGER_PERIOD_MAX",
+    "INTEGER_PERIOD_MAX_EXACTNESS",
+    "MAX_EXACTNESS",
+    "UNIFORM_MAX_EXACTNESS",
+    "band_limit_score",
+    "column_exactness",
+    "integer_period",
+]
+
+#: an enlargement by ``s > 2`` shows its pattern at the frequency of ``s / (s - 1)``. A reading
+#: ``r`` within ``ALIAS_READINGS`` (an alias of 4.33-9) is taken as its alias ``r / (r - 1)``
+#: when the photo's spectrum along the axis is band-limited at the alias's cut-off: its
+#: :func:`band_limit_score` is under ``ALIAS_MAX_SCORE``. Measured with
+#: ``scripts/fit_alias_rule.py`` (the photos of ``shared/data`` at 640 px, enlarged per axis by
+#: U(1.05, 2) or U(2.2, 6) with five kernels, JPEG of quality 80-95 or none;
+#: ``benchmarks/results/fit_alias_rule.txt``): on three folders no benchmark uses (cubefaces,
+#: chessboard_opencv, tum_fr2_desk) 230 instead of 202 of 539 found axes get the right factor,
+#: none lose it; on the seven benchmark folders 582 instead of 476 of 985, none lose it. The
+#: first choice, readings up to 1.35 and -0.5 (249 and 636 right), took two HoloLens frames of
+#: ``bench_resampling.py``'s paper edits (readings 1.32 and 1.34, scores -0.64 and -0.51: soft
+#: 540 x 360 video frames) for enlargements by 4.1 and 3.9. Readings over 1.3 stay as read:
+#: there the two cut-offs are too close for a soft genuine photo not to look band-limited.
+ALIAS_READINGS = (1.125, 1.3)
+ALIAS_MAX_SCORE = -0.7
+#: An enlargement makes some columns exact linear combinations of their neighbours: ``n`` output
+#: columns depend on about ``n / s`` input columns, so a window of them holds linear dependencies
+#: (bilinear by 1.5: every third column is an exact mix of the two on each side). A shrink makes
+#: fewer columns than it reads, none of them an exact mix of the others, though its kernel's phases
+#: repeat just as periodically (the misreading :func:`column_exactness` guards against). Per column,
+#: a linear predictor from the columns at ``+-1 .. +-EXACT_TAPS`` (and a constant) is fitted to that
+#: column alone; see :func:`column_exactness`
+EXACT_TAPS = 5
+#: phase bins of the reading's period that :func:`column_exactness` averages the columns in
+EXACT_PHASE_BINS = 8
+#: grey levels added to both median residuals of :func:`column_exactness` (8-bit rounding alone
+#: leaves ~0.25)
+EXACT_FLOOR = 0.2
+#: rows (columns) :func:`column_exactness` fits on, evenly spaced
+_EXACT_LINES = 400
+#: columns :func:`column_exactness` fits at a time (about 20 MB of float64 each)
+_EXACT_CHUNK = 512
+#: a detected axis whose :func:`column_exactness` is above this is not counted (a shrink's pattern).
+#: Chosen in session 18 on the paper's edits and on shrinks of the photos of ``shared/data`` at 640
+#: px (MODEL.md, "Session 18"; ``bench_resampling.py`` measures both)
+MAX_EXACTNESS = -0.02
+#: a uniform reading (a shrink's are) is not counted either when the mean of its two axes'
+#: exactness is above this. Measured in session 18 on 16 photos per folder at 640 px (seed 31): of
+#: 776 uniform enlargements (whole photos and centred crops of them, bilinear / bicubic / Lanczos,
+#: also re-saved as JPEG at quality 90) it drops none more; of the shrinks' uniform misreadings it
+#: drops 0.91 instead of 0.45 (PIL Lanczos, 5/6), 0.75 instead of 0.56 (PIL Lanczos, 25/32), 0.74
+#: instead of 0.69 (OpenCV area, 0.75)
+UNIFORM_MAX_EXACTNESS = -0.03
+#: a reading at a short whole-pixel period, ``f = 1 - 1 / r`` within :data:`INTEGER_PERIOD_BINS`
+#: frequency bins (``1 / length``) of ``k / p`` for some ``p <= INTEGER_PERIOD_MAX``, is what a shrink by
+#: ``p / q`` leaves (its kernel's phases repeat every ``p`` pixels; OpenCV's area kernel at 0.9, 5/6,
+#: 0.8, 0.75 reads 9/8, 5/4, 4/3, 3/2), and an enlargement by a random factor rarely gives. A uniform
+#: reading (a shrink's is) at such a period on both axes counts only with an exactness under
+#: :data:`INTEGER_PERIOD_MAX_EXACTNESS`; a stretch (4:3 to 16:9 is 4/3 on one axis) keeps
+#: :data:`MAX_EXACTNESS`. Measured in session 29 on 6 photos per benchmark folder, per axis: of the
+#: axes the trace read on their shrinks by 0.9, 5/6, 0.8, 25/32, 0.75 and 0.6 (OpenCV area, PIL
+#: bicubic; 170 axes) 49 % lie at such a period, their exactness median -0.04; of the axes found on
+#: three draws of the paper's edits (334) 3.3 % do, the edits' exactness median -0.14. A whole photo
+#: enlarged by a simple ratio (1.5, 1.25) whose columns are not clearly exact is then calibrated as
+#: it is, which is right for a whole photo and wrong for a crop of one (a digital zoom without EXIF).
+#: ``bench_shrunk.py`` and ``bench_calibration.py`` measure the effect (MODEL.md, session 29)
+INTEGER_PERIOD_MAX = 12
+INTEGER_PERIOD_BINS = 0.3
+INTEGER_PERIOD_MAX_EXACTNESS = -0.08
+#: rows (columns) of an axis the band-limit score averages, evenly spaced
+_BAND_LIMIT_LINES = 256
+#: the cap on :func:`band_limit_score`'s second term (log10 units)
+_HIGH_BAND_CAP = 0.75
+
+
+def band_limit_score(lines: np.ndarray, reading: float) -> float:
+    """How much detail ``lines`` (``(rows, n)`` grey levels along one axis) hold between the
+    cut-offs of the two enlargements a trace's reading ``r`` (in ``(1, 2)``) can mean: ``r``
+    itself or its alias ``a = r / (r - 1)``.
+
+    An enlargement by ``s`` leaves almost nothing above ``0.5 / s`` cycles per pixel but the
+    interpolation's weak images. With ``P`` the mean power spectrum of the lines' first
+    difference (roughly flat for a natural photo), the score is
+    ``log10(P_mid / P_low) + min(log10(P_mid / P_high), 0.75)``: ``mid`` the band between the
+    cut-offs ``0.5 / a`` and ``0.5 / r``, ``low`` the band under ``0.5 / a``, ``high`` the band
+    above ``0.5 / r``. Enlarged by ``r``, ``mid`` holds the photo's detail (the score is high);
+    by ``a``, ``mid`` is nearly as empty as ``high`` and far under ``low`` (low). The second
+    term is capped because a clean stopband (a cubic kernel, no JPEG) can be far emptier still
+    than the kernel's weak images in ``mid``. NaN when a band is too narrow to measure."""
+    g = np.asarray(lines, dtype=np.float64)
+    g = g[:: max(1, math.ceil(g.shape[0] / _BAND_LIMIT_LINES))]
+    d = np.diff(g, axis=1)
+    n = d.shape[1]
+    power = (np.abs(np.fft.rfft(d * np.hanning(n), axis=1)) ** 2).mean(axis=0)
+    freqs = np.fft.rfftfreq(n)
+    alias_cut, reading_cut = 0.5 * (reading - 1.0) / reading, 0.5 / reading
+    bands = (
+        (freqs > 0.5 * alias_cut) & (freqs < 0.9 * alias_cut),
+        (freqs > 1.15 * alias_cut) & (freqs < 0.92 * reading_cut),
+        (freqs > 1.1 * reading_cut) & (freqs < 0.49),
+    )
+    if min(int(b.sum()) for b in bands) < 3:
+        return math.nan
+    low, mid, high = (float(power[b].mean()) + 1e-12 for b in bands)
+    return math.log10(mid / low) + min(math.log10(mid / high), _HIGH_BAND_CAP)
+
+
+def column_exactness(lines: np.ndarray, reading: float) -> float:
+    """How much better each column of ``lines`` (``(rows, n)`` grey levels along one axis) is
+    predicted by a linear mix of its neighbours fitted to that column alone than by one mix
+    fitted to all columns, in the phase of the reading ``r``'s pattern where it is best.
+
+    Per column ``x``, least squares over the rows fit ``g[:, x] ~ c0 + sum_o c_o g[:, x + o]``
+    (``o`` in ``+-1 .. +-EXACT_TAPS``), once with coefficients of its own and once with the shared
+    ones; ``m_x = log10((median |e_own| + EXACT_FLOOR) / (median |e_shared| + EXACT_FLOOR))``. The
+    columns are binned by their phase ``frac(x f)`` at the reading's frequency ``f = 1 - 1 / r``
+    (:data:`EXACT_PHASE_BINS` bins) and the lowest bin mean is returned (log10 units: well under 0
+    where some columns are exact mixes, near 0 where none is; NaN for an axis too short to fit).
+
+    An enlargement's dependent columns are predicted to rounding, far under the shared predictor:
+    on the paper's edits of the photos of ``shared/data`` (eight OpenCV and PIL kernels, and JPEG
+    re-saves at quality 75-95) the median by kernel was -0.06 to -0.30 (nearest neighbour -0.76). A
+    shrink's columns have no such exact mix: shrinks by 0.9 to 0.6 that the trace misread gave
+    medians of -0.034 to +0.003 (session 18, MODEL.md).
+    The median, not the mean square, is what separates them: a few strong edges dominate a mean
+    square and fit better per column whatever the kernel."""
+    g = np.asarray(lines, dtype=np.float64)
+    g = g[:: max(1, math.ceil(g.shape[0] / _EXACT_LINES))]
+    rows, n = g.shape
+    offsets = [o for o in range(-EXACT_TAPS, EXACT_TAPS + 1) if o != 0]
+    cols = np.arange(EXACT_TAPS, n - EXACT_TAPS)
+    if len(cols) < 4 * EXACT_PHASE_BINS or rows < 4 * len(offsets):
+        return math.nan
+    gt = np.ascontiguousarray(g.T)  # (n, rows): one line per column
+
+    def chunk(part: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(design (m, rows, k), target (m, rows, 1))`` of the columns ``part``."""
+        design = np.stack([gt[part + o] for o in offsets] + [np.ones((len(part), rows))], axis=2)
+        return design, gt[part][..., None]
+
+    parts = np.array_split(cols, math.ceil(len(cols) / _EXACT_CHUNK))  # bounded memory on wide photos
+    grams, moments = [], []
+    for part in parts:
+        design, target = chunk(part)
+        grams.append(np.matmul(design.transpose(0, 2, 1), design))
+        moments.append(np.matmul(design.transpose(0, 2, 1), target))
+    gram, moment = np.concatenate(grams), np.concatenate(moments)
+    ridge = (1e-9 * np.trace(gram.sum(axis=0)) + 1e-6) * np.eye(len(offsets) + 1)
+    own = np.linalg.solve(gram + ridge, moment)[..., 0]  # (m, k)
+    shared = np.linalg.solve(gram.sum(axis=0) + ridge, moment.sum(axis=0))[:, 0]  # (k,)
+    own_error, shared_error, start = np.empty(len(cols)), np.empty(len(cols)), 0
+    for part in parts:  # the residuals as sums over the neighbours: no second design matrix
+        stop = start + len(part)
+        coef = own[start:stop]
+        own_residual, shared_residual = gt[part] - coef[:, -1:], gt[part] - shared[-1]
+        for k, o in enumerate(offsets):
+            neighbour = gt[part + o]
+            own_residual -= coef[:, k : k + 1] * neighbour
+            shared_residual -= shared[k] * neighbour
+        own_error[start:stop] = np.median(np.abs(own_residual), axis=1)
+        shared_error[start:stop] = np.median(np.abs(shared_residual), axis=1)
+        start = stop
+    ratio = np.log10((own_error + EXACT_FLOOR) / (shared_error + EXACT_FLOOR))
+    frequency = 1.0 - 1.0 / reading
+    phase = np.floor(np.mod(cols * frequency, 1.0) * EXACT_PHASE_BINS).astype(int)
+    means = [float(ratio[phase == b].mean()) for b in range(EXACT_PHASE_BINS) if (phase == b).sum() >= 4]
+    return min(means) if means else math.nan
+
+
+def integer_period(reading: float, length: int, max_period: int = INTEGER_PERIOD_MAX) -> tuple[int, int] | None:
+    """``(k, p)`` when the pattern of the reading ``r`` on an axis of ``length`` pixels repeats every
+    ``p <= max_period`` pixels: its frequency ``1 - 1 / r`` lies within :data:`INTEGER_PERIOD_BINS`
+    bins (``1 / length`` cycles per pixel) of ``k / p``; else None. The smallest such ``p``.
+
+    >>> integer_period(1.5, 640), integer_period(1.25, 640), integer_period(1.437, 640) is None
+    ((1, 3), (1, 5), True)
+    """
+    frequency = 1.0 - 1.0 / reading
+    tolerance = INTEGER_PERIOD_BINS / max(length, 1)
+    for p in range(2, max_period + 1):
+        k = round(frequency * p)
+        if k >= 1 and abs(frequency - k / p) <= tolerance:
+            return k, p
+    return None
