@@ -327,3 +327,34 @@ def test_auto_reads_no_edit_into_a_field_that_only_the_4dof_fit_matches():
     result = Calibrator(network=PerfectNet(off_centre, 320), long_side=320).calibrate(
         faint_noise(h, w), "auto", method="field")
     assert result.camera_model == "full" and result.simple is None
+
+
+@pytest.mark.parametrize(("camera", "file_size"), [("full", (640, 480)), ("simple", (641, 481))])
+def test_a_jpeg_decoded_smaller_gets_k_for_the_files_pixels(tmp_path, camera, file_size):
+    """A JPEG decoded at 1/2 (over the pixel limit) is calibrated on its decoded pixels, and K
+    comes back for the file: a perfect field of the decoded camera gives the file's K exactly
+    (a simple camera centred on the file's frame), the evidence's focal in file pixels too."""
+    from PIL import Image
+
+    from wildcam.camera import resize_transform
+    from wildcam.io import load_image
+
+    w, h = file_size
+    path = tmp_path / "big.jpg"
+    Image.fromarray(faint_noise(h, w)).save(path, quality=95)
+    item = load_image(path, max_pixels=w * h // 2, reduce_large_jpeg=True)
+    assert item.decode_scale == 2 and item.file_size == (w, h)
+    decoded = Intrinsics(0.45 * w, 0.45 * w, 0.24 * w, 0.26 * h, *item.size)
+    if camera == "simple":
+        decoded = Intrinsics(0.45 * w, 0.45 * w, (item.size[0] - 1) / 2, (item.size[1] - 1) / 2, *item.size)
+    cal = Calibrator(network=PerfectNet(decoded, 320), long_side=320)
+    result = cal.calibrate(item, camera, method="field")
+    expected = decoded.transformed(resize_transform(2, 2), w, h)
+    if camera == "simple":
+        expected = Intrinsics(expected.fx, expected.fy, (w - 1) / 2, (h - 1) / 2, w, h)
+    assert (result.intrinsics.width, result.intrinsics.height) == (w, h)
+    assert result.intrinsics.K == pytest.approx(expected.K, rel=1e-5)
+    assert result.evidence["decoded"]["scale"] == 2
+    assert result.evidence["field"]["focal"] == pytest.approx(expected.fx, rel=1e-5)
+    shared = cal.calibrate_shared([item, item], camera, method="field")
+    assert shared.intrinsics.K == pytest.approx(expected.K, rel=1e-5)

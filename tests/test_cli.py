@@ -179,6 +179,27 @@ def test_huge_image_is_refused(capsys, tmp_path):
     assert code == 1 and ("over the limit" in err or "too large" in err)
 
 
+def test_a_108_mp_class_jpeg_is_decoded_smaller_and_gets_k_for_its_own_pixels(capsys, tmp_path):
+    """A 94 MP JPEG (over the 80 MP limit, and over Pillow's own 89 MP) is decoded at 1/2 and
+    calibrated: K is for its 11200x8400 pixels, about 17.5 times the 640x480 photo's it was
+    enlarged from; the field drawing is of the decoded photo."""
+    import cv2
+
+    small = np.asarray(Image.open(TUM).convert("RGB"))
+    big = tmp_path / "big.jpg"
+    cv2.imwrite(str(big), cv2.resize(small[:, :, ::-1], (11200, 8400), interpolation=cv2.INTER_LINEAR),
+                [cv2.IMWRITE_JPEG_QUALITY, 85])
+    drawing = tmp_path / "field.png"
+    code, records, err = run_cli(capsys, "calibrate", big, TUM, "--json", "--save-field", drawing)
+    assert code == 0 and "Traceback" not in err, err
+    large, original = records
+    assert (large["width"], large["height"]) == (11200, 8400)
+    assert large["evidence"]["decoded"]["scale"] == 2
+    assert large["fx"] / original["fx"] == pytest.approx(17.5, rel=0.1)
+    assert large["cx"] == pytest.approx(5599.5, abs=1.0) if large["camera"] == "simple" else 0 < large["cx"] < 11200
+    assert Image.open(large["field_image"]).size == (5600, 4200)
+
+
 def test_shared_camera_frames(capsys, tmp_path):
     frames = []
     for k, shift in enumerate((0, 8)):

@@ -140,3 +140,49 @@ def test_heic_bad_files_raise_clear_errors(tmp_path, monkeypatch):
     monkeypatch.setitem(__import__("sys").modules, "pillow_heif", None)  # as if not installed
     with pytest.raises(ImageLoadError, match="needs pillow-heif"):
         load_image(path)
+
+
+def _gradient(height: int, width: int) -> np.ndarray:
+    y, x = np.mgrid[0:height, 0:width]
+    return np.stack([x * 255 // width, y * 255 // height, (x + y) % 256], axis=2).astype(np.uint8)
+
+
+def test_a_jpeg_over_the_limit_is_decoded_smaller_only_when_allowed(tmp_path):
+    """A 641x481 JPEG at a limit of 100 000 pixels: refused by default; with
+    ``reduce_large_jpeg`` decoded at 1/2 (321x241 fits, the last column and row standing for one
+    file pixel), at 1/4 under 20 000, refused under 1/8's 4 941 (81x61). The pixels are the file's
+    averaged over 2x2 blocks."""
+    array = _gradient(481, 641)
+    path = tmp_path / "big.jpg"
+    Image.fromarray(array).save(path, quality=95)
+    with pytest.raises(ImageLoadError, match="over the limit"):
+        load_image(path, max_pixels=100_000)
+    half = load_image(path, max_pixels=100_000, reduce_large_jpeg=True)
+    assert half.decode_scale == 2 and half.size == (321, 241)
+    assert half.file_size == (641, 481) == half.stored_size
+    full = load_image(path).pixels.astype(float)
+    blocks = full[:480, :640].reshape(240, 2, 320, 2, 3).mean(axis=(1, 3))
+    assert np.abs(half.pixels[:240, :320] - blocks).mean() < 2.0
+    assert load_image(path, max_pixels=20_000, reduce_large_jpeg=True).decode_scale == 4
+    with pytest.raises(ImageLoadError, match="even decoded at 1/8"):
+        load_image(path, max_pixels=4_000, reduce_large_jpeg=True)
+    assert load_image(path, reduce_large_jpeg=True).decode_scale == 1  # under the default limit
+
+
+def test_a_reduced_decode_keeps_the_exif_orientation_and_the_files_size(tmp_path):
+    array = np.zeros((48, 64, 3), np.uint8)
+    array[:8, :8] = 255  # bright top-left corner as stored
+    path = write_jpeg(tmp_path / "r.jpg", array, orientation=6)
+    loaded = load_image(path, max_pixels=1000, reduce_large_jpeg=True)
+    assert loaded.decode_scale == 2 and loaded.size == (24, 32)
+    assert loaded.file_size == (48, 64) and loaded.stored_size == (64, 48)
+    assert loaded.pixels[:3, -3:].mean() > 200 and loaded.pixels[:3, :3].mean() < 50
+    x_file = loaded.to_file() @ np.array([0.0, 0.0, 1.0])
+    assert x_file[:2].tolist() == [0.5, 0.5]  # decoded pixel 0 is the centre of file pixels 0 and 1
+
+
+def test_only_a_jpeg_is_decoded_smaller(tmp_path):
+    path = tmp_path / "big.png"
+    Image.fromarray(_gradient(120, 160)).save(path)
+    with pytest.raises(ImageLoadError, match="over the limit"):
+        load_image(path, max_pixels=10_000, reduce_large_jpeg=True)

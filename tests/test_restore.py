@@ -641,3 +641,13 @@ def test_case1_writes_a_photo_judged_genuine_unchanged():
     assert not result.edited
     photo = np.random.default_rng(1).integers(0, 255, (480, 640, 3), dtype=np.uint8)
     np.testing.assert_array_equal(restore_image(photo, result), photo)
+
+
+def test_a_photo_decoded_smaller_than_its_file_is_refused():
+    """Restoring reads the file's own pixels (an edit's trace lives there), so a JPEG decoded at
+    1/2 (``load_image(..., reduce_large_jpeg=True)``) is refused with a clear error."""
+    from wildcam.apps.restore import restore_photo
+
+    reduced = LoadedImage(np.full((64, 80, 3), 100, np.uint8), Path("big.jpg"), stored_size=(160, 128), decode_scale=2)
+    with pytest.raises(ValueError, match="full size, not decoded at 1/2"):
+        restore_photo(reduced, lambda *a, **k: None)

@@ -461,3 +461,14 @@ def test_uncalibrated_pose_api(two_images):
 
     with pytest.raises(CalibrationError, match=r"a\.png: cannot calibrate \(no consistent camera\)"):
         uncalibrated_pose(a, b, calibrate=broken, K2=known)
+
+
+def test_pose_refuses_a_photo_decoded_smaller_than_its_file():
+    """The matches would be in the decoded pixels and an estimated K in the file's."""
+    from wildcam.apps.uncalibrated_pose import uncalibrated_pose
+    from wildcam.io import LoadedImage
+
+    plain = LoadedImage(np.zeros((64, 80, 3), np.uint8), Path("a.jpg"))
+    reduced = dataclasses.replace(plain, path=Path("b.jpg"), stored_size=(160, 128), decode_scale=2)
+    with pytest.raises(ValueError, match="b.jpg: pose needs the photo at its full size"):
+        uncalibrated_pose(plain, reduced, calibrate=lambda im: None)

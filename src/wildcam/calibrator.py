@@ -36,7 +36,7 @@ from .field_calibration import (
     fuse_intrinsics,
     solve_field,
 )
-from .framing import framed_calibration, shared_bars, trimmed_photo
+from .framing import file_calibration, framed_calibration, shared_bars, trimmed_photo
 from .fusion import FocalEvidence, FusionSettings, fuse_focal
 from .io import LoadedImage, load_image
 from .model.field_offset import FieldOffset
@@ -278,7 +278,11 @@ class Calibrator:
         crop back to the original size). ``evidence["resampling"]`` reports the trace.
 
         Args:
-            images: paths, :class:`~wildcam.io.LoadedImage` or RGB uint8 arrays.
+            images: paths, :class:`~wildcam.io.LoadedImage` or RGB uint8 arrays. A JPEG over the
+                pixel limit (:data:`~wildcam.io.DEFAULT_MAX_PIXELS`, 80 MP) is decoded at 1/2,
+                1/4 or 1/8 (``load_image(..., reduce_large_jpeg=True)``), calibrated so, and its
+                K mapped to the file's pixels (``evidence["decoded"]``), as for any
+                :class:`~wildcam.io.LoadedImage` with a ``decode_scale``.
             camera: ``"auto"`` (decided from the field), ``"simple"`` or ``"full"``.
             method: ``"field"`` (the learned field and the solvers), ``"vp"`` (vanishing points
                 only, simple camera) or ``"fused"`` (default: field, vanishing points, EXIF if
@@ -354,9 +358,12 @@ class Calibrator:
         loaded = [_as_loaded(image) for image in images]
         if not loaded:
             raise ValueError("need at least one image")
-        sizes = {item.size for item in loaded}
+        sizes = {item.file_size for item in loaded}
         if len(sizes) != 1:
             raise ValueError(f"shared-camera images must have one size, got {sorted(sizes)}")
+        scales = {item.decode_scale for item in loaded}
+        if len(scales) != 1:
+            raise ValueError(f"shared-camera images must be decoded at one scale, got 1/{sorted(scales)}")
         reasons = [blank_reason(item.pixels) for item in loaded]
         frames = [item for item, reason in zip(loaded, reasons, strict=True) if reason is None]
         if not frames:
@@ -371,6 +378,8 @@ class Calibrator:
                 trimmed = [trimmed_photo(item, bars) for item in frames]
                 result = framed_calibration(self._calibrate_shared_frames(trimmed, camera, method, seed), bars,
                                             loaded[0].size)
+        if loaded[0].decode_scale > 1:
+            result = file_calibration(result, loaded[0].decode_scale, loaded[0].file_size)
         if len(frames) == len(loaded):
             return result
         evidence = {**(result.evidence or {}), "blank_frames": len(loaded) - len(frames)}
@@ -451,7 +460,8 @@ class Calibrator:
         with ``method="vp"``), so several methods can share one network pass. ``frame_size``:
         the genuine frame the FoV prior and the EXIF focal refer to (see :func:`fuse_intrinsics`;
         default: the image's size); ``fusion``: the evidence weights (default: the card's).
-        See :func:`calibrate_from_field`."""
+        K is for ``item.pixels`` (a JPEG decoded smaller than its file: for the decoded pixels,
+        unlike :meth:`calibrate`). See :func:`calibrate_from_field`."""
         return calibrate_from_field(
             self.settings(), item.size, item.exif, field, cell_to_pixel, camera, method=method, use_exif=use_exif,
             seed=seed, frame_size=frame_size, fusion=fusion,
@@ -471,7 +481,7 @@ def _as_loaded(image: Any) -> LoadedImage:
     if isinstance(image, LoadedImage):
         loaded = image
     elif isinstance(image, (str, Path)):
-        loaded = load_image(image)
+        loaded = load_image(image, reduce_large_jpeg=True)  # K is mapped back to the file (finish_photo)
     else:
         loaded = LoadedImage(pixels=_as_rgb(image), path=Path("<array>"))
     return check_image_size(loaded)

@@ -4,7 +4,8 @@ before calibrating, and the content's answer moved back to the photo as given.
 :func:`photo_bars` finds the bars to trim (:mod:`wildcam.borders`; never for a photo whose EXIF
 describes its frame), :func:`shared_bars` those every frame of a video has,
 :func:`trimmed_photo` cuts them off, and :func:`framed_calibration` moves the content's K by the
-bars' widths.
+bars' widths. A JPEG decoded smaller than its file (:attr:`~wildcam.io.LoadedImage.decode_scale`)
+is another such frame: :func:`file_calibration` takes its answer to the file's pixels.
 """
 
 from __future__ import annotations
@@ -16,12 +17,13 @@ import numpy as np
 
 from .borders import Borders, find_uniform_borders, symmetric_trim
 from .calibration import Calibration
+from .camera import Intrinsics, resize_transform
 from .content import MIN_IMAGE_SIDE
 from .enlargement import transformed_calibration
 from .exif import exif_describes_frame
 from .io import LoadedImage
 
-__all__ = ["framed_calibration", "photo_bars", "shared_bars", "trimmed_photo"]
+__all__ = ["file_calibration", "framed_calibration", "photo_bars", "shared_bars", "trimmed_photo"]
 
 
 def photo_bars(item: LoadedImage, *, use_exif: bool = True) -> Borders | None:
@@ -65,3 +67,36 @@ def framed_calibration(result: Calibration, bars: Borders, size: tuple[int, int]
     moved = transformed_calibration(result, shift, size)
     evidence = {**(result.evidence or {}), "borders": {**bars.as_dict(), "trimmed": True}}
     return dataclasses.replace(moved, evidence=evidence, crop_lines=None, chromatic=None)
+
+
+def file_calibration(result: Calibration, scale: int, size: tuple[int, int]) -> Calibration:
+    """``result`` (of a JPEG decoded at ``1/scale`` of its file, :func:`wildcam.io.load_image`)
+    for the file's image of ``size = (width, height)`` as displayed.
+
+    K, the solves and the field's cell-to-pixel map go through the decode's resize
+    (``x_file = (x + 0.5) scale - 0.5``); a simple camera stays centred on the file's frame
+    exactly (a side that is not a multiple of ``scale`` ends in a partial decoded pixel). Each
+    evidence's ``focal`` is scaled too, and ``evidence["decoded"]`` records the reduction; other
+    pixel values in the evidence (bars, principal-point notes) stay the decoded photo's, and
+    ``crop_lines`` and ``chromatic`` (in its pixels) are dropped.
+
+    >>> from wildcam.calibration import Calibration
+    >>> k = Intrinsics(100.0, 100.0, 49.5, 37.5, 100, 76)
+    >>> done = file_calibration(Calibration(k, "simple", "auto", 1.0, None, None, None, None), 2, (199, 151))
+    >>> done.intrinsics.fx, done.intrinsics.cx, done.intrinsics.cy, done.evidence["decoded"]["scale"]
+    (200.0, 99.0, 75.0, 2)
+    """
+    width, height = size
+    moved = transformed_calibration(result, resize_transform(scale, scale), size)
+    intrinsics = moved.intrinsics
+    if result.camera_model == "simple":
+        intrinsics = Intrinsics(intrinsics.fx, intrinsics.fy, (width - 1) / 2.0, (height - 1) / 2.0, width, height)
+    evidence = {
+        name: {**entry, "focal": entry["focal"] * scale}
+        if isinstance(entry, dict) and isinstance(entry.get("focal"), (int, float)) else entry
+        for name, entry in (result.evidence or {}).items()
+    }
+    decoded = result.intrinsics
+    evidence["decoded"] = {"scale": scale, "width": decoded.width, "height": decoded.height,
+                           "note": f"the JPEG was decoded at 1/{scale} of its size (over the pixel limit)"}
+    return dataclasses.replace(moved, intrinsics=intrinsics, evidence=evidence, crop_lines=None, chromatic=None)

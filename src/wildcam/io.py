@@ -21,12 +21,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from PIL import Image, ImageOps, UnidentifiedImageError
+from PIL import Image, ImageOps, JpegImagePlugin, UnidentifiedImageError
 
 from .jpeg import jpeg_quality
 
 __all__ = [
     "DEFAULT_MAX_PIXELS",
+    "JPEG_REDUCTIONS",
     "ImageLoadError",
     "LoadedImage",
     "displayed_size",
@@ -39,7 +40,12 @@ __all__ = [
 ]
 
 DEFAULT_MAX_PIXELS = 80_000_000
-"""Images with more pixels than this are refused (decompression-bomb guard)."""
+"""Images with more pixels than this are refused (decompression-bomb guard), or, where the caller
+allows it (``load_image(..., reduce_large_jpeg=True)``), a JPEG is decoded smaller."""
+
+#: the reductions (1/2, 1/4, 1/8 of each side) libjpeg's DCT scaling decodes a JPEG at directly:
+#: the first whose pixels fit the limit is used for a JPEG over it (a 108 or 200 MP phone photo)
+JPEG_REDUCTIONS = (2, 4, 8)
 
 _EXIF_ORIENTATION = 0x0112
 #: EXIF orientations that turn the image by a quarter: its displayed width is its stored height
@@ -74,6 +80,10 @@ class LoadedImage:
             ``focal_length_35mm``, ``digital_zoom_ratio``, focal-plane resolution tags.
         jpeg_quality: the file's JPEG quality on the IJG scale (:func:`wildcam.jpeg.jpeg_quality`;
             a strong compression can hide a resize's trace); None when it is not a JPEG.
+        decode_scale: 1, or the reduction ``s`` (2, 4 or 8) a JPEG over the pixel limit was
+            decoded at (``load_image(..., reduce_large_jpeg=True)``): then ``pixels`` has
+            ``ceil(1/s)`` of the file's pixels per side, pixel ``i`` standing for the file's
+            pixels ``s i`` to ``s i + s - 1`` (:meth:`to_file`), and ``stored_size`` is the file's.
     """
 
     pixels: np.ndarray
@@ -82,11 +92,32 @@ class LoadedImage:
     stored_size: tuple[int, int] = (0, 0)
     exif: dict[str, Any] = field(default_factory=dict)
     jpeg_quality: int | None = None
+    decode_scale: int = 1
 
     @property
     def size(self) -> tuple[int, int]:
-        """``(width, height)`` as displayed."""
+        """``(width, height)`` of ``pixels`` as displayed."""
         return int(self.pixels.shape[1]), int(self.pixels.shape[0])
+
+    @property
+    def file_size(self) -> tuple[int, int]:
+        """``(width, height)`` of the file's image as displayed: :attr:`size`, unless it was
+        decoded smaller (``decode_scale`` > 1)."""
+        if self.decode_scale == 1:
+            return self.size
+        width, height = self.stored_size
+        return (height, width) if self.orientation in _SIDES_SWAPPED else (width, height)
+
+    def to_file(self) -> np.ndarray:
+        """3x3 map from ``pixels``' coordinates to the file's (the identity unless decoded
+        smaller): ``x_file = (x + 0.5) s - 0.5`` with ``s = decode_scale``.
+
+        >>> import numpy as np
+        >>> LoadedImage(np.zeros((2, 3, 3), np.uint8), Path("a.jpg"), decode_scale=4).to_file()[0].tolist()
+        [4.0, 0.0, 1.5]
+        """
+        s = float(self.decode_scale)
+        return np.array([[s, 0.0, 0.5 * s - 0.5], [0.0, s, 0.5 * s - 0.5], [0.0, 0.0, 1.0]])
 
 
 def _to_rgb8(image: Image.Image) -> np.ndarray:
@@ -242,23 +273,35 @@ def readable_file(path: str | Path) -> Path:
     return path
 
 
-def load_image(path: str | Path, *, max_pixels: int = DEFAULT_MAX_PIXELS) -> LoadedImage:
+def load_image(
+    path: str | Path, *, max_pixels: int | None = None, reduce_large_jpeg: bool = False
+) -> LoadedImage:
     """Decode ``path`` to RGB uint8 with its EXIF orientation applied.
+
+    ``max_pixels`` (None: :data:`DEFAULT_MAX_PIXELS`) guards against decompression bombs. With
+    ``reduce_large_jpeg``, a JPEG over it is decoded at the first of :data:`JPEG_REDUCTIONS`
+    that fits (libjpeg's DCT scaling: never the full-size pixels, so a 200 MP photo costs what a
+    50 MP one does), and ``decode_scale`` says so. Whoever uses such an image must map what it
+    measures back to the file (:meth:`LoadedImage.to_file`): :class:`~wildcam.calibrator.Calibrator`
+    does, and reports K for the file's pixels.
 
     Raises:
         ImageLoadError: missing, a directory, empty, not an image, truncated, or larger than
-            ``max_pixels``. The message starts with the path.
+            ``max_pixels`` (a JPEG with ``reduce_large_jpeg``: even at 1/8). The message starts
+            with the path.
     """
+    max_pixels = DEFAULT_MAX_PIXELS if max_pixels is None else max_pixels
     path = readable_file(path)
     if is_video(path):
         raise ImageLoadError(f"{path}: a video, not an image: calibrate its frames as one camera with "
                              "`wildcam calibrate --shared` (wildcam.video.video_frames)")
-    quality = None
+    quality, scale = None, 1
     try:
         if is_heif(path):
             pixels, orientation, (width, height), exif = _decode_heif(path, max_pixels)
         else:
-            pixels, orientation, (width, height), exif, quality = _decode_with_pillow(path, max_pixels)
+            pixels, orientation, (width, height), exif, quality, scale = _decode_with_pillow(
+                path, max_pixels, reduce_large_jpeg)
     except ImageLoadError:
         raise
     except (Image.DecompressionBombError, Image.DecompressionBombWarning):
@@ -272,24 +315,62 @@ def load_image(path: str | Path, *, max_pixels: int = DEFAULT_MAX_PIXELS) -> Loa
     if pixels.ndim != 3 or pixels.shape[0] == 0 or pixels.shape[1] == 0:
         raise ImageLoadError(f"{path}: decoded to an empty image")
     return LoadedImage(pixels=pixels, path=path, orientation=orientation, stored_size=(width, height), exif=exif,
-                       jpeg_quality=quality)
+                       jpeg_quality=quality, decode_scale=scale)
 
 
 def _decode_with_pillow(
-    path: Path, max_pixels: int
-) -> tuple[np.ndarray, int, tuple[int, int], dict[str, Any], int | None]:
-    """``(pixels, orientation, stored size, exif, JPEG quality)`` of a file Pillow reads (see
-    :func:`load_image`)."""
+    path: Path, max_pixels: int, reduce_large_jpeg: bool = False
+) -> tuple[np.ndarray, int, tuple[int, int], dict[str, Any], int | None, int]:
+    """``(pixels, orientation, stored size, exif, JPEG quality, decode scale)`` of a file Pillow
+    reads (see :func:`load_image`)."""
     with warnings.catch_warnings():
         warnings.simplefilter("error", Image.DecompressionBombWarning)
-        with Image.open(path) as image:
+        # Image.open applies Pillow's own pixel limit (89 MP) before any draft can shrink the
+        # decode; for a JPEG that may be decoded smaller, the size check below is the guard
+        may_reduce = reduce_large_jpeg and _starts_like_jpeg(path)
+        opened = JpegImagePlugin.JpegImageFile(path) if may_reduce else Image.open(path)
+        with opened as image:
             width, height = image.size
-            _check_size(path, width, height, max_pixels)
+            scale = 1
+            if reduce_large_jpeg and image.format == "JPEG" and width * height > max_pixels:
+                scale = _draft_to_fit(path, image, max_pixels)
+            else:
+                _check_size(path, width, height, max_pixels)
             image.load()
             orientation = int(image.getexif().get(_EXIF_ORIENTATION, 1) or 1)
             exif = _exif_metadata(image)
             quality = jpeg_quality(image)
-            return _to_rgb8(ImageOps.exif_transpose(image)), orientation, (width, height), exif, quality
+            return _to_rgb8(ImageOps.exif_transpose(image)), orientation, (width, height), exif, quality, scale
+
+
+def _starts_like_jpeg(path: Path) -> bool:
+    with open(path, "rb") as handle:
+        return handle.read(3) == b"\xff\xd8\xff"
+
+
+def _draft_to_fit(path: Path, image: Image.Image, max_pixels: int) -> int:
+    """Set ``image`` (a JPEG not yet loaded, over ``max_pixels``) to decode at the first of
+    :data:`JPEG_REDUCTIONS` whose pixels fit, and return that reduction."""
+    width, height = image.size
+
+    def reduced(s: int) -> tuple[int, int]:
+        return -(-width // s), -(-height // s)
+
+    fitting = [s for s in JPEG_REDUCTIONS if reduced(s)[0] * reduced(s)[1] <= max_pixels]
+    if not fitting:
+        raise ImageLoadError(
+            f"{path}: {width}x{height} is {width * height / 1e6:.0f} MP, over the limit of {max_pixels / 1e6:.0f} MP "
+            f"even decoded at 1/{JPEG_REDUCTIONS[-1]}"
+        )
+    wanted = fitting[0]
+    image.draft(image.mode, (width // wanted, height // wanted))
+    scale = next((s for s in JPEG_REDUCTIONS if reduced(s) == image.size), None)
+    if scale is None or reduced(scale)[0] * reduced(scale)[1] > max_pixels:
+        raise ImageLoadError(
+            f"{path}: {width}x{height} is {width * height / 1e6:.0f} MP, over the limit of {max_pixels / 1e6:.0f} MP, "
+            "and this JPEG cannot be decoded smaller"
+        )
+    return scale
 
 
 def _check_size(path: Path, width: int, height: int, max_pixels: int) -> None:

@@ -41,7 +41,7 @@ from .enlargement import (
 )
 from .exif import exif_describes_frame, focal_from_exif
 from .field_calibration import CalibrationSettings, calibrate_from_field, fuse_intrinsics, solve_field
-from .framing import framed_calibration, photo_bars, trimmed_photo
+from .framing import file_calibration, framed_calibration, photo_bars, trimmed_photo
 from .io import LoadedImage
 from .solvers import CalibrationError, SolverResult
 
@@ -83,6 +83,10 @@ class PhotoWork:
             one colour, give or take the noise); None for a photo with content.
         jpeg_quality: the photo file's JPEG quality (:attr:`~wildcam.io.LoadedImage.jpeg_quality`),
             which says how far the trace's silence can be trusted (:func:`~wildcam.cues.resampling.jpeg_caveat`).
+        decode_scale: the reduction a JPEG over the pixel limit was decoded at
+            (:attr:`~wildcam.io.LoadedImage.decode_scale`; 1: none). Then everything above is the
+            decoded photo's, ``file_size`` is the file's ``(width, height)`` as displayed, and
+            :func:`finish_photo` maps the answer to the file (:func:`~wildcam.framing.file_calibration`).
     """
 
     size: tuple[int, int]
@@ -96,6 +100,8 @@ class PhotoWork:
     chromatic: ChromaticCentre | None = None
     blank: str | None = None
     jpeg_quality: int | None = None
+    decode_scale: int = 1
+    file_size: tuple[int, int] | None = None
 
 
 def stage_photo(
@@ -118,7 +124,30 @@ def stage_photo(
     line segments on the copy and their Manhattan frame (found at ``seed``) are kept
     (``work.crop_lines``) to place the crop's principal point. ``pixels`` (``(H, W, 3)`` uint8)
     is what the network and the vanishing points then see. A blank photo
-    (:func:`~wildcam.content.blank_reason`) is staged as it is, with ``work.blank`` set."""
+    (:func:`~wildcam.content.blank_reason`) is staged as it is, with ``work.blank`` set. A JPEG
+    decoded smaller than its file (``item.decode_scale`` > 1) is staged at its decoded size,
+    without its resampling trace: the DCT scaling has low-passed the pixels the trace is read
+    from, and a photo that large is a camera's own."""
+    if item.decode_scale == 1:
+        return _staged_pixels(item, camera, method=method, undo_resampling=undo_resampling, trace=trace,
+                              use_exif=use_exif, seed=seed, trim_borders=trim_borders)
+    work, pixels = _staged_pixels(item, camera, method=method, undo_resampling=False, trace=None, use_exif=use_exif,
+                                  seed=seed, trim_borders=trim_borders)
+    return dataclasses.replace(work, decode_scale=item.decode_scale, file_size=item.file_size), pixels
+
+
+def _staged_pixels(
+    item: LoadedImage,
+    camera: str = "auto",
+    *,
+    method: str = "fused",
+    undo_resampling: bool = True,
+    trace: ResamplingTrace | None = None,
+    use_exif: bool = True,
+    seed: int = 0,
+    trim_borders: bool = True,
+) -> tuple[PhotoWork, np.ndarray]:
+    """:func:`stage_photo` of ``item``'s pixels as they are."""
     blank = blank_reason(item.pixels)
     if blank is not None:
         return PhotoWork(item.size, item.exif, item.size, None, None, blank=blank,
@@ -126,8 +155,9 @@ def stage_photo(
     bars = photo_bars(item, use_exif=use_exif) if trim_borders else None
     if bars is not None:
         framed_size = item.size
-        work, pixels = stage_photo(trimmed_photo(item, bars), camera, method=method, undo_resampling=undo_resampling,
-                                   trace=trace, use_exif=use_exif, seed=seed, trim_borders=False)
+        work, pixels = _staged_pixels(trimmed_photo(item, bars), camera, method=method,
+                                      undo_resampling=undo_resampling, trace=trace, use_exif=use_exif, seed=seed,
+                                      trim_borders=False)
         return dataclasses.replace(work, bars=bars, framed_size=framed_size), pixels
     look = undo_resampling and method == "fused"
     found = (trace if trace is not None else detect_resampling(item.pixels)) if look else None
@@ -185,7 +215,30 @@ def finish_photo(
     :func:`stage_photo`), mapped back to the photo when it was a shrunk-back copy (as a crop of
     a genuine photo of the photo's own size: :func:`undone_camera`, ``fusion_undone``), with the
     trace in ``evidence["resampling"]``. ``field``, ``vanishing_points`` and ``turned_field`` are
-    those of the staged image. A blank photo (``work.blank``) gets :func:`blank_calibration`."""
+    those of the staged image. A blank photo (``work.blank``) gets :func:`blank_calibration`. A
+    photo decoded smaller than its file (``work.decode_scale``) gets K for the file's pixels."""
+    result = _finished_pixels(settings, work, field, cell_to_pixel, camera, method=method, use_exif=use_exif,
+                              seed=seed, vanishing_points=vanishing_points, turned_field=turned_field)
+    if work.decode_scale == 1:
+        return result
+    assert work.file_size is not None
+    return file_calibration(result, work.decode_scale, work.file_size)
+
+
+def _finished_pixels(
+    settings: CalibrationSettings,
+    work: PhotoWork,
+    field: np.ndarray | None,
+    cell_to_pixel: np.ndarray | None,
+    camera: str = "auto",
+    *,
+    method: str = "fused",
+    use_exif: bool = True,
+    seed: int = 0,
+    vanishing_points: VanishingPointResult | Callable[[], VanishingPointResult],
+    turned_field: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None,
+) -> Calibration:
+    """:func:`finish_photo` for the staged pixels' own frame (before a decode's reduction is undone)."""
     if work.blank is not None:
         return blank_calibration(settings, work, camera, method=method, use_exif=use_exif)
     placed = False  # whether the crop's principal point was placed (then the chromatic centre is in it)

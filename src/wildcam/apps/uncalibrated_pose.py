@@ -141,12 +141,16 @@ def uncalibrated_pose(
         max_side, threshold_px, seed: matching resolution, RANSAC threshold (pixels), seed.
 
     Raises:
-        ValueError: ``same_camera`` with two known K or with photos of two sizes, or a photo
-            to calibrate without ``calibrate``.
+        ValueError: ``same_camera`` with two known K or with photos of two sizes, a photo
+            to calibrate without ``calibrate``, or a photo decoded smaller than its file.
         wildcam.solvers.CalibrationError: a photo cannot be calibrated (its path in the message).
         wildcam.apps.two_view.PoseError: no pose from the matches.
     """
     images = (image1, image2)
+    for image in images:
+        if image.decode_scale != 1:  # the matches would be in its decoded pixels, K in the file's
+            raise ValueError(f"{image.path}: pose needs the photo at its full size, "
+                             f"not decoded at 1/{image.decode_scale}")
     if same_camera and K1 is not None and K2 is not None:
         raise ValueError("same_camera takes at most one known K")
     if same_camera and image1.size != image2.size:

@@ -168,6 +168,8 @@ def expand_folders(names: list[str], *, videos: bool = False) -> tuple[list[str]
 
 
 def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from ..calibrator import Calibrator
     from ..io import load_image
     from ..model.weights import WeightsError
@@ -235,8 +237,10 @@ def run(args: argparse.Namespace) -> int:
         elif args.save_field is not None:
             target = field_path(args.save_field, path, many)
             try:
-                pixels = load_image(path).pixels  # the workers keep no pixels; decoding again is cheap
-                drawing = draw_field(pixels, result.field, result.cell_to_pixel, estimate=result.intrinsics)
+                item = load_image(path, reduce_large_jpeg=True)  # the workers keep no pixels; decoding again is cheap
+                to_pixels = np.linalg.inv(item.to_file())  # K and the field's cells are the file's
+                drawing = draw_field(item.pixels, result.field, to_pixels @ result.cell_to_pixel,
+                                     estimate=result.intrinsics.transformed(to_pixels, *item.size))
                 save_image_atomic(target, drawing)
                 record["field_image"] = str(target)
             except (OSError, ValueError) as exc:
@@ -309,7 +313,7 @@ def _run_shared(args: argparse.Namespace, calibrator: Any) -> int:
             if Path(name).is_file() and is_video(name):
                 loaded.extend(check_image_size(frame) for frame in video_frames(name, frames))
             else:
-                loaded.append(check_image_size(load_image(name)))
+                loaded.append(check_image_size(load_image(name, reduce_large_jpeg=True)))
         except (ImageLoadError, OSError) as exc:
             failed += 1
             fail(str(exc) if isinstance(exc, ImageLoadError) else f"{name}: cannot read the file ({exc})",
