@@ -21,7 +21,7 @@ from wildcam.cues import resampling, resampling_checks
 from wildcam.cues.resampling import axis_trace, detect_resampling, predictor_signal, undo_enlargement
 from wildcam.data.augment import random_resize_crop
 from wildcam.enlargement import WHOLE_PHOTO_LOG_ODDS
-from wildcam.io import load_image
+from wildcam.io import jpeg_round_trip, load_image
 
 DATA = Path(__file__).parent / "data"
 
@@ -246,7 +246,7 @@ def test_detect_resampling_promotes_a_clear_second_axis(monkeypatch):
 
     traces = {1: resampling.AxisTrace(1.5, 30.0, True, 5.0), 0: resampling.AxisTrace(1.2, 9.0, False, 3.0)}
     monkeypatch.setattr(resampling, "_lines", lambda grey, axis: axis)  # the "lines" name their axis
-    monkeypatch.setattr(resampling, "_signal_trace", lambda axis, signal, min_strength, edges: traces[axis])
+    monkeypatch.setattr(resampling, "_signal_trace", lambda axis, signal, min_strength, edges, spectra: traces[axis])
     trace = resampling.detect_resampling(np.zeros((100, 100), np.uint8), dealias=False, exact=False)
     assert trace.y.detected and trace.scale == (1.5, 1.2)
     traces[0] = resampling.AxisTrace(1.2, 9.0, False, 6.0)  # a runner-up too close: noise
@@ -588,3 +588,37 @@ def test_a_shrink_read_on_one_axis_is_set_aside_when_its_partner_peaks_at_the_sa
     monkeypatch.setattr(resampling, "shrink_partner", lambda x, y: False)
     before = detect_resampling(small)
     assert before.x.detected and not before.y.detected and before.x.factor == pytest.approx(1.125, abs=0.002)
+
+
+def test_the_agreement_spectrum_is_the_geometric_mean_where_both_signals_are_usable():
+    """Each spectrum in units of its threshold (here 1 and 0.625), the larger of three bins, the
+    geometric mean on the first's frequencies, back in the first's units; usable where both are
+    and away from 0.5 cycles / pixel."""
+    freqs = np.linspace(0.0, 0.5, 101)
+    first, second = np.ones(101), np.full(101, 0.625)  # both at 1 in units of their thresholds
+    first[40], second[41] = 4.0, 0.625 * 9.0  # one bin apart: still one peak
+    second[70] = 0.625 * 16.0  # the second signal alone
+    usable = np.ones(101, bool)
+    usable[20] = False
+    _, combined, both = resampling.agreement_spectrum(
+        (freqs, first, usable), (freqs, second, np.ones(101, bool)), 1.0, 0.625
+    )
+    assert combined[40] == pytest.approx(6.0) and combined[70] == pytest.approx(4.0)
+    assert combined[10] == pytest.approx(1.0)
+    assert not both[20] and both[40] and not both[100]  # 0.5 is within the Nyquist band
+
+
+@pytest.mark.parametrize(("seed", "axis", "factor"), [(7, "y", 1.8979), (8, "x", 1.3266)])
+def test_a_jpeg_saved_edit_both_interpolating_signals_show_is_found_by_their_agreement(monkeypatch, seed, axis, factor):
+    """The TUM photo edited by the paper's protocol and saved at quality 90: the JPEG leaves this
+    axis's predictor peak just under its threshold, but the smoothness signal peaks at the same
+    frequency, so the two together count (measured: 0.83 -> 0.90 of such edits found)."""
+    photo = load_image(DATA / "tum_office.jpg").pixels
+    intr = Intrinsics(500.0, 500.0, 319.5, 239.5, 640, 480)
+    edited, _, T = random_resize_crop(photo, intr, np.random.default_rng(seed), (1.0, 2.0))
+    assert T[0 if axis == "x" else 1, 0 if axis == "x" else 1] == pytest.approx(factor, rel=1e-3)
+    saved = jpeg_round_trip(edited, 90)
+    found = getattr(detect_resampling(saved), axis)
+    assert found.detected and found.signal == "agreement" and found.factor == pytest.approx(factor, rel=0.02)
+    monkeypatch.delitem(resampling.SIGNALS, "agreement")
+    assert not getattr(detect_resampling(saved), axis).detected

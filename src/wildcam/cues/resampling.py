@@ -62,8 +62,9 @@ What it can and cannot see:
   pattern's own harmonics also fall on the bands, and one of them can be read instead of the
   fundamental (found by a property test at 1.598, read as 1.139).
 
-Three per-column signals are measured, each averaged over the rows, and an axis counts when any
-shows a peak (:data:`SIGNALS`; the one furthest over its threshold gives the factor):
+Three per-column signals are measured, each averaged over the rows, and a fourth combines two
+of them; an axis counts when any shows a peak (:data:`SIGNALS`; the one furthest over its
+threshold gives the factor):
 
 * ``smoothness``: the mean of ``exp(-(d2 / 4)^2)``, how well a column is predicted by the mean
   of its two neighbours (bounded, so strong edges do not dominate; after Kirchner, "Fast and
@@ -75,7 +76,18 @@ shows a peak (:data:`SIGNALS`; the one furthest over its threshold gives the fac
   EM). The fitted predictor matches a sharper kernel, so bicubic and Lanczos enlargements,
   which the fixed one hardly sees, show here;
 * ``repeat``: the mean of ``exp(-d1^2)``, how often a column repeats its neighbour, which a
-  nearest-neighbour enlargement does every ``s`` columns.
+  nearest-neighbour enlargement does every ``s`` columns;
+* ``agreement``: not a signal of its own but the geometric mean of the smoothness and predictor
+  spectra, each in units of its threshold (:func:`agreement_spectrum`). A JPEG re-save blurs an
+  enlargement's peak in both, often under each one's threshold, at the same frequency, where
+  the two residuals' noise peaks seldom coincide. It only adds what the other signals miss
+  (:func:`_strongest`). Measured in session 35 (``bench_resampling.py``, the paper's edits
+  re-saved as JPEG): photos found at quality 90 0.845 -> 0.911 at the stored size and 0.833 ->
+  0.906 at 640 px (factors right 0.973 -> 0.977, 0.980 -> 0.983), at 75 0.447 -> 0.469 and
+  0.345 -> 0.388; false alarms on genuine photos as stored and at 640 px unchanged, re-saved at
+  the stored size 0.007 -> 0.014 (one exif_consumer photo). The cost is on genuine photos
+  shrunk by 0.9 or 0.8 (``--downscales``): 0.01-0.017 more of them misread, most of them TUM
+  frames, whose sensor's 2-pixel pattern lands at ``1 - 0.5 / ratio``.
 
 A peak's strength is its height over a power law fitted to the spectrum (a whitened height, so
 the natural fall-off of image spectra does not count); each signal has its own threshold,
@@ -369,14 +381,25 @@ class ColumnSignal:
     """A per-column signal the trace is looked for in, and its detection thresholds: a peak
     counts from ``threshold_scale`` times the requested ``min_strength`` (on its own) or from
     ``second_axis_min_strength`` (on the second axis, see :func:`detect_resampling`).
-    ``reads_jpeg_bands``: whether a peak dominating JPEG's ``k / 8`` bands may count."""
+    ``reads_jpeg_bands``: whether a peak dominating JPEG's ``k / 8`` bands may count.
+    ``agrees``: instead of a column signal of its own, the geometric mean of these two signals'
+    whitened spectra, each in units of its threshold (:func:`agreement_spectrum`); ``compute`` is
+    then unused."""
 
     compute: Callable[[np.ndarray], np.ndarray]
     threshold_scale: float
     second_axis_min_strength: float
     reads_jpeg_bands: bool = True
+    agrees: tuple[str, str] | None = None
 
 
+#: the agreement signal's threshold scale (:func:`agreement_spectrum`): its height is in the
+#: smoothness signal's units, and a peak both interpolating signals show at once counts from
+#: this share of the smoothness signal's threshold
+AGREEMENT_THRESHOLD_SCALE = 0.75
+#: and it is not read within this band of 0.5 cycles / pixel (enlargements over 1.92), where a
+#: sensor's 2-pixel pattern raises both signals at once
+AGREEMENT_NYQUIST_BAND = 0.02
 #: the column signals, by name (see the module docstring). The predictor's threshold (10 at the
 #: default of 16 then, 8 now) was set on the photos of ``shared/data`` (``bench_resampling.py``): with it, the
 #: genuine photos of the benchmark folders raise the alarms of the smoothness signal alone (0.7 %
@@ -392,6 +415,8 @@ SIGNALS: dict[str, ColumnSignal] = {
     "smoothness": ColumnSignal(smoothness_signal, 1.0, SECOND_AXIS_MIN_STRENGTH),
     "predictor": ColumnSignal(predictor_signal, 0.625, SECOND_AXIS_MIN_STRENGTH, reads_jpeg_bands=False),
     "repeat": ColumnSignal(repeat_signal, 1.0, SECOND_AXIS_MIN_STRENGTH, reads_jpeg_bands=False),
+    "agreement": ColumnSignal(smoothness_signal, AGREEMENT_THRESHOLD_SCALE, SECOND_AXIS_MIN_STRENGTH,
+                              reads_jpeg_bands=False, agrees=("smoothness", "predictor")),
 }
 #: the signals of an interpolating enlargement (bilinear, bicubic, ...), which makes grey levels
 #: between its neighbours': an image of at most :data:`INTERPOLATED_MIN_LEVELS` - 1 grey levels
@@ -399,7 +424,7 @@ SIGNALS: dict[str, ColumnSignal] = {
 #: nearest-neighbour enlargement. Measured: the 1-bit Floyd-Steinberg dither of the sample photo
 #: read as enlarged 1.92x along x by the predictor (strength 8.1 against its threshold of 8), and
 #: ``--camera auto`` answered fx / fy = 1.9
-INTERPOLATING_SIGNALS = ("smoothness", "predictor")
+INTERPOLATING_SIGNALS = ("smoothness", "predictor", "agreement")
 INTERPOLATED_MIN_LEVELS = 3
 
 
@@ -414,6 +439,27 @@ def axis_trace(
     return _signal_trace(g, signal, min_strength, functools.cache(lambda: _edge_spectrum(g)))
 
 
+def agreement_spectrum(
+    first: tuple[np.ndarray, np.ndarray, np.ndarray], second: tuple[np.ndarray, np.ndarray, np.ndarray],
+    first_scale: float, second_scale: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(freqs, whitened, usable)`` on ``first``'s frequencies: the geometric mean of two
+    signals' whitened spectra (:func:`_whitened_spectrum`), each over its ``threshold_scale``
+    and at its largest within one bin (their signals differ in length by a few columns), times
+    ``first_scale``; usable where both are. An enlargement raises both signals at its frequency,
+    where a JPEG-blurred trace may leave each under its own threshold; the noise peaks of two
+    different residuals rarely coincide."""
+    freqs, w1, u1 = first
+    freqs2, w2, u2 = second
+    nearest = np.clip(np.round(freqs / freqs2[1]).astype(int), 0, len(freqs2) - 1)
+
+    def widened(w: np.ndarray) -> np.ndarray:
+        return np.maximum.reduce([w, np.roll(w, 1), np.roll(w, -1)])
+
+    combined = np.sqrt(widened(w1 / first_scale) * widened(w2 / second_scale)[nearest]) * first_scale
+    return freqs, combined, u1 & u2[nearest] & (freqs < 0.5 - AGREEMENT_NYQUIST_BAND)
+
+
 def _lines(grey: np.ndarray, axis: int) -> np.ndarray:
     """``(rows, n)`` float32: the lines across ``axis`` of a grey image (its rows for x, its
     columns for y), at most :data:`MAX_LINES` of them, evenly spaced (every line's pattern is the
@@ -424,24 +470,33 @@ def _lines(grey: np.ndarray, axis: int) -> np.ndarray:
     return g[:: max(1, math.ceil(g.shape[0] / MAX_LINES))].astype(np.float32)
 
 
-def _signal_trace(g: np.ndarray, signal: str, min_strength: float, edges: Callable[[], np.ndarray]) -> AxisTrace:
+def _signal_trace(
+    g: np.ndarray, signal: str, min_strength: float, edges: Callable[[], np.ndarray],
+    spectra: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None,
+) -> AxisTrace:
     """:func:`axis_trace` on prepared lines ``g`` (:func:`_lines`); ``edges()`` gives their
     :func:`_edge_spectrum`, computed only when a peak is strong enough to need it (and, by the
-    caller, once for all signals)."""
+    caller, once for all signals). ``spectra``: the signals' whitened spectra by name, filled in
+    and reused (an agreement signal combines two)."""
     column = SIGNALS[signal]
     if g.shape[1] - 4 < MIN_LENGTH or g.shape[0] < 2:
         return AxisTrace(1.0, 0.0, False, signal=signal)
-    freqs, whitened, usable = _whitened_spectrum(column.compute(g), column.reads_jpeg_bands)
+    spectra = {} if spectra is None else spectra
+    freqs, whitened, usable = _signal_spectrum(g, signal, spectra)
     if not usable.any():
         return AxisTrace(1.0, 0.0, False, signal=signal)
     i = int(np.argmax(np.where(usable, whitened, -np.inf)))
-    peak = float(freqs[i])
-    if 0 < i < len(whitened) - 1:  # parabolic refinement on the log spectrum
-        a, b, c = np.log(whitened[i - 1 : i + 2])
-        denom = a - 2 * b + c
-        if denom < 0:
-            peak += float(np.clip(0.5 * (a - c) / denom, -0.5, 0.5)) * float(freqs[1])
-    peak = min(max(peak, 1e-6), 0.5)
+    if column.agrees is None:
+        peak = _refined_peak(freqs, whitened, i)
+    else:  # the combined spectrum is widened by a bin: the stronger signal's own peak says where
+        own = [spectra[name] for name in column.agrees]
+        heights = []
+        for (f, w, _), name in zip(own, column.agrees, strict=True):
+            j = int(round(float(freqs[i]) / float(f[1])))
+            j = max(j - 1, 0) + int(np.argmax(w[max(j - 1, 0) : j + 2]))
+            heights.append((float(w[j]) / SIGNALS[name].threshold_scale, f, w, j))
+        _, f, w, j = max(heights, key=lambda h: h[0])
+        peak = _refined_peak(f, w, j)
     strength = float(whitened[i])
     others = np.where(usable, whitened, 0.0)
     others[max(i - 3, 0) : i + 4] = 0.0
@@ -450,6 +505,33 @@ def _signal_trace(g: np.ndarray, signal: str, min_strength: float, edges: Callab
     content = _height_near(edges(), i, len(whitened)) / strength if countable else 0.0
     detected = strength >= threshold and content <= CONTENT_RATIO
     return AxisTrace(1.0 / (1.0 - peak), strength, detected, float(others.max()), signal, content)
+
+
+def _refined_peak(freqs: np.ndarray, whitened: np.ndarray, i: int) -> float:
+    """The frequency of the peak at bin ``i``, refined by a parabola through the log spectrum at
+    ``i - 1 .. i + 1``, within (0, 0.5]."""
+    peak = float(freqs[i])
+    if 0 < i < len(whitened) - 1:
+        a, b, c = np.log(whitened[i - 1 : i + 2])
+        denom = a - 2 * b + c
+        if denom < 0:
+            peak += float(np.clip(0.5 * (a - c) / denom, -0.5, 0.5)) * float(freqs[1])
+    return min(max(peak, 1e-6), 0.5)
+
+
+def _signal_spectrum(
+    g: np.ndarray, signal: str, spectra: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The whitened spectrum of ``signal`` on the lines ``g``, kept in ``spectra`` by name."""
+    if signal not in spectra:
+        column = SIGNALS[signal]
+        if column.agrees is None:
+            spectra[signal] = _whitened_spectrum(column.compute(g), column.reads_jpeg_bands)
+        else:
+            a, b = column.agrees
+            spectra[signal] = agreement_spectrum(_signal_spectrum(g, a, spectra), _signal_spectrum(g, b, spectra),
+                                                 SIGNALS[a].threshold_scale, SIGNALS[b].threshold_scale)
+    return spectra[signal]
 
 
 def _edge_spectrum(g: np.ndarray) -> np.ndarray:
@@ -497,7 +579,8 @@ def detect_resampling(
     for axis in (1, 0):  # each axis's lines and edge spectrum are prepared once for all signals
         g = lines[axis] = _lines(grey, axis)
         edges = functools.cache(lambda g=g: _edge_spectrum(g))
-        per_axis[axis] = {signal: _signal_trace(g, signal, min_strength, edges) for signal in signals}
+        spectra: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        per_axis[axis] = {signal: _signal_trace(g, signal, min_strength, edges, spectra) for signal in signals}
     found = [_promoted(per_axis[1][signal], per_axis[0][signal]) for signal in signals]
     x, y = _strongest([t.x for t in found]), _strongest([t.y for t in found])
     if exact:
@@ -594,16 +677,22 @@ def _promoted(x: AxisTrace, y: AxisTrace) -> ResamplingTrace:
 
 def _strongest(traces: list[AxisTrace]) -> AxisTrace:
     """Of one axis's traces in the several signals: the detected one furthest over its
-    threshold, else the one closest to it."""
-    return max(traces, key=lambda t: (t.detected, t.margin))
+    threshold, else the one closest to it; a signal of its own before an agreement's. The
+    agreement only adds a detection the others miss: where a signal of its own counts, the
+    agreement's reading was the same, but for patterns both residuals share, such as the
+    original's block grid enlarged with the photo (``k / (8 s)``; a Strecha edit by 1.98 read as
+    5.28 where the predictor read 1.58, session 35). An axis without a detection reports its own
+    signals' closest reading, as before the agreement (:func:`shrink_partner` reads it)."""
+    return max(traces, key=lambda t: (t.detected, SIGNALS[t.signal].agrees is None, t.margin))
 
 
 #: a JPEG compressed harder than this (IJG quality, :mod:`wildcam.jpeg`) often hides an enlargement's
 #: trace: the quantisation removes the fine detail the pattern lives in. Measured with
 #: ``bench_resampling.py --quality Q`` (session 31; the paper's edits at a long side of 640, re-saved
 #: at ``Q``), the share of edited photos found: 0.995 unsaved, 0.963 at 95, 0.833 at 90, 0.630 at 85
-#: and 0.345 at 75 (Pillow's default). A lower threshold finds more of them but misreads more genuine
-#: photos shrunk and saved again (MODEL.md, sessions 30 and 31)
+#: and 0.345 at 75 (Pillow's default); with the agreement signal (session 35) 0.963 at 95, 0.906 at 90
+#: and 0.388 at 75. A lower threshold finds more of them but misreads more genuine photos shrunk and
+#: saved again (MODEL.md, sessions 30 and 31)
 TRACE_MIN_JPEG_QUALITY = 90
 
 
