@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 from PIL import Image, ImageOps, JpegImagePlugin, UnidentifiedImageError
 
+from .camera import resize_transform
 from .jpeg import jpeg_quality
 
 __all__ = [
@@ -116,8 +117,7 @@ class LoadedImage:
         >>> LoadedImage(np.zeros((2, 3, 3), np.uint8), Path("a.jpg"), decode_scale=4).to_file()[0].tolist()
         [4.0, 0.0, 1.5]
         """
-        s = float(self.decode_scale)
-        return np.array([[s, 0.0, 0.5 * s - 0.5], [0.0, s, 0.5 * s - 0.5], [0.0, 0.0, 1.0]])
+        return resize_transform(float(self.decode_scale), float(self.decode_scale))
 
 
 def _to_rgb8(image: Image.Image) -> np.ndarray:
@@ -332,7 +332,7 @@ def _decode_with_pillow(
         with opened as image:
             width, height = image.size
             scale = 1
-            if reduce_large_jpeg and image.format == "JPEG" and width * height > max_pixels:
+            if may_reduce and width * height > max_pixels:
                 scale = _draft_to_fit(path, image, max_pixels)
             else:
                 _check_size(path, width, height, max_pixels)
@@ -358,18 +358,12 @@ def _draft_to_fit(path: Path, image: Image.Image, max_pixels: int) -> int:
 
     fitting = [s for s in JPEG_REDUCTIONS if reduced(s)[0] * reduced(s)[1] <= max_pixels]
     if not fitting:
-        raise ImageLoadError(
-            f"{path}: {width}x{height} is {width * height / 1e6:.0f} MP, over the limit of {max_pixels / 1e6:.0f} MP "
-            f"even decoded at 1/{JPEG_REDUCTIONS[-1]}"
-        )
+        raise ImageLoadError(f"{_over_limit(path, width, height, max_pixels)} even decoded at 1/{JPEG_REDUCTIONS[-1]}")
     wanted = fitting[0]
     image.draft(image.mode, (width // wanted, height // wanted))
     scale = next((s for s in JPEG_REDUCTIONS if reduced(s) == image.size), None)
     if scale is None or reduced(scale)[0] * reduced(scale)[1] > max_pixels:
-        raise ImageLoadError(
-            f"{path}: {width}x{height} is {width * height / 1e6:.0f} MP, over the limit of {max_pixels / 1e6:.0f} MP, "
-            "and this JPEG cannot be decoded smaller"
-        )
+        raise ImageLoadError(f"{_over_limit(path, width, height, max_pixels)}, and this JPEG cannot be decoded smaller")
     return scale
 
 
@@ -378,9 +372,12 @@ def _check_size(path: Path, width: int, height: int, max_pixels: int) -> None:
     if width <= 0 or height <= 0:
         raise ImageLoadError(f"{path}: the image has zero size ({width}x{height})")
     if width * height > max_pixels:
-        raise ImageLoadError(
-            f"{path}: {width}x{height} is {width * height / 1e6:.0f} MP, over the limit of {max_pixels / 1e6:.0f} MP"
-        )
+        raise ImageLoadError(_over_limit(path, width, height, max_pixels))
+
+
+def _over_limit(path: Path, width: int, height: int, max_pixels: int) -> str:
+    """The error message for an image of ``width`` x ``height`` over ``max_pixels``."""
+    return f"{path}: {width}x{height} is {width * height / 1e6:.0f} MP, over the limit of {max_pixels / 1e6:.0f} MP"
 
 
 def jpeg_round_trip(pixels: np.ndarray, quality: int) -> np.ndarray:

@@ -128,26 +128,10 @@ def stage_photo(
     decoded smaller than its file (``item.decode_scale`` > 1) is staged at its decoded size,
     without its resampling trace: the DCT scaling has low-passed the pixels the trace is read
     from, and a photo that large is a camera's own."""
-    if item.decode_scale == 1:
-        return _staged_pixels(item, camera, method=method, undo_resampling=undo_resampling, trace=trace,
-                              use_exif=use_exif, seed=seed, trim_borders=trim_borders)
-    work, pixels = _staged_pixels(item, camera, method=method, undo_resampling=False, trace=None, use_exif=use_exif,
-                                  seed=seed, trim_borders=trim_borders)
-    return dataclasses.replace(work, decode_scale=item.decode_scale, file_size=item.file_size), pixels
-
-
-def _staged_pixels(
-    item: LoadedImage,
-    camera: str = "auto",
-    *,
-    method: str = "fused",
-    undo_resampling: bool = True,
-    trace: ResamplingTrace | None = None,
-    use_exif: bool = True,
-    seed: int = 0,
-    trim_borders: bool = True,
-) -> tuple[PhotoWork, np.ndarray]:
-    """:func:`stage_photo` of ``item``'s pixels as they are."""
+    if item.decode_scale > 1:  # its pixels as they are, then the file's frame
+        work, pixels = stage_photo(dataclasses.replace(item, decode_scale=1), camera, method=method,
+                                   undo_resampling=False, use_exif=use_exif, seed=seed, trim_borders=trim_borders)
+        return dataclasses.replace(work, decode_scale=item.decode_scale, file_size=item.file_size), pixels
     blank = blank_reason(item.pixels)
     if blank is not None:
         return PhotoWork(item.size, item.exif, item.size, None, None, blank=blank,
@@ -155,9 +139,8 @@ def _staged_pixels(
     bars = photo_bars(item, use_exif=use_exif) if trim_borders else None
     if bars is not None:
         framed_size = item.size
-        work, pixels = _staged_pixels(trimmed_photo(item, bars), camera, method=method,
-                                      undo_resampling=undo_resampling, trace=trace, use_exif=use_exif, seed=seed,
-                                      trim_borders=False)
+        work, pixels = stage_photo(trimmed_photo(item, bars), camera, method=method, undo_resampling=undo_resampling,
+                                   trace=trace, use_exif=use_exif, seed=seed, trim_borders=False)
         return dataclasses.replace(work, bars=bars, framed_size=framed_size), pixels
     look = undo_resampling and method == "fused"
     found = (trace if trace is not None else detect_resampling(item.pixels)) if look else None
@@ -217,28 +200,12 @@ def finish_photo(
     trace in ``evidence["resampling"]``. ``field``, ``vanishing_points`` and ``turned_field`` are
     those of the staged image. A blank photo (``work.blank``) gets :func:`blank_calibration`. A
     photo decoded smaller than its file (``work.decode_scale``) gets K for the file's pixels."""
-    result = _finished_pixels(settings, work, field, cell_to_pixel, camera, method=method, use_exif=use_exif,
-                              seed=seed, vanishing_points=vanishing_points, turned_field=turned_field)
-    if work.decode_scale == 1:
-        return result
-    assert work.file_size is not None
-    return file_calibration(result, work.decode_scale, work.file_size)
-
-
-def _finished_pixels(
-    settings: CalibrationSettings,
-    work: PhotoWork,
-    field: np.ndarray | None,
-    cell_to_pixel: np.ndarray | None,
-    camera: str = "auto",
-    *,
-    method: str = "fused",
-    use_exif: bool = True,
-    seed: int = 0,
-    vanishing_points: VanishingPointResult | Callable[[], VanishingPointResult],
-    turned_field: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None,
-) -> Calibration:
-    """:func:`finish_photo` for the staged pixels' own frame (before a decode's reduction is undone)."""
+    if work.decode_scale > 1:  # the decoded pixels' answer, then the file's frame
+        assert work.file_size is not None
+        result = finish_photo(settings, dataclasses.replace(work, decode_scale=1, file_size=None), field, cell_to_pixel,
+                              camera, method=method, use_exif=use_exif, seed=seed, vanishing_points=vanishing_points,
+                              turned_field=turned_field)
+        return file_calibration(result, work.decode_scale, work.file_size)
     if work.blank is not None:
         return blank_calibration(settings, work, camera, method=method, use_exif=use_exif)
     placed = False  # whether the crop's principal point was placed (then the chromatic centre is in it)
