@@ -1,7 +1,9 @@
 """Applications of a calibrated camera (paper Sec. 3.6).
 
-* :mod:`wildcam.apps.restore` -- crop/resize detection and restoration, with the original K
-  known (Case 1) or not (Case 2);
+* :mod:`wildcam.apps.restore` -- crop/resize detection and restoration of photos, with the
+  original K known (Case 1) or not (Case 2);
+* :mod:`wildcam.apps.edit_geometry` -- the same in K alone: ``delta_K``, the edit's box, the
+  tolerances;
 * :mod:`wildcam.apps.pointcloud` -- depth-map readers, back-projection with K, binary PLY;
 * :mod:`wildcam.apps.two_view` -- two-view relative pose with per-image intrinsics;
 * :mod:`wildcam.apps.uncalibrated_pose` -- the pose of two photos from unknown cameras
