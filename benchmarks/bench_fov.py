@@ -36,7 +36,8 @@ import torch
 from wildcam.calibrator import Calibrator
 from wildcam.camera import Intrinsics
 from wildcam.data.datasets import load_shared_sources
-from wildcam.data.panorama import load_equirect, panorama_paths, render_view, rotation_from_ypr
+from wildcam.data.panorama import load_equirect, render_view, rotation_from_ypr
+from wildcam.data.panorama_views import panorama_paths
 from wildcam.io import displayed_size, jpeg_round_trip, load_image
 from wildcam.metrics import e_f
 

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from wildcam.data.panorama import panorama_paths
+from wildcam.data.panorama_views import panorama_paths
 from wildcam.model.weights import load_network
 from wildcam.train import TrainingStream, _set_train_mode, field_lines, load_config, make_batch
 

@@ -19,7 +19,8 @@ import numpy as np
 
 from wildcam.calibrator import Calibrator
 from wildcam.camera import Intrinsics
-from wildcam.data.panorama import load_equirect, panorama_paths, render_view, rotation_from_ypr
+from wildcam.data.panorama import load_equirect, render_view, rotation_from_ypr
+from wildcam.data.panorama_views import panorama_paths
 from wildcam.field_calibration import solve_field
 
 REPO = Path(__file__).resolve().parents[1]

@@ -31,7 +31,8 @@ from wildcam.camera import Intrinsics
 from wildcam.cues.vanishing import VanishingPointResult, estimate_from_vanishing_points
 from wildcam.data.augment import resize_long_side, undistort
 from wildcam.data.datasets import load_image, load_shared_sources
-from wildcam.data.panorama import ViewConfig, load_equirect, panorama_paths, render_view, sample_view_params
+from wildcam.data.panorama import load_equirect, render_view
+from wildcam.data.panorama_views import ViewConfig, panorama_paths, sample_view_params
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared" / "data"

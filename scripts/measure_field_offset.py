@@ -23,7 +23,8 @@ import numpy as np
 
 from wildcam.calibrator import Calibrator
 from wildcam.camera import Intrinsics
-from wildcam.data.panorama import Equirect, load_equirect, panorama_paths, render_view, rotation_from_ypr
+from wildcam.data.panorama import Equirect, load_equirect, render_view, rotation_from_ypr
+from wildcam.data.panorama_views import panorama_paths
 from wildcam.model.field_offset import FieldOffset
 from wildcam.model.weights import DEFAULT_WEIGHTS
 from wildcam.solvers import CalibrationError

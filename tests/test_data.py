@@ -27,16 +27,14 @@ from wildcam.data.datasets import (
 )
 from wildcam.data.panorama import (
     Equirect,
-    PanoramaViews,
-    ViewConfig,
     equirect_to_rays,
     load_equirect,
     rays_to_equirect,
     render_view,
     render_view_float,
     rotation_from_ypr,
-    sample_view_params,
 )
+from wildcam.data.panorama_views import PanoramaViews, ViewConfig, sample_view_params
 from wildcam.incidence import incidence_field
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"  # as in conftest.py
@@ -225,7 +223,7 @@ def test_panorama_views_deterministic_and_picklable(tmp_path):
 
 @pytest.mark.skipif(not (SHARED / "panoramas" / "manifest.json").exists(), reason="shared panoramas absent")
 def test_panorama_views_on_shared_panoramas():
-    from wildcam.data.panorama import panorama_paths
+    from wildcam.data.panorama_views import panorama_paths
 
     paths = panorama_paths(SHARED / "panoramas")
     assert len(paths) == 154 and all(p.exists() for p in paths)

@@ -66,7 +66,7 @@ def test_view_options_reach_the_rendered_views(tmp_path):
     cfg = load_config(path)
     vc = TrainingStream(cfg, [], []).view_config
     assert vc.p_stretch == 1.0 and vc.stretch_range == (0.5, 0.5) and vc.p_offcentre == 0.3  # the rest default
-    from wildcam.data.panorama import sample_view_params
+    from wildcam.data.panorama_views import sample_view_params
 
     spec = sample_view_params(np.random.default_rng(0), 4096, vc)
     landscape = spec.intr.width >= spec.intr.height
@@ -135,7 +135,7 @@ def test_wide_views_are_softened_and_keep_their_intrinsics():
     import cv2
 
     from wildcam.data.augment import PhotometricConfig
-    from wildcam.data.panorama import panorama_paths
+    from wildcam.data.panorama_views import panorama_paths
     from wildcam.train import TrainingStream
 
     root = SHARED / "panoramas"
@@ -246,7 +246,7 @@ def _view_fovs(stream, n=3000, long_side=320):
     import math
     from dataclasses import replace as dc_replace
 
-    from wildcam.data.panorama import sample_view_params
+    from wildcam.data.panorama_views import sample_view_params
 
     rng = np.random.default_rng(5)
     out = []
@@ -281,7 +281,7 @@ def test_matching_panoramas_to_the_focal_keeps_narrow_views(tmp_path):
 
 
 def test_a_predrawn_focal_is_used_as_drawn(tmp_path):
-    from wildcam.data.panorama import ViewConfig, draw_focal_per_side, sample_view_params
+    from wildcam.data.panorama_views import ViewConfig, draw_focal_per_side, sample_view_params
 
     config = ViewConfig(p_stretch=0.0, p_offcentre=0.0)
     focal = draw_focal_per_side(np.random.default_rng(1), config)

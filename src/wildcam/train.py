@@ -32,7 +32,7 @@ from typing import Any
 import torch
 
 from .data.datasets import load_shared_sources
-from .data.panorama import panorama_paths
+from .data.panorama_views import panorama_paths
 from .model.network import IncidenceNet
 from .model.weights import load_network, save_network
 from .training_data import TrainingStream, batch_valid_size, make_batch, photos_by_source, view_config

@@ -28,16 +28,8 @@ from .data.augment import (
     undistort,
 )
 from .data.datasets import ImageRecord, load_image
-from .data.panorama import (
-    Equirect,
-    ViewConfig,
-    decoded_size,
-    draw_focal_per_side,
-    load_equirect,
-    min_panorama_width,
-    render_view,
-    sample_view_params,
-)
+from .data.panorama import Equirect, decoded_size, load_equirect, render_view
+from .data.panorama_views import ViewConfig, draw_focal_per_side, min_panorama_width, sample_view_params
 from .incidence import incidence_field
 from .model.preprocess import image_layout, output_grid_intrinsics, output_size, prepare_image, valid_output_size
 

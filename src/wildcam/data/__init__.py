@@ -1,7 +1,9 @@
 """Training data: views rendered from panoramas, calibrated-image sources and augmentations.
 
-* :mod:`wildcam.data.panorama` -- :func:`render_view`, :func:`sample_view_params`,
-  :class:`PanoramaViews` (exact K by construction, FoV 25-120 degrees);
+* :mod:`wildcam.data.panorama` -- :func:`render_view`: a perspective view of an equirectangular
+  panorama (exact K by construction);
+* :mod:`wildcam.data.panorama_views` -- :func:`sample_view_params`, :class:`PanoramaViews`: which
+  views to render (FoV 25-120 degrees), as a dataset;
 * :mod:`wildcam.data.augment` -- K-consistent resize / crop / flip and photometric jitter;
 * :mod:`wildcam.data.datasets` -- readers (manifest, COLMAP, KITTI, CSV/JSON),
   :class:`CalibratedImages`, :func:`load_shared_sources`.
@@ -30,18 +32,8 @@ from .datasets import (
     read_manifest,
     read_table,
 )
-from .panorama import (
-    Equirect,
-    PanoramaViews,
-    ViewConfig,
-    ViewSpec,
-    load_equirect,
-    panorama_paths,
-    render_view,
-    render_view_float,
-    rotation_from_ypr,
-    sample_view_params,
-)
+from .panorama import Equirect, load_equirect, render_view, render_view_float, rotation_from_ypr
+from .panorama_views import PanoramaViews, ViewConfig, ViewSpec, panorama_paths, sample_view_params
 
 __all__ = [
     "AugmentConfig",
