@@ -11,7 +11,7 @@ Why there is no "shrink": the paper's resize-then-crop (per-axis resize by ``U(1
 to the original size) can only *lengthen* the focal length, i.e. narrow the field of view.
 Widening it would need content outside the photo; resizing down and padding is not a real view
 (the network would learn the border), so it is deliberately not offered. Wide views come from
-panorama rendering (:mod:`wildcam.data.panorama`), whose FoV range reaches 120 degrees.
+panorama rendering (:mod:`wildcam.data.panorama_views`), whose FoV range reaches 120 degrees.
 """
 
 from __future__ import annotations
