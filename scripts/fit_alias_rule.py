@@ -31,7 +31,7 @@ import cv2
 import numpy as np
 from PIL import Image
 
-from wildcam.cues import resampling, resampling_checks
+from wildcam.cues import resampling, resampling_checks, resampling_signals
 from wildcam.cues.lines import to_grey
 
 REPO = Path(__file__).resolve().parents[1]
@@ -80,7 +80,7 @@ def measure(job: tuple[str, Path, int, int]) -> list[tuple[str, float, float, fl
         trace = resampling.detect_resampling(big, dealias=False)
         for axis, found, truth in ((1, trace.x, sx), (0, trace.y, sy)):
             if found.detected:
-                score = resampling_checks.band_limit_score(resampling._lines(grey, axis), found.factor)
+                score = resampling_checks.band_limit_score(resampling_signals.axis_lines(grey, axis), found.factor)
                 out.append((split, float(truth), found.factor, score))
     return out
 

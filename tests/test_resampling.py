@@ -17,7 +17,7 @@ from test_calibrator import PerfectNet
 
 from wildcam.calibrator import Calibrator
 from wildcam.camera import Intrinsics
-from wildcam.cues import resampling, resampling_checks
+from wildcam.cues import resampling, resampling_checks, resampling_signals
 from wildcam.cues.resampling import axis_trace, detect_resampling, predictor_signal, undo_enlargement
 from wildcam.data.augment import random_resize_crop
 from wildcam.enlargement import WHOLE_PHOTO_LOG_ODDS
@@ -245,7 +245,7 @@ def test_detect_resampling_promotes_a_clear_second_axis(monkeypatch):
     from wildcam.cues import resampling
 
     traces = {1: resampling.AxisTrace(1.5, 30.0, True, 5.0), 0: resampling.AxisTrace(1.2, 9.0, False, 3.0)}
-    monkeypatch.setattr(resampling, "_lines", lambda grey, axis: axis)  # the "lines" name their axis
+    monkeypatch.setattr(resampling, "axis_lines", lambda grey, axis: axis)  # the "lines" name their axis
     monkeypatch.setattr(resampling, "_signal_trace", lambda axis, signal, min_strength, edges, spectra: traces[axis])
     trace = resampling.detect_resampling(np.zeros((100, 100), np.uint8), dealias=False, exact=False)
     assert trace.y.detected and trace.scale == (1.5, 1.2)
@@ -378,12 +378,12 @@ def test_a_block_harmonics_shoulder_is_not_a_peak():
     x = np.arange(n)
     noise = rng.normal(0.0, 1.0, n)
     blocky = noise + 4.0 * np.cos(2 * np.pi * 0.1265 * x)  # off-bin: its lobe spills over the band
-    freqs, whitened, usable = resampling._whitened_spectrum(blocky, jpeg_bands=False)
-    near = np.abs(freqs - 0.125) <= resampling._JPEG_SHOULDER
+    freqs, whitened, usable = resampling_signals.whitened_spectrum(blocky, jpeg_bands=False)
+    near = np.abs(freqs - 0.125) <= resampling_signals._JPEG_SHOULDER
     assert whitened[near & ~usable].max() > 3 * np.median(whitened[usable])  # the leak is there ...
     assert not (near & usable & (whitened > whitened[near].max() / 4)).any()  # ... and not usable
     enlarged = blocky + 8.0 * np.cos(2 * np.pi * 0.1375 * x)
-    freqs, whitened, usable = resampling._whitened_spectrum(enlarged, jpeg_bands=False)
+    freqs, whitened, usable = resampling_signals.whitened_spectrum(enlarged, jpeg_bands=False)
     best = freqs[np.argmax(np.where(usable, whitened, -np.inf))]
     assert best == pytest.approx(0.1375, abs=2 / n)
 
@@ -471,14 +471,14 @@ def test_whole_photo_reading_compares_the_scene_evidence_of_the_two_priors():
 def test_column_exactness_finds_an_enlargements_dependent_columns():
     """Enlarged columns are exact mixes of their neighbours, for every kernel and factor here."""
     from wildcam.cues.lines import to_grey
-    from wildcam.cues.resampling import _lines
     from wildcam.cues.resampling_checks import MAX_EXACTNESS, column_exactness
+    from wildcam.cues.resampling_signals import axis_lines
 
     photo = _texture(3, 640, 480)
     for interpolation in (cv2.INTER_LINEAR, cv2.INTER_CUBIC, cv2.INTER_LANCZOS4):
         for factor in (1.15, 1.6):
             edited = _enlarge(photo, factor, 1.0, 7, 0, interpolation)
-            assert column_exactness(_lines(to_grey(edited), 1), factor) < 5 * MAX_EXACTNESS
+            assert column_exactness(axis_lines(to_grey(edited), 1), factor) < 5 * MAX_EXACTNESS
             assert detect_resampling(edited).x.detected
 
 
