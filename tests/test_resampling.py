@@ -578,7 +578,9 @@ def test_a_shrink_read_on_one_axis_is_set_aside_when_its_partner_peaks_at_the_sa
     """A genuine frame shrunk by 0.9 (OpenCV area) shows the period-9 pattern of an enlargement by
     9/8 on both axes: x counts, y peaks at the same factor just short of counting. Read as one
     pattern on both axes (session 30's :func:`shrink_partner`), it needs clearly exact columns and
-    is set aside; without the rule the x axis stood as an enlargement."""
+    is set aside. Session 36's cross-signal second axis (:func:`_promoted_across`) reads y as
+    well, and the uniform reading is set aside by its exactness too; without both rules the x axis
+    stood as an enlargement."""
     frame = load_image(HOLOLENS_FRAME).pixels
     h, w = frame.shape[:2]
     small = cv2.resize(frame, (round(w * 0.9), round(h * 0.9)), interpolation=cv2.INTER_AREA)
@@ -586,6 +588,8 @@ def test_a_shrink_read_on_one_axis_is_set_aside_when_its_partner_peaks_at_the_sa
     assert not trace.detected
     assert trace.y.factor == pytest.approx(1.125, abs=0.002) and trace.y.strength >= 6.0
     monkeypatch.setattr(resampling, "shrink_partner", lambda x, y: False)
+    assert not detect_resampling(small).detected
+    monkeypatch.setattr(resampling, "_promoted_across", lambda x, y, x_signals, y_signals: (x, y))
     before = detect_resampling(small)
     assert before.x.detected and not before.y.detected and before.x.factor == pytest.approx(1.125, abs=0.002)
 
@@ -621,4 +625,50 @@ def test_a_jpeg_saved_edit_both_interpolating_signals_show_is_found_by_their_agr
     found = getattr(detect_resampling(saved), axis)
     assert found.detected and found.signal == "agreement" and found.factor == pytest.approx(factor, rel=0.02)
     monkeypatch.delitem(resampling.SIGNALS, "agreement")
+    monkeypatch.setattr(resampling, "_promoted_across", lambda x, y, x_signals, y_signals: (x, y))
     assert not getattr(detect_resampling(saved), axis).detected
+
+
+def test_a_jpeg_saved_edits_second_axis_counts_from_another_signal(monkeypatch):
+    """The TUM photo edited by (1.625, 1.898) and saved at quality 90, without the agreement
+    signal: x shows in the predictor; y's predictor peak (0.97 of its threshold, runner-up 0.57 of
+    it) is not dominant enough for the same-signal rule, but counts as a second axis
+    (:func:`_promoted_across`), at the right factor."""
+    photo = load_image(DATA / "tum_office.jpg").pixels
+    intr = Intrinsics(500.0, 500.0, 319.5, 239.5, 640, 480)
+    edited, _, T = random_resize_crop(photo, intr, np.random.default_rng(7), (1.0, 2.0))
+    saved = jpeg_round_trip(edited, 90)
+    monkeypatch.delitem(resampling.SIGNALS, "agreement")
+    trace = detect_resampling(saved)
+    assert trace.x.detected and trace.y.detected and trace.y.signal == "predictor"
+    assert trace.y.factor == pytest.approx(T[1, 1], rel=0.02) and trace.y.margin < 1.0
+    assert trace.y.runner_up <= resampling.SECOND_AXIS_MAX_RUNNER_UP * trace.y.strength
+    monkeypatch.setattr(resampling, "_promoted_across", lambda x, y, x_signals, y_signals: (x, y))
+    assert not detect_resampling(saved).y.detected
+
+
+def test_a_second_axis_from_another_signal_needs_a_clear_reading():
+    """The cross-signal rule on given readings: it counts the undetected axis's clearest reading
+    in the predictor or the agreement from 0.6 of that signal's threshold with a runner-up of at
+    most 0.6 of it, not in the smoothness, not the content's period, and only when the other axis
+    is detected."""
+    promoted = resampling._promoted_across
+    found = resampling.AxisTrace(1.5, 30.0, True, 5.0, "smoothness")
+    quiet = resampling.AxisTrace(1.0, 0.0, False, 0.0, "smoothness")
+    threshold = resampling.DEFAULT_MIN_STRENGTH * resampling.SIGNALS["predictor"].threshold_scale  # 8
+
+    def reading(factor, margin, runner_up_share, signal="predictor", content=0.0):
+        strength = margin * resampling.DEFAULT_MIN_STRENGTH * resampling.SIGNALS[signal].threshold_scale
+        return resampling.AxisTrace(factor, strength, False, runner_up_share * strength, signal, content)
+
+    clear = {"predictor": reading(1.3, 0.7, 0.5), "agreement": reading(1.31, 0.65, 0.5, "agreement"),
+             "smoothness": reading(1.7, 0.9, 0.1, "smoothness")}
+    x, y = promoted(found, quiet, {}, clear)
+    assert x is found and y.detected and y.factor == 1.3 and y.strength == pytest.approx(0.7 * threshold)
+    x, y = promoted(quiet, found, clear, {})
+    assert x.detected and x.factor == 1.3 and y is found
+    for unclear in (reading(1.3, 0.55, 0.5), reading(1.3, 0.7, 0.65), reading(1.3, 0.7, 0.5, content=0.9)):
+        assert not promoted(found, quiet, {}, {"predictor": unclear})[1].detected
+    assert not promoted(found, quiet, {}, {"smoothness": reading(1.3, 0.9, 0.1, "smoothness")})[1].detected
+    neither = promoted(quiet, quiet, clear, clear)
+    assert not neither[0].detected and not neither[1].detected

@@ -89,6 +89,18 @@ threshold gives the factor):
   shrunk by 0.9 or 0.8 (``--downscales``): 0.01-0.017 more of them misread, most of them TUM
   frames, whose sensor's 2-pixel pattern lands at ``1 - 0.5 / ratio``.
 
+Once one axis counts, the other counts from a weaker peak: in the same signal when it dominates
+its runner-up (:func:`_promoted`), or in the predictor or the agreement, whichever signal found
+the first axis, from 0.6 of that signal's threshold with a runner-up of at most 0.6 of its
+height (:func:`_promoted_across`, session 36). A JPEG re-save often leaves the first axis in one
+signal and the second just short in another. Measured with ``bench_resampling.py`` (the paper's
+edits; stored size / 640 px), enlarged axes found after a re-save at quality 90 0.760 -> 0.807 /
+0.765 -> 0.830 (factors right 0.977 -> 0.979 / 0.983 -> 0.985), at 75 0.348 -> 0.370 / 0.262 ->
+0.318, unsaved 0.982 / 0.961 -> 0.965; false alarms on genuine photos unchanged. Genuine photos
+shrunk are misread less often (``--downscales``, every cell the same or lower, e.g. OpenCV area
+at 5/6 0.133 -> 0.110): a shrink's pattern read on one axis now shows on the other too, and
+such a uniform reading needs exact columns.
+
 A peak's strength is its height over a power law fitted to the spectrum (a whitened height, so
 the natural fall-off of image spectra does not count; the signals and their spectra are
 :mod:`wildcam.cues.resampling_signals`); each signal has its own threshold,
@@ -171,6 +183,13 @@ EXIF_FRAME_MIN_STRENGTH = 16.0
 #: genuine photo affected (1.5 times: 37 recovered, 4 wrong)
 SECOND_AXIS_MIN_STRENGTH = 6.0
 SECOND_AXIS_DOMINANCE = 2.5
+#: and, in any of :data:`SECOND_AXIS_SIGNALS`, from this share of that signal's detection threshold
+#: (its ``margin``) if its runner-up is at most ``SECOND_AXIS_MAX_RUNNER_UP`` of it, whichever
+#: signal found the first axis (:func:`_promoted_across`). A JPEG re-save often leaves the first
+#: axis in one signal and the second just short in another
+SECOND_AXIS_MIN_MARGIN = 0.6
+SECOND_AXIS_MAX_RUNNER_UP = 0.6
+SECOND_AXIS_SIGNALS = ("predictor", "agreement")
 #: axes shorter than this give too few periods to trust
 MIN_LENGTH = 64
 #: a peak whose frequency the photo's own edge density repeats at more than this share of its
@@ -374,7 +393,9 @@ def _signal_trace(
     others = np.where(usable, whitened, 0.0)
     others[max(i - 3, 0) : i + 4] = 0.0
     threshold = min_strength * column.threshold_scale
-    countable = strength >= min(threshold, column.second_axis_min_strength)  # else the content need not be read
+    # else the content need not be read
+    countable = strength >= min(threshold, column.second_axis_min_strength,
+                                SECOND_AXIS_MIN_MARGIN * DEFAULT_MIN_STRENGTH * column.threshold_scale)
     content = height_near(edges(), i, len(whitened)) / strength if countable else 0.0
     detected = strength >= threshold and content <= CONTENT_RATIO
     return AxisTrace(1.0 / (1.0 - peak), strength, detected, float(others.max()), signal, content)
@@ -426,6 +447,7 @@ def detect_resampling(
         per_axis[axis] = {signal: _signal_trace(g, signal, min_strength, edges, spectra) for signal in signals}
     found = [_promoted(per_axis[1][signal], per_axis[0][signal]) for signal in signals]
     x, y = _strongest([t.x for t in found]), _strongest([t.y for t in found])
+    x, y = _promoted_across(x, y, per_axis[1], per_axis[0])
     if exact:
         x, y = _exactness_checked(x, y, lines)
     if dealias:
@@ -516,6 +538,27 @@ def _promoted(x: AxisTrace, y: AxisTrace) -> ResamplingTrace:
             weak = dataclasses.replace(weak, detected=True)
             x, y = (x, weak) if x.detected else (weak, y)
     return ResamplingTrace(x=x, y=y)
+
+
+def _promoted_across(x: AxisTrace, y: AxisTrace, x_signals: dict[str, AxisTrace],
+                     y_signals: dict[str, AxisTrace]) -> tuple[AxisTrace, AxisTrace]:
+    """``(x, y)`` with the undetected axis counted, when the other is detected, from its
+    strongest reading in :data:`SECOND_AXIS_SIGNALS` (``x_signals`` / ``y_signals``: each axis's
+    trace per signal) that reaches :data:`SECOND_AXIS_MIN_MARGIN` of its signal's threshold
+    with a runner-up of at most :data:`SECOND_AXIS_MAX_RUNNER_UP` of its height and is not the
+    content's period. Unlike :func:`_promoted` the two axes may show in different signals."""
+    if x.detected == y.detected:
+        return x, y
+    readings = y_signals if x.detected else x_signals
+    clear = [
+        t for name, t in readings.items()
+        if name in SECOND_AXIS_SIGNALS and t.margin >= SECOND_AXIS_MIN_MARGIN
+        and t.runner_up <= SECOND_AXIS_MAX_RUNNER_UP * t.strength and t.content <= CONTENT_RATIO
+    ]
+    if not clear:
+        return x, y
+    weak = dataclasses.replace(max(clear, key=lambda t: t.margin), detected=True)
+    return (x, weak) if x.detected else (weak, y)
 
 
 def _strongest(traces: list[AxisTrace]) -> AxisTrace:
