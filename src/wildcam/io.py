@@ -109,6 +109,17 @@ class LoadedImage:
         width, height = self.stored_size
         return (height, width) if self.orientation in _SIDES_SWAPPED else (width, height)
 
+    def require_full_size(self, purpose: str) -> None:
+        """Refuse a photo decoded smaller than its file for ``purpose`` (e.g. ``"restore"``),
+        which needs the file's own pixels.
+
+        Raises:
+            ValueError: ``decode_scale`` is not 1.
+        """
+        if self.decode_scale != 1:
+            raise ValueError(f"{self.path}: {purpose} needs the photo at its full size, "
+                             f"not decoded at 1/{self.decode_scale}")
+
     def to_file(self) -> np.ndarray:
         """3x3 map from ``pixels``' coordinates to the file's (the identity unless decoded
         smaller): ``x_file = (x + 0.5) s - 0.5`` with ``s = decode_scale``.

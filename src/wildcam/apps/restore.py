@@ -164,9 +164,7 @@ def restore_photo(image: LoadedImage, calibrate: Callable[..., Any], original: I
         ValueError: the photo was decoded smaller than its file (``image.decode_scale``): the
             trace an edit leaves is in the file's own pixels.
     """
-    if image.decode_scale != 1:
-        raise ValueError(f"{image.path}: restore needs the photo at its full size, "
-                         f"not decoded at 1/{image.decode_scale}")
+    image.require_full_size("restore")  # the trace an edit leaves is in the file's own pixels
     blank = blank_reason(check_image_size(image).pixels)
     if blank is not None:
         raise CalibrationError(f"{blank}: there is no content to show an edit")

@@ -148,9 +148,7 @@ def uncalibrated_pose(
     """
     images = (image1, image2)
     for image in images:
-        if image.decode_scale != 1:  # the matches would be in its decoded pixels, K in the file's
-            raise ValueError(f"{image.path}: pose needs the photo at its full size, "
-                             f"not decoded at 1/{image.decode_scale}")
+        image.require_full_size("pose")  # the matches would be in its decoded pixels, K in the file's
     if same_camera and K1 is not None and K2 is not None:
         raise ValueError("same_camera takes at most one known K")
     if same_camera and image1.size != image2.size:

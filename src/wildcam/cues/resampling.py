@@ -393,9 +393,10 @@ def _signal_trace(
     others = np.where(usable, whitened, 0.0)
     others[max(i - 3, 0) : i + 4] = 0.0
     threshold = min_strength * column.threshold_scale
-    # else the content need not be read
-    countable = strength >= min(threshold, column.second_axis_min_strength,
-                                SECOND_AXIS_MIN_MARGIN * DEFAULT_MIN_STRENGTH * column.threshold_scale)
+    floors = [threshold, column.second_axis_min_strength]  # under every floor the content need not be read
+    if signal in SECOND_AXIS_SIGNALS:  # _promoted_across may count it from a lower one
+        floors.append(SECOND_AXIS_MIN_MARGIN * DEFAULT_MIN_STRENGTH * column.threshold_scale)
+    countable = strength >= min(floors)
     content = height_near(edges(), i, len(whitened)) / strength if countable else 0.0
     detected = strength >= threshold and content <= CONTENT_RATIO
     return AxisTrace(1.0 / (1.0 - peak), strength, detected, float(others.max()), signal, content)
