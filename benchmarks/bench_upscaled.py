@@ -21,6 +21,11 @@ zoom (``no trace`` reads the crop as a genuine photo, its focal ``factor`` times
 content is read right). Session 29's rule for uniform readings at a shrink's short period
 (:func:`wildcam.cues.resampling_checks.integer_period`) takes the trace from such zooms at simple ratios
 (1.25, 4/3, 1.5) whose columns are not clearly exact; this measures what that costs.
+``--zoom --crop-first`` makes the zoom the way a phone does: the centre window of ``1 / factor``
+of the photo is cut first and enlarged to the photo's size. Its pattern is then centred on the
+photo's origin, as a whole photo's is, and session 37's rule
+(:func:`wildcam.cues.resampling.resampled_as_a_whole`) sets the trace aside: this measures what
+that costs.
 """
 
 from __future__ import annotations
@@ -52,6 +57,8 @@ def main() -> None:
     parser.add_argument("--interpolation", choices=sorted(INTERPOLATIONS), default="bicubic")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--zoom", action="store_true", help="crop each enlargement back to the photo's size, centred")
+    parser.add_argument("--crop-first", action="store_true",
+                        help="with --zoom: cut the centre window first, then enlarge it to the photo's size")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     cal = Calibrator(args.weights)
@@ -68,16 +75,25 @@ def main() -> None:
                 truth = truth.resized(pixels.shape[1], pixels.shape[0])
             photos.append((pixels, truth))
     edit = "enlarged and cropped back, centred (a digital zoom)" if args.zoom else "enlarged as a whole"
+    if args.zoom and args.crop_first:
+        edit = "centre window cut and enlarged to the photo's size (a phone's digital zoom)"
     print(f"{len(photos)} photos, {edit} ({args.interpolation}), EXIF ignored")
     print(f"{'factor':>6}  {'default':>8}  {'no trace':>8}  {'ratio':>6}  {'whole':>5}  readings")
     for factor in (float(f) for f in args.factors.split(",")):
         default, plain, whole, readings = [], [], 0, Counter()
         for pixels, truth in photos:
             h, w = pixels.shape[:2]
-            size = (round(w * factor), round(h * factor))
-            big = cv2.resize(pixels, size, interpolation=INTERPOLATIONS[args.interpolation])
-            k = truth.resized(big.shape[1], big.shape[0])
-            if args.zoom:  # back to the photo's size, centred
+            if args.zoom and args.crop_first:
+                cw, ch = round(w / factor), round(h / factor)
+                x0, y0 = (w - cw) // 2, (h - ch) // 2
+                window, k = pixels[y0 : y0 + ch, x0 : x0 + cw], truth.cropped(x0, y0, cw, ch)
+                big = cv2.resize(window, (w, h), interpolation=INTERPOLATIONS[args.interpolation])
+                k = k.resized(w, h)
+            else:
+                size = (round(w * factor), round(h * factor))
+                big = cv2.resize(pixels, size, interpolation=INTERPOLATIONS[args.interpolation])
+                k = truth.resized(big.shape[1], big.shape[0])
+            if args.zoom and not args.crop_first:  # back to the photo's size, centred
                 x0, y0 = (big.shape[1] - w) // 2, (big.shape[0] - h) // 2
                 big, k = np.ascontiguousarray(big[y0 : y0 + h, x0 : x0 + w]), k.cropped(x0, y0, w, h)
             result = cal.calibrate(big, use_exif=False)

@@ -216,7 +216,10 @@ def test_a_photo_upscaled_by_five_is_calibrated_as_its_own_frame():
     genuine = Intrinsics(360.0, 360.0, 239.5, 179.5, 480, 360)  # 67 deg across
     truth = genuine.scaled(4.6, 4.6)
     cal = Calibrator(network=TwoSizePerfectNet([genuine, truth], 320), long_side=320)
-    result = cal.calibrate(upscaled, "auto")
+    # the default sets such a trace aside (centred on the photo's origin: a whole photo resampled);
+    # the reading it would otherwise take is still the whole photo's
+    assert detect_resampling(upscaled).set_aside_because == resampling.WHOLE_PHOTO_REASON
+    result = cal.calibrate(upscaled, "auto", trace=detect_resampling(upscaled, whole_photo=False))
     trace = result.evidence["resampling"]
     assert trace["scale"] == pytest.approx([4.6, 4.6], rel=0.01) and trace["beyond_2x"] == [True, True]
     k = result.intrinsics
@@ -247,10 +250,12 @@ def test_detect_resampling_promotes_a_clear_second_axis(monkeypatch):
     traces = {1: resampling.AxisTrace(1.5, 30.0, True, 5.0), 0: resampling.AxisTrace(1.2, 9.0, False, 3.0)}
     monkeypatch.setattr(resampling, "axis_lines", lambda grey, axis: axis)  # the "lines" name their axis
     monkeypatch.setattr(resampling, "_signal_trace", lambda axis, signal, min_strength, edges, spectra: traces[axis])
-    trace = resampling.detect_resampling(np.zeros((100, 100), np.uint8), dealias=False, exact=False)
+    trace = resampling.detect_resampling(np.zeros((100, 100), np.uint8), dealias=False, exact=False,
+                                         whole_photo=False)
     assert trace.y.detected and trace.scale == (1.5, 1.2)
     traces[0] = resampling.AxisTrace(1.2, 9.0, False, 6.0)  # a runner-up too close: noise
-    assert resampling.detect_resampling(np.zeros((100, 100), np.uint8), dealias=False, exact=False).scale == (1.5, 1.0)
+    assert resampling.detect_resampling(np.zeros((100, 100), np.uint8), dealias=False, exact=False,
+                                        whole_photo=False).scale == (1.5, 1.0)
 
 
 def test_a_uniform_enlargement_is_undone_for_the_simple_camera_too():
@@ -439,14 +444,20 @@ def test_a_whole_photo_enlarged_uniformly_is_read_as_its_own_frame():
     h, w = photo.shape[:2]
     upscaled = cv2.resize(photo, (round(w * factor), round(h * factor)), interpolation=cv2.INTER_CUBIC)
     cal = Calibrator()
-    result = cal.calibrate(upscaled, use_exif=False)
+    plain = cal.calibrate(photo, use_exif=False).intrinsics
+    # read without the origin rule, which sets the trace aside first (a pattern centred on the
+    # photo's first row and column), the scene evidence decides for the whole photo as well
+    result = cal.calibrate(upscaled, use_exif=False, trace=detect_resampling(upscaled, whole_photo=False))
     reading = result.evidence["reading"]
     assert reading["whole_photo"] and reading["log_odds_whole_photo"] > WHOLE_PHOTO_LOG_ODDS
-    assert "principal_point" not in result.evidence
-    plain = cal.calibrate(photo, use_exif=False).intrinsics
-    assert result.intrinsics.fx == pytest.approx(factor * plain.fx, rel=0.1)
-    size = result.intrinsics.size
-    assert (result.intrinsics.cx, result.intrinsics.cy) == pytest.approx(((size[0] - 1) / 2, (size[1] - 1) / 2), abs=1)
+    default = cal.calibrate(upscaled, use_exif=False)
+    assert default.evidence["resampling"]["set_aside"] == resampling.WHOLE_PHOTO_REASON
+    for answer in (result, default):
+        assert "principal_point" not in answer.evidence
+        assert answer.intrinsics.fx == pytest.approx(factor * plain.fx, rel=0.1)
+        size = answer.intrinsics.size
+        assert (answer.intrinsics.cx, answer.intrinsics.cy) == pytest.approx(((size[0] - 1) / 2, (size[1] - 1) / 2),
+                                                                          abs=1)
 
 
 def test_whole_photo_reading_compares_the_scene_evidence_of_the_two_priors():
@@ -488,7 +499,7 @@ def test_a_shrink_read_as_an_enlargement_is_not_counted():
     photo = _texture(3, 640, 480)
     for interpolation in (cv2.INTER_AREA, cv2.INTER_LINEAR):
         small = cv2.resize(photo, (384, 288), interpolation=interpolation)
-        misread = detect_resampling(small, exact=False)
+        misread = detect_resampling(small, exact=False, whole_photo=False)
         assert misread.detected and abs(misread.x.factor - 1.5) < 0.01  # the misreading this guards against
         trace = detect_resampling(small)
         assert not trace.detected
@@ -563,10 +574,10 @@ def test_a_shrink_by_three_quarters_is_not_read_as_an_enlargement():
     rng = np.random.default_rng(0)
     photo = cv2.GaussianBlur((rng.random((480, 640)) * 255).astype(np.uint8), (0, 0), 1.0)
     small = cv2.resize(photo, (480, 360), interpolation=cv2.INTER_AREA)
-    raw = detect_resampling(small, exact=False)
+    raw = detect_resampling(small, exact=False, whole_photo=False)
     assert raw.x.detected and raw.y.detected and abs(raw.x.factor - 1.5) < 0.003  # the misreading
-    assert not detect_resampling(small).detected
-    enlarged = cv2.resize(photo[:320, :427], (640, 480), interpolation=cv2.INTER_LINEAR)  # 1.499 x 1.5
+    assert not detect_resampling(small, whole_photo=False).detected
+    enlarged = cv2.resize(photo, (960, 720), interpolation=cv2.INTER_LINEAR)[37:517, 51:691]  # cropped back
     assert detect_resampling(enlarged).detected
 
 
@@ -590,7 +601,8 @@ def test_a_shrink_read_on_one_axis_is_set_aside_when_its_partner_peaks_at_the_sa
     monkeypatch.setattr(resampling, "shrink_partner", lambda x, y: False)
     assert not detect_resampling(small).detected
     monkeypatch.setattr(resampling, "_promoted_across", lambda x, y, x_signals, y_signals: (x, y))
-    before = detect_resampling(small)
+    assert detect_resampling(small).set_aside_because == resampling.WHOLE_PHOTO_REASON  # session 37's rule alone
+    before = detect_resampling(small, whole_photo=False)
     assert before.x.detected and not before.y.detected and before.x.factor == pytest.approx(1.125, abs=0.002)
 
 
@@ -672,3 +684,112 @@ def test_a_second_axis_from_another_signal_needs_a_clear_reading():
     assert not promoted(found, quiet, {}, {"smoothness": reading(1.3, 0.9, 0.1, "smoothness")})[1].detected
     neither = promoted(quiet, quiet, clear, clear)
     assert not neither[0].detected and not neither[1].detected
+
+
+# ----------------------------------------------------------- whole photos resampled (session 37)
+@settings(max_examples=12, deadline=None)
+@given(factor=st.floats(1.15, 1.85), offset=st.integers(0, 40))
+def test_the_origin_phase_moves_with_the_crop_offset(factor, offset):
+    """A whole photo enlarged (half-pixel convention) has its pattern centred on its first column;
+    cropped ``d`` columns in, the pattern lies ``2 d f`` half-periods off (``f = 1 - 1 / s``)."""
+    photo = _texture(11, 320, 240)
+    big = cv2.resize(photo, (round(320 * factor), 240), interpolation=cv2.INTER_LINEAR)
+    factor = big.shape[1] / 320  # the factor of the integer size
+    lines = cv2.cvtColor(big[:, offset:], cv2.COLOR_RGB2GRAY).astype(np.float32)
+    measured, snr, shift = resampling_checks.origin_phase(lines, factor)
+    assert snr > 10 and abs(shift) < 0.3
+    expected = 2.0 * offset * (1.0 - 1.0 / factor)
+    distance = min(abs((measured - sign * expected + 0.5) % 1.0 - 0.5) for sign in (1.0, -1.0))
+    assert distance < 0.06
+
+
+def test_a_shrunk_camera_jpegs_block_grid_is_set_aside():
+    """A JPEG's 8-pixel block grid shrunk by 0.9 repeats every 7.2 pixels, the pattern of an
+    enlargement by 1 / (1 - 1 / 7.2) = 1.161, on both axes; it is centred on the photo's origin,
+    and the trace is set aside. Read on one axis only (a lighter compression), the same pattern on
+    the other axis says so."""
+    photo = np.asarray(Image.open(DATA / "tum_office.jpg").convert("RGB"))
+    h, w = photo.shape[:2]
+    for quality, axes in ((70, (True, True)), (80, (True, False))):
+        small = cv2.resize(jpeg_round_trip(photo, quality), (round(w * 0.9), round(h * 0.9)),
+                           interpolation=cv2.INTER_AREA)
+        raw = detect_resampling(small, whole_photo=False)
+        assert (raw.x.detected, raw.y.detected) == axes and raw.x.factor == pytest.approx(1 / (1 - 1 / 7.2), abs=0.002)
+        trace = detect_resampling(small)
+        assert not trace.detected and trace.set_aside_because == resampling.WHOLE_PHOTO_REASON
+        assert trace.as_dict()["set_aside"] == resampling.WHOLE_PHOTO_REASON
+
+
+def test_the_papers_edits_keep_their_traces():
+    """The paper's edit crops an enlargement at a random offset, so the origin rule leaves its
+    traces but for a chance: two factors alike (6 % of the edits) whose two phases both fall
+    within the tolerance (about 4 % of those). Of these 40 edits one is such (HoloLens, seed 5:
+    1.806 x 1.808, phases 0.03 and 0.095 half-periods)."""
+    found, set_aside = 0, 0
+    for name in ("tum_office.jpg", "hololens.jpg"):
+        photo = np.asarray(Image.open(DATA / name).convert("RGB"))
+        h, w = photo.shape[:2]
+        for seed in range(20):
+            edited, _, _ = random_resize_crop(photo, Intrinsics(500.0, 500.0, (w - 1) / 2, (h - 1) / 2, w, h),
+                                              np.random.default_rng(seed))
+            trace = detect_resampling(edited)
+            set_aside += trace.set_aside_because == resampling.WHOLE_PHOTO_REASON
+            found += trace.detected
+    assert set_aside <= 2 and found >= 34
+
+
+def test_a_whole_photo_stretched_on_one_axis_keeps_its_reading():
+    """Enlarged along x only, the other axis shows no pattern: a stretch, not a shrink's grid."""
+    photo = np.asarray(Image.open(DATA / "tum_office.jpg").convert("RGB"))
+    stretched = cv2.resize(photo, (960, 480), interpolation=cv2.INTER_LINEAR)
+    trace = detect_resampling(stretched)
+    assert trace.set_aside_because is None and trace.x.detected and not trace.y.detected
+    assert trace.x.factor == pytest.approx(1.5, abs=0.01)
+
+
+def test_resampled_as_a_whole_on_given_phases(monkeypatch):
+    """The rule on given phases (``(offset, snr)`` by axis and reading): every detected reading
+    centred; two readings alike to the rounding of a uniform resize need nothing more; others
+    need one reading to show, clear and centred, on the other axis as well."""
+    lines = {1: np.zeros((4, 640)), 0: np.zeros((4, 480))}  # only their lengths are read
+    phases: dict[tuple[int, float], tuple[float, ...]] = {}
+    monkeypatch.setattr(resampling, "origin_phase", lambda g, reading: resampling_checks.OriginPhase(
+        *phases.get((np.shape(g)[-1], round(reading, 4)), (0.4, 1.0, 0.0))))
+
+    def trace(sx, sy):
+        return resampling.ResamplingTrace(resampling.AxisTrace(sx or 1.0, 30.0, sx is not None),
+                                          resampling.AxisTrace(sy or 1.0, 30.0, sy is not None))
+
+    assert not resampling.resampled_as_a_whole(trace(None, None), lines)
+    phases.update({(640, 1.1765): (0.03, 20.0, 0.0), (480, 1.1766): (-0.05, 15.0, 0.0)})
+    assert resampling.resampled_as_a_whole(trace(1.1765, 1.1766), lines)  # one factor, both centred
+    phases[(480, 1.1766)] = (0.2, 15.0, 0.0)
+    assert not resampling.resampled_as_a_whole(trace(1.1765, 1.1766), lines)  # y off its origin
+    phases.update({(640, 1.157): (0.04, 20.0, 0.0), (480, 1.136): (-0.05, 20.0, 0.0)})
+    assert not resampling.resampled_as_a_whole(trace(1.157, 1.136), lines)  # alike within 0.02, not 0.005
+    phases[(480, 1.157)] = (0.02, 2.0, 0.0)  # x's reading on y: centred but not clear
+    assert not resampling.resampled_as_a_whole(trace(1.157, 1.136), lines)
+    phases[(480, 1.157)] = (0.02, 5.0, 1.5)  # clear, but another frequency's peak (y's own)
+    assert not resampling.resampled_as_a_whole(trace(1.157, 1.136), lines)
+    phases[(480, 1.157)] = (0.02, 5.0, 0.2)
+    assert resampling.resampled_as_a_whole(trace(1.157, 1.136), lines)
+    assert resampling.resampled_as_a_whole(trace(1.157, None), lines)  # one axis, its reading across
+    phases[(480, 1.157)] = (0.3, 5.0, 0.2)
+    assert not resampling.resampled_as_a_whole(trace(1.157, None), lines)
+
+
+FOX_FRAME = SHARED_DATA / "calibrated" / "phone_fox" / "data__nerf__fox__images__0021.jpg"
+
+
+@pytest.mark.skipif(not FOX_FRAME.is_file(), reason="needs ../shared/data")
+def test_a_video_frame_shrunk_from_1920_to_1600_is_calibrated_as_genuine():
+    """The ``phone_fox`` frames are camera JPEGs of 1080 x 1920 shrunk to 900 x 1600 (5/6): their
+    8-pixel block grid repeats every 6.67 pixels, which the trace reads as an enlargement by
+    1.1765 on both axes (before session 37 the calibration took them for crops of an
+    enlargement: focal 18 % long, K non-square). The pattern is centred on the photo's origin."""
+    item = load_image(FOX_FRAME)
+    raw = detect_resampling(item.pixels, whole_photo=False)
+    assert raw.detected and raw.y.factor == pytest.approx(1 / (1 - 1 / (8 * 5 / 6)), abs=0.002)
+    result = Calibrator().calibrate(item, use_exif=False)
+    assert result.evidence["resampling"]["set_aside"] == resampling.WHOLE_PHOTO_REASON
+    assert result.camera_model == "simple" and result.intrinsics.fx == result.intrinsics.fy

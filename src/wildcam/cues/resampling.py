@@ -101,6 +101,16 @@ shrunk are misread less often (``--downscales``, every cell the same or lower, e
 at 5/6 0.133 -> 0.110): a shrink's pattern read on one axis now shows on the other too, and
 such a uniform reading needs exact columns.
 
+A trace whose pattern is centred on the photo's first row and column is set aside
+(:func:`resampled_as_a_whole`, session 37): the whole photo was resampled, not cropped from an
+enlargement. An upscaled whole photo puts its pattern there, and so does a camera JPEG shrunk
+as a whole, whose 8-pixel block grid the trace reads as an enlargement by ``1 / (1 - 1 / (8 q))``
+(1.1765 for 1920 -> 1600 px); the paper's edit, cut at a random offset, puts it anywhere. The
+calibration then takes the photo as it is, which is right for both (a whole photo upscaled has
+the K of its own frame). A digital zoom made the way phones make it, the centre cut first and
+then enlarged, looks the same and is taken as a genuine photo too: without EXIF its focal is
+then ``1 / factor`` of the truth (``bench_upscaled.py --zoom --crop-first``).
+
 A peak's strength is its height over a power law fitted to the spectrum (a whitened height, so
 the natural fall-off of image spectra does not count; the signals and their spectra are
 :mod:`wildcam.cues.resampling_signals`); each signal has its own threshold,
@@ -125,10 +135,15 @@ from .resampling_checks import (
     ALIAS_READINGS,
     INTEGER_PERIOD_MAX_EXACTNESS,
     MAX_EXACTNESS,
+    ORIGIN_PARTNER_MAX_SHIFT,
+    ORIGIN_PARTNER_MIN_SNR,
+    ORIGIN_PHASE_TOLERANCE,
+    ORIGIN_UNIFORM_TOLERANCE,
     UNIFORM_MAX_EXACTNESS,
     band_limit_score,
     column_exactness,
     integer_period,
+    origin_phase,
 )
 from .resampling_signals import (
     agreement_spectrum,
@@ -147,6 +162,7 @@ __all__ = [
     "INTERPOLATING_SIGNALS",
     "SIGNALS",
     "TRACE_MIN_JPEG_QUALITY",
+    "WHOLE_PHOTO_REASON",
     "AxisTrace",
     "ColumnSignal",
     "ResamplingTrace",
@@ -156,6 +172,7 @@ __all__ = [
     "jpeg_caveat",
     "predictor_signal",
     "repeat_signal",
+    "resampled_as_a_whole",
     "smoothness_signal",
     "undo_enlargement",
     "undone_geometry",
@@ -328,7 +345,8 @@ AGREEMENT_THRESHOLD_SCALE = 0.75
 #: genuine photos of the benchmark folders raise the alarms of the smoothness signal alone (0.7 %
 #: at their stored size: one digitally zoomed consumer photo) and that photo at 640 px too; the
 #: frames of ``phone_fox`` (left out there: distorted) show one factor, 1.176 along y, in 39 of
-#: 50 (13 with the smoothness signal alone), which looks like the video's own scaling. The
+#: 50 (13 with the smoothness signal alone): the 8-pixel JPEG block grid of 1920-px frames shrunk
+#: to 1600 (period 6.67), which :func:`resampled_as_a_whole` sets aside since session 37. The
 #: predictor's block-grid peaks can dominate the other two bands (phone video frames shrunk to
 #: 640 px peaked at 2 / 8), so it never reads the JPEG bands: factors near 8/7, 4/3 and 8/5 are
 #: left to the smoothness.
@@ -418,14 +436,18 @@ def _signal_spectrum(
 
 
 def detect_resampling(
-    image: np.ndarray, min_strength: float = DEFAULT_MIN_STRENGTH, *, dealias: bool = True, exact: bool = True
+    image: np.ndarray, min_strength: float = DEFAULT_MIN_STRENGTH, *, dealias: bool = True, exact: bool = True,
+    whole_photo: bool = True,
 ) -> ResamplingTrace:
     """Per-axis enlargement of an ``(H, W)`` / ``(H, W, 3)`` image (uint8, or float in [0, 1]).
     ``dealias``: read an axis as enlarged by more than 2 where its band limit says so (see
     :data:`ALIAS_READINGS`); False gives the raw readings, all in ``(1, 2)``. ``exact``: count a
     detected axis only where some of its columns are exact mixes of their neighbours
-    (:func:`column_exactness`, :data:`MAX_EXACTNESS`), which a shrink's pattern lacks. An image
-    of two grey levels is read by the repeat signal alone (:data:`INTERPOLATING_SIGNALS`).
+    (:func:`column_exactness`, :data:`MAX_EXACTNESS`), which a shrink's pattern lacks.
+    ``whole_photo``: set the trace aside when its pattern is centred on the photo's first row and
+    column (:func:`resampled_as_a_whole`): the whole photo was resampled, not cropped from an
+    enlargement. An image of two grey levels is read by the repeat signal alone
+    (:data:`INTERPOLATING_SIGNALS`).
 
     >>> import numpy as np, cv2
     >>> rng = np.random.default_rng(0)
@@ -453,7 +475,59 @@ def detect_resampling(
         x, y = _exactness_checked(x, y, lines)
     if dealias:
         x, y = _dealiased(x, lines[1]), _dealiased(y, lines[0])
-    return ResamplingTrace(x=x, y=y)
+    trace = ResamplingTrace(x=x, y=y)
+    if whole_photo and resampled_as_a_whole(trace, lines):
+        return trace.set_aside(WHOLE_PHOTO_REASON)
+    return trace
+
+
+#: why :func:`detect_resampling` sets aside a trace that :func:`resampled_as_a_whole` finds
+WHOLE_PHOTO_REASON = ("its pattern is centred on the photo's first row and column: the whole photo was resampled "
+                      "(an upscale, or a shrunk JPEG's block grid), not cropped from an enlargement")
+
+
+def resampled_as_a_whole(trace: ResamplingTrace, lines: dict[int, np.ndarray]) -> bool:
+    """Whether a detected trace's pattern is the whole photo's pixel grid resampled: every
+    detected axis's pattern centred on the photo's first column or row
+    (:func:`~wildcam.cues.resampling_checks.origin_phase` within
+    :data:`~wildcam.cues.resampling_checks.ORIGIN_PHASE_TOLERANCE`), and, unless both axes read
+    one factor (within :data:`~wildcam.cues.resampling_checks.ORIGIN_UNIFORM_TOLERANCE`), some
+    detected reading also showing, clear and centred, at its own frequency on the other axis
+    (:data:`~wildcam.cues.resampling_checks.ORIGIN_PARTNER_MIN_SNR`,
+    :data:`~wildcam.cues.resampling_checks.ORIGIN_PARTNER_MAX_SHIFT`). ``lines``: the prepared
+    lines by axis (1 for x, 0 for y).
+
+    A whole photo enlarged (an upscale for display, a video frame scaled up) and a camera JPEG
+    shrunk (its 8-pixel block grid, which the trace reads as an enlargement by
+    ``1 / (1 - 1 / (8 q))``; most photos on the web) both put the pattern there, on both axes at
+    once when the resize was uniform. The paper's edit crops an enlargement at a random offset,
+    which puts its pattern at a random phase: both axes centred by chance on about 4 % of the
+    edits, and a reading on the other axis as well almost never; two factors alike to 0.005 are
+    rare. Measured in session 37 (MODEL.md): ``bench_resampling.py`` finds the same edits in every
+    column (unsaved, JPEG 75-95, stored and 640 px), and genuine photos re-saved at quality 90 are
+    misread half as often (0.014 -> 0.007); genuine photos shrunk (``--downscales``, 640 px) are
+    misread less, e.g. OpenCV area at 5/6 0.110 -> 0.030 and at 25/32 0.080 -> 0.008, PIL bicubic
+    at 0.9 0.153 -> 0.054; whole photos upscaled by 1.25-3 are calibrated as they are
+    (``bench_upscaled.py``: e_f 0.153-0.253 -> 0.067-0.102); all 12 ``phone_fox`` frames
+    checked (camera JPEGs shrunk by 5/6) are set aside (e_f 0.479 -> 0.277). The price: a digital
+    zoom made by cutting the centre and enlarging it reads as a whole photo too (``--zoom
+    --crop-first``, at 1.8 0.115 -> 0.231 without EXIF). A whole photo stretched on one axis keeps
+    its reading: the other axis shows no pattern."""
+    readings = [(t.factor / (t.factor - 1.0) if t.aliased else t.factor, axis)
+                for t, axis in ((trace.x, 1), (trace.y, 0)) if t.detected]
+    if not readings:
+        return False
+    if not all(abs(origin_phase(lines[axis], reading).offset) <= ORIGIN_PHASE_TOLERANCE for reading, axis in readings):
+        return False
+    if len(readings) == 2 and abs(math.log(readings[0][0] / readings[1][0])) <= ORIGIN_UNIFORM_TOLERANCE:
+        return True
+
+    def shows_across(reading: float, axis: int) -> bool:
+        across = origin_phase(lines[1 - axis], reading)
+        return (across.snr >= ORIGIN_PARTNER_MIN_SNR and abs(across.offset) <= ORIGIN_PHASE_TOLERANCE
+                and abs(across.shift) <= ORIGIN_PARTNER_MAX_SHIFT)
+
+    return any(shows_across(reading, axis) for reading, axis in readings)
 
 
 def grey_levels(grey: np.ndarray) -> int:

@@ -9,21 +9,33 @@ measurements on the photo's lines (``(rows, n)`` grey levels along one axis) tel
 * a shrink by ``p / q`` repeats its kernel's phases every ``p`` output pixels; only an
   enlargement makes some columns exact linear mixes of their neighbours
   (:func:`column_exactness`), and a shrink's readings lie at short whole-pixel periods
-  (:func:`integer_period`).
+  (:func:`integer_period`);
+* a pattern of the whole photo's pixel grid, resampled as a whole (an upscaled photo, or a
+  camera JPEG's 8-pixel block grid after a shrink), is centred on the photo's first row and
+  column, where a crop of an enlargement, cut at an offset, has its pattern at a phase the
+  offset sets (:func:`origin_phase`).
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
+from .resampling_signals import predictor_signal, smoothness_signal
+
 __all__ = [
+    "ORIGIN_PARTNER_MAX_SHIFT",
+    "ORIGIN_PARTNER_MIN_SNR",
+    "ORIGIN_PHASE_TOLERANCE",
+    "ORIGIN_UNIFORM_TOLERANCE",
     "ALIAS_MAX_SCORE",
     "ALIAS_READINGS",
     "EXACT_FLOOR",
     "EXACT_PHASE_BINS",
     "EXACT_TAPS",
+    "OriginPhase",
     "INTEGER_PERIOD_BINS",
     "INTEGER_PERIOD_MAX",
     "INTEGER_PERIOD_MAX_EXACTNESS",
@@ -32,6 +44,7 @@ __all__ = [
     "band_limit_score",
     "column_exactness",
     "integer_period",
+    "origin_phase",
 ]
 
 #: an enlargement by ``s > 2`` shows its pattern at the frequency of ``s / (s - 1)``. A reading
@@ -93,6 +106,39 @@ UNIFORM_MAX_EXACTNESS = -0.03
 INTEGER_PERIOD_MAX = 12
 INTEGER_PERIOD_BINS = 0.3
 INTEGER_PERIOD_MAX_EXACTNESS = -0.08
+#: a reading's pattern is centred on the photo's first column (:func:`origin_phase`) when its phase
+#: is within this many half-periods of it. Measured in session 37 (the photos of the benchmark
+#: folders at 640 px, 15-20 per folder): whole photos enlarged by 1.25-2.5 (bicubic, bilinear)
+#: lie at 0.00 +- 0.02-0.05 (96 % of 174 axes within 0.1); the paper's edits, cropped at random
+#: offsets, spread evenly (20 % of 216 axes within 0.1); the 8-pixel block grid of camera JPEGs
+#: shrunk by 5/6 (the ``phone_fox`` frames, 1920 -> 1600 px) within 0.1 on 83 % of 30 axes
+ORIGIN_PHASE_TOLERANCE = 0.1
+#: the phase of a reading measured on the other axis counts only where the pattern shows there:
+#: the component over the median of its neighbours (+-30 frequency bins) at least this. The other
+#: axis at a one-axis edit's reading measured a median of 1.5; a shrunk camera JPEG's 7.0 (its
+#: block grid is on both axes)
+ORIGIN_PARTNER_MIN_SNR = 3.0
+#: ... and at the reading's own frequency, within this many of the other axis's frequency bins: a
+#: uniform resize shows one frequency on both axes to the rounding of its sizes (under 0.4 bins
+#: at 480 px), where two alike factors of the paper's edit (1.847 x 1.862) lie 2 bins apart and
+#: the other axis's own peak would be taken for the reading's
+ORIGIN_PARTNER_MAX_SHIFT = 0.5
+#: a whole photo resized uniformly reads one factor on both axes to the rounding of its sizes: two
+#: readings within this (``|log(sx / sy)|``) need no more (a block grid shrunk by 5/6 read 1.1765 and
+#: 1.1766); two readings further apart, even within the trace's own
+#: :data:`~wildcam.cues.resampling.UNIFORM_TOLERANCE` of 0.02, need one of them on the other axis too.
+#: The paper's edits draw two factors alike within 0.02 about 6 % of the time, and with both
+#: phases centred by chance they lost their traces (3 of 200 at 640 px in ``bench_resampling.py``)
+ORIGIN_UNIFORM_TOLERANCE = 0.005
+#: where each column signal's first value lies (its column in the photo)
+_SIGNAL_START = {"predictor": 2, "smoothness": 1}
+#: the frequency search of :func:`origin_phase`: +-40 steps of 0.05 bins
+_PHASE_SEARCH_STEPS = 40
+_PHASE_SEARCH_STEP = 0.05
+#: the neighbouring frequencies (+- bins) the component is compared with
+_PHASE_NOISE_BINS = 30
+#: rows (columns) of an axis the rows of a block grid or a pattern are averaged over
+_PHASE_LINES = 512
 #: rows (columns) of an axis the band-limit score averages, evenly spaced
 _BAND_LIMIT_LINES = 256
 #: the cap on :func:`band_limit_score`'s second term (log10 units)
@@ -208,3 +254,73 @@ def integer_period(reading: float, length: int, max_period: int = INTEGER_PERIOD
         if k >= 1 and abs(frequency - k / p) <= tolerance:
             return k, p
     return None
+
+
+class OriginPhase(NamedTuple):
+    """Where a reading's pattern lies along an axis (:func:`origin_phase`).
+
+    Attributes:
+        offset: the pattern's phase from the photo's first column, in half-periods, in
+            ``[-0.5, 0.5)``: near 0 for a whole photo resampled.
+        snr: the component's modulus over the median of its neighbours' (dimensionless).
+        shift: how far from the reading's frequency the component was largest, in frequency
+            bins (``1 / n``) of the axis.
+    """
+
+    offset: float
+    snr: float
+    shift: float
+
+
+def origin_phase(lines: np.ndarray, reading: float) -> OriginPhase:
+    """Where the periodic pattern of the reading ``r`` (in ``(1, 2]``, before any dealiasing) lies
+    along ``lines`` (``(rows, n)`` grey levels along one axis), relative to the photo's first
+    column, and how clearly the pattern shows.
+
+    A photo resampled as a whole by the usual half-pixel convention (OpenCV, PIL, PyTorch: output
+    ``x`` reads input ``(x + 0.5) / s - 0.5``) has its pattern symmetric about ``x = -0.5``: an
+    enlargement's interpolation phase, and the pixel grid of the original it came from (a camera
+    JPEG's 8-pixel block grid, shrunk by ``q``, lies at ``8 q k - 0.5``). Its component at the
+    reading's frequency ``f = 1 - 1 / r`` then has the phase ``pi f`` or ``pi f + pi`` at
+    ``x = 0``. A crop at offset ``o`` moves the pattern by ``o``, so a crop of an enlargement has
+    its pattern anywhere. ``offset`` is the phase's distance from that, in half-periods, in
+    ``[-0.5, 0.5)``: near 0 for a whole photo resampled.
+
+    The component is the Hann-windowed Fourier sum of the predictor and of the smoothness signal
+    (:func:`~wildcam.cues.resampling_signals.predictor_signal`,
+    :func:`~wildcam.cues.resampling_signals.smoothness_signal`), each at the frequency near ``f``
+    where it is largest within 2 bins (a step of 0.05 bins: the phase is read at ``x = 0``, far
+    from the window's centre, so the frequency must be exact), the signal with the clearer
+    component taken. A photo too short to measure gives ``OriginPhase(0.0, 0.0, 0.0)``.
+
+    >>> import cv2
+    >>> rng = np.random.default_rng(0)
+    >>> photo = cv2.GaussianBlur((rng.random((200, 300)) * 255).astype(np.uint8), (0, 0), 0.8)
+    >>> big = cv2.resize(photo, (450, 200), interpolation=cv2.INTER_LINEAR).astype(np.float32)
+    >>> whole = origin_phase(big, 1.5)   # the whole photo enlarged: centred on its origin
+    >>> abs(whole.offset) < 0.05, whole.snr > 10, abs(whole.shift) < 0.2
+    (True, True, True)
+    >>> abs(origin_phase(big[:, 7:], 1.5).offset) > 0.3   # a crop 7 columns in: a third of a period off
+    True
+    """
+    g = np.asarray(lines, dtype=np.float32)
+    g = g[:: max(1, math.ceil(g.shape[0] / _PHASE_LINES))]
+    frequency = 1.0 - 1.0 / reading
+    best = OriginPhase(0.0, 0.0, 0.0)
+    for name, compute in (("predictor", predictor_signal), ("smoothness", smoothness_signal)):
+        signal = compute(g)
+        n = len(signal)
+        if n < 2 * _PHASE_NOISE_BINS:
+            continue
+        x = np.arange(n) + _SIGNAL_START[name]
+        weighted = np.hanning(n) * (signal - signal.mean())
+        search = frequency + np.arange(-_PHASE_SEARCH_STEPS, _PHASE_SEARCH_STEPS + 1) * _PHASE_SEARCH_STEP / n
+        sums = np.exp(-2j * np.pi * np.outer(search, x)) @ weighted
+        k = int(np.argmax(np.abs(sums)))
+        neighbours = np.exp(-2j * np.pi * np.outer(frequency + np.arange(-_PHASE_NOISE_BINS, _PHASE_NOISE_BINS + 1) / n,
+                                                   x)) @ weighted
+        snr = float(np.abs(sums[k]) / (np.median(np.abs(neighbours)) + 1e-12))
+        if snr > best.snr:
+            half_periods = (float(np.angle(sums[k])) - math.pi * float(search[k])) / math.pi
+            best = OriginPhase((half_periods + 0.5) % 1.0 - 0.5, snr, (k - _PHASE_SEARCH_STEPS) * _PHASE_SEARCH_STEP)
+    return best
