@@ -793,3 +793,19 @@ def test_a_video_frame_shrunk_from_1920_to_1600_is_calibrated_as_genuine():
     result = Calibrator().calibrate(item, use_exif=False)
     assert result.evidence["resampling"]["set_aside"] == resampling.WHOLE_PHOTO_REASON
     assert result.camera_model == "simple" and result.intrinsics.fx == result.intrinsics.fy
+
+
+def test_an_aliased_axis_is_phased_at_its_reading(monkeypatch):
+    """An axis dealiased to 2.5 was read at 5/3; its pattern is looked for there."""
+    asked = []
+
+    def centred(g, reading):
+        asked.append(round(reading, 4))
+        return resampling_checks.OriginPhase(0.0, 9.0, 0.0)
+
+    monkeypatch.setattr(resampling, "origin_phase", centred)
+    axis = resampling.AxisTrace(2.5, 30.0, True, aliased=True)
+    assert axis.reading == pytest.approx(5 / 3) and resampling.AxisTrace(1.5, 30.0, True).reading == 1.5
+    lines = {1: np.zeros((4, 640)), 0: np.zeros((4, 480))}
+    assert resampling.resampled_as_a_whole(resampling.ResamplingTrace(axis, axis), lines)
+    assert asked == [1.6667, 1.6667]

@@ -250,6 +250,12 @@ class AxisTrace:
         return abs(math.log(self.factor / other.factor)) <= UNIFORM_TOLERANCE
 
     @property
+    def reading(self) -> float:
+        """The factor as the spectrum read it, in ``(1, 2]``: ``factor`` before any dealiasing (the
+        alias map ``r -> r / (r - 1)`` is its own inverse)."""
+        return self.factor / (self.factor - 1.0) if self.aliased else self.factor
+
+    @property
     def margin(self) -> float:
         """``strength`` over its signal's detection threshold at the default strength (1: on it)."""
         return self.strength / (DEFAULT_MIN_STRENGTH * SIGNALS[self.signal].threshold_scale)
@@ -513,8 +519,7 @@ def resampled_as_a_whole(trace: ResamplingTrace, lines: dict[int, np.ndarray]) -
     zoom made by cutting the centre and enlarging it reads as a whole photo too (``--zoom
     --crop-first``, at 1.8 0.115 -> 0.231 without EXIF). A whole photo stretched on one axis keeps
     its reading: the other axis shows no pattern."""
-    readings = [(t.factor / (t.factor - 1.0) if t.aliased else t.factor, axis)
-                for t, axis in ((trace.x, 1), (trace.y, 0)) if t.detected]
+    readings = [(t.reading, axis) for t, axis in ((trace.x, 1), (trace.y, 0)) if t.detected]
     if not readings:
         return False
     if not all(abs(origin_phase(lines[axis], reading).offset) <= ORIGIN_PHASE_TOLERANCE for reading, axis in readings):

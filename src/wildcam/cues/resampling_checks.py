@@ -26,21 +26,21 @@ import numpy as np
 from .resampling_signals import predictor_signal, smoothness_signal
 
 __all__ = [
-    "ORIGIN_PARTNER_MAX_SHIFT",
-    "ORIGIN_PARTNER_MIN_SNR",
-    "ORIGIN_PHASE_TOLERANCE",
-    "ORIGIN_UNIFORM_TOLERANCE",
     "ALIAS_MAX_SCORE",
     "ALIAS_READINGS",
     "EXACT_FLOOR",
     "EXACT_PHASE_BINS",
     "EXACT_TAPS",
-    "OriginPhase",
     "INTEGER_PERIOD_BINS",
     "INTEGER_PERIOD_MAX",
     "INTEGER_PERIOD_MAX_EXACTNESS",
     "MAX_EXACTNESS",
+    "ORIGIN_PARTNER_MAX_SHIFT",
+    "ORIGIN_PARTNER_MIN_SNR",
+    "ORIGIN_PHASE_TOLERANCE",
+    "ORIGIN_UNIFORM_TOLERANCE",
     "UNIFORM_MAX_EXACTNESS",
+    "OriginPhase",
     "band_limit_score",
     "column_exactness",
     "integer_period",
@@ -127,8 +127,9 @@ ORIGIN_PARTNER_MAX_SHIFT = 0.5
 #: readings within this (``|log(sx / sy)|``) need no more (a block grid shrunk by 5/6 read 1.1765 and
 #: 1.1766); two readings further apart, even within the trace's own
 #: :data:`~wildcam.cues.resampling.UNIFORM_TOLERANCE` of 0.02, need one of them on the other axis too.
-#: The paper's edits draw two factors alike within 0.02 about 6 % of the time, and with both
-#: phases centred by chance they lost their traces (3 of 200 at 640 px in ``bench_resampling.py``)
+#: The paper's edits draw two factors alike within 0.02 about 6 % of the time; under 0.02 such a
+#: pair with both phases centred by chance lost its trace (a HoloLens edit of
+#: ``bench_resampling.py``, 1.157 x 1.136, at both sizes)
 ORIGIN_UNIFORM_TOLERANCE = 0.005
 #: where each column signal's first value lies (its column in the photo)
 _SIGNAL_START = {"predictor": 2, "smoothness": 1}
@@ -137,7 +138,7 @@ _PHASE_SEARCH_STEPS = 40
 _PHASE_SEARCH_STEP = 0.05
 #: the neighbouring frequencies (+- bins) the component is compared with
 _PHASE_NOISE_BINS = 30
-#: rows (columns) of an axis the rows of a block grid or a pattern are averaged over
+#: at most this many rows (columns) of an axis, evenly spaced, are averaged by :func:`origin_phase`
 _PHASE_LINES = 512
 #: rows (columns) of an axis the band-limit score averages, evenly spaced
 _BAND_LIMIT_LINES = 256
