@@ -753,7 +753,7 @@ def test_resampled_as_a_whole_on_given_phases(monkeypatch):
     need one reading to show, clear and centred, on the other axis as well."""
     lines = {1: np.zeros((4, 640)), 0: np.zeros((4, 480))}  # only their lengths are read
     phases: dict[tuple[int, float], tuple[float, ...]] = {}
-    monkeypatch.setattr(resampling, "origin_phase", lambda g, reading: resampling_checks.OriginPhase(
+    monkeypatch.setattr(resampling, "origin_phase", lambda g, reading, **_: resampling_checks.OriginPhase(
         *phases.get((np.shape(g)[-1], round(reading, 4)), (0.4, 1.0, 0.0))))
 
     def trace(sx, sy):
@@ -799,7 +799,7 @@ def test_an_aliased_axis_is_phased_at_its_reading(monkeypatch):
     """An axis dealiased to 2.5 was read at 5/3; its pattern is looked for there."""
     asked = []
 
-    def centred(g, reading):
+    def centred(g, reading, **_):
         asked.append(round(reading, 4))
         return resampling_checks.OriginPhase(0.0, 9.0, 0.0)
 

@@ -140,10 +140,12 @@ from .resampling_checks import (
     ORIGIN_PHASE_TOLERANCE,
     ORIGIN_UNIFORM_TOLERANCE,
     UNIFORM_MAX_EXACTNESS,
+    OriginPhase,
     band_limit_score,
     column_exactness,
     integer_period,
     origin_phase,
+    phase_signals,
 )
 from .resampling_signals import (
     agreement_spectrum,
@@ -522,13 +524,18 @@ def resampled_as_a_whole(trace: ResamplingTrace, lines: dict[int, np.ndarray]) -
     readings = [(t.reading, axis) for t, axis in ((trace.x, 1), (trace.y, 0)) if t.detected]
     if not readings:
         return False
-    if not all(abs(origin_phase(lines[axis], reading).offset) <= ORIGIN_PHASE_TOLERANCE for reading, axis in readings):
+    signals = functools.cache(lambda axis: phase_signals(lines[axis]))  # each axis's, for all its readings
+
+    def phase(axis: int, reading: float) -> OriginPhase:
+        return origin_phase(lines[axis], reading, signals=signals(axis))
+
+    if not all(abs(phase(axis, reading).offset) <= ORIGIN_PHASE_TOLERANCE for reading, axis in readings):
         return False
     if len(readings) == 2 and abs(math.log(readings[0][0] / readings[1][0])) <= ORIGIN_UNIFORM_TOLERANCE:
         return True
 
     def shows_across(reading: float, axis: int) -> bool:
-        across = origin_phase(lines[1 - axis], reading)
+        across = phase(1 - axis, reading)
         return (across.snr >= ORIGIN_PARTNER_MIN_SNR and abs(across.offset) <= ORIGIN_PHASE_TOLERANCE
                 and abs(across.shift) <= ORIGIN_PARTNER_MAX_SHIFT)
 

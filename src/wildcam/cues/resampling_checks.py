@@ -45,6 +45,7 @@ __all__ = [
     "column_exactness",
     "integer_period",
     "origin_phase",
+    "phase_signals",
 ]
 
 #: an enlargement by ``s > 2`` shows its pattern at the frequency of ``s / (s - 1)``. A reading
@@ -273,7 +274,8 @@ class OriginPhase(NamedTuple):
     shift: float
 
 
-def origin_phase(lines: np.ndarray, reading: float) -> OriginPhase:
+def origin_phase(lines: np.ndarray, reading: float, *,
+                 signals: tuple[tuple[np.ndarray, np.ndarray], ...] | None = None) -> OriginPhase:
     """Where the periodic pattern of the reading ``r`` (in ``(1, 2]``, before any dealiasing) lies
     along ``lines`` (``(rows, n)`` grey levels along one axis), relative to the photo's first
     column, and how clearly the pattern shows.
@@ -293,6 +295,8 @@ def origin_phase(lines: np.ndarray, reading: float) -> OriginPhase:
     where it is largest within 2 bins (a step of 0.05 bins: the phase is read at ``x = 0``, far
     from the window's centre, so the frequency must be exact), the signal with the clearer
     component taken. A photo too short to measure gives ``OriginPhase(0.0, 0.0, 0.0)``.
+    ``signals``: the axis's :func:`phase_signals` when already computed (``lines`` is then not
+    read).
 
     >>> import cv2
     >>> rng = np.random.default_rng(0)
@@ -304,17 +308,11 @@ def origin_phase(lines: np.ndarray, reading: float) -> OriginPhase:
     >>> abs(origin_phase(big[:, 7:], 1.5).offset) > 0.3   # a crop 7 columns in: a third of a period off
     True
     """
-    g = np.asarray(lines, dtype=np.float32)
-    g = g[:: max(1, math.ceil(g.shape[0] / _PHASE_LINES))]
+    signals = phase_signals(lines) if signals is None else signals
     frequency = 1.0 - 1.0 / reading
     best = OriginPhase(0.0, 0.0, 0.0)
-    for name, compute in (("predictor", predictor_signal), ("smoothness", smoothness_signal)):
-        signal = compute(g)
-        n = len(signal)
-        if n < 2 * _PHASE_NOISE_BINS:
-            continue
-        x = np.arange(n) + _SIGNAL_START[name]
-        weighted = np.hanning(n) * (signal - signal.mean())
+    for x, weighted in signals:
+        n = len(x)
         search = frequency + np.arange(-_PHASE_SEARCH_STEPS, _PHASE_SEARCH_STEPS + 1) * _PHASE_SEARCH_STEP / n
         sums = np.exp(-2j * np.pi * np.outer(search, x)) @ weighted
         k = int(np.argmax(np.abs(sums)))
@@ -325,3 +323,21 @@ def origin_phase(lines: np.ndarray, reading: float) -> OriginPhase:
             half_periods = (float(np.angle(sums[k])) - math.pi * float(search[k])) / math.pi
             best = OriginPhase((half_periods + 0.5) % 1.0 - 0.5, snr, (k - _PHASE_SEARCH_STEPS) * _PHASE_SEARCH_STEP)
     return best
+
+
+def phase_signals(lines: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+    """The column signals :func:`origin_phase` reads on ``lines`` (``(rows, n)`` grey levels along
+    one axis; at most :data:`_PHASE_LINES` of them, evenly spaced): per signal (predictor, then
+    smoothness), ``(columns, values)``, the photo columns of its values and the values less their
+    mean, Hann-windowed. Signals too short to measure are left out. Computed once, they serve
+    every reading on the axis."""
+    g = np.asarray(lines, dtype=np.float32)
+    g = g[:: max(1, math.ceil(g.shape[0] / _PHASE_LINES))]
+    out = []
+    for name, compute in (("predictor", predictor_signal), ("smoothness", smoothness_signal)):
+        signal = compute(g)
+        n = len(signal)
+        if n < 2 * _PHASE_NOISE_BINS:
+            continue
+        out.append((np.arange(n) + _SIGNAL_START[name], np.hanning(n) * (signal - signal.mean())))
+    return tuple(out)
