@@ -10,8 +10,9 @@ For every undistorted source of ``../shared/data/calibrated`` except the trainin
   with ``--camera simple`` / ``full`` (``f-simple``, ``f-full``), and of the FoV-60 baseline
   (60 degrees across the long side, centred principal point);
 * edited photo (the paper's protocol: each axis resized by U(1, 2), cropped back to the original
-  size, seeded per image): e_f and e_b of ``full`` (the field alone), ``fused``, ``f-full`` and
-  the baseline.
+  size, seeded by the photo's index in its folder, so that photo ``i`` of every folder gets the
+  same draw; ``--independent-edits`` draws each photo's edit on its own): e_f and e_b of ``full``
+  (the field alone), ``fused``, ``f-full`` and the baseline.
 
 Prints per-source means, their average over sources (each source counts once), the signed
 median f_hat / f of fused, the share of photos whose vanishing points are trusted (probability
@@ -63,6 +64,10 @@ from wildcam.io import LoadedImage, jpeg_round_trip, load_image
 from wildcam.metrics import e_b, e_f
 from wildcam.model.weights import DEFAULT_WEIGHTS, sha256_of
 from wildcam.solvers import CalibrationError
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from edit_draws import edit_seed  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 #: simple / full / auto: the field alone (``--method field``); vp: ``--method vp``; fused: the
@@ -478,6 +483,9 @@ def main() -> None:
     parser.add_argument("--edit-jpeg-quality", type=int, choices=range(1, 101), metavar="Q",
                         help="save the edited photos as JPEG at this quality (PIL, 4:2:0) before calibrating them, "
                         "as most edits are saved (default: not compressed)")
+    parser.add_argument("--independent-edits", action="store_true",
+                        help="draw each photo's edit on its own (seeded by folder and index); by default photo i of "
+                        "every folder gets the same draw, the design the card was fitted on")
     parser.add_argument(
         "--cache",
         help="pickle of the per-image measurements (network solves and vanishing points): read when it was made "
@@ -502,6 +510,7 @@ def main() -> None:
               if cal.field_offset is not None else {}),
            **({"edit_interpolation": args.edit_interpolation} if args.edit_interpolation != "bilinear" else {}),
            **({"edit_jpeg_quality": args.edit_jpeg_quality} if args.edit_jpeg_quality else {}),
+           **({"independent_edits": True} if args.independent_edits else {}),
            "sources": sorted(sources)}
     data = load_cache(args.cache, key) if args.cache else None
     if data is None:
@@ -529,7 +538,7 @@ def measure(cal: Calibrator, sources: dict[str, list], args: argparse.Namespace)
         for index in sorted(set(picks.tolist())):
             record = records[index]
             item = load_image(record.path)
-            rng = np.random.default_rng([args.seed, index])
+            rng = np.random.default_rng(edit_seed(args.seed, name, index, args.independent_edits))
             pixels, truth_edit, _ = random_resize_crop(
                 item.pixels, record.intr, rng, (1.0, 2.0), EDIT_INTERPOLATIONS[args.edit_interpolation]
             )

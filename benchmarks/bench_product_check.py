@@ -19,6 +19,7 @@ Run: ``python benchmarks/bench_product_check.py [--max-per-source 12] [--seed 0]
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
@@ -31,6 +32,10 @@ from wildcam.data.datasets import load_shared_sources
 from wildcam.io import LoadedImage, load_image
 from wildcam.metrics import e_b, e_f
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from edit_draws import edit_seed  # noqa: E402
+
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -41,6 +46,8 @@ def main() -> None:
     parser.add_argument("--max-per-source", type=int, default=12)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--independent-edits", action="store_true",
+                        help="each photo's edit drawn on its own, as bench_calibration.py --independent-edits")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     start = time.perf_counter()
@@ -60,7 +67,7 @@ def main() -> None:
         for index in sorted(set(picks.tolist())):
             record = records[index]
             item = load_image(record.path)
-            rng = np.random.default_rng([args.seed, index])
+            rng = np.random.default_rng(edit_seed(args.seed, name, index, args.independent_edits))
             pixels, truth_edit, _ = random_resize_crop(item.pixels, record.intr, rng, (1.0, 2.0))
             edited = LoadedImage(pixels=pixels, path=item.path)  # no EXIF, as bench_calibration.py's edits
             photos = {"genuine": (item, record.intr), "edited": (edited, truth_edit)}

@@ -55,3 +55,20 @@ def test_the_benchmark_replays_what_the_calibrator_answers(calibrator, path, see
             replayed = bench.variant(record, variant, params)[0]
             product = calibrator.calibrate(photo, camera).intrinsics
             assert replayed.K == pytest.approx(product.K, rel=1e-9, abs=1e-6), (name, photo is edited, variant)
+
+
+def test_edit_draws_are_shared_by_index_or_drawn_per_photo():
+    """The benchmarks' default draw gives photo ``i`` of every folder one edit (the design the
+    card was fitted on); ``--independent-edits`` gives every photo its own."""
+    from edit_draws import edit_seed
+
+    def factors(source: str, independent: bool) -> tuple[float, float]:
+        image = np.zeros((48, 64, 3), np.uint8)
+        _, edited, _ = random_resize_crop(image, Intrinsics.from_fov(60.0, 64, 48),
+                                          np.random.default_rng(edit_seed(0, source, 3, independent)), (1.0, 2.0))
+        return edited.fx, edited.fy
+
+    assert edit_seed(5, "tum", 3, False) == [5, 3]
+    assert factors("tum", False) == factors("kitti", False)
+    assert factors("tum", True) != factors("kitti", True)
+    assert factors("tum", True) == factors("tum", True)
