@@ -40,6 +40,7 @@ from wildcam.data.panorama import load_equirect, render_view, rotation_from_ypr
 from wildcam.data.panorama_views import panorama_paths
 from wildcam.io import displayed_size, jpeg_round_trip, load_image
 from wildcam.metrics import e_f
+from wildcam.solvers import CalibrationError
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared" / "data"
@@ -56,13 +57,18 @@ def centred_crop(pixels: np.ndarray, truth: Intrinsics, fraction: float) -> tupl
     return np.ascontiguousarray(pixels[y0 : y0 + h, x0 : x0 + w]), truth.cropped(x0, y0, w, h)
 
 
-def estimates(cal: Calibrator, image: np.ndarray, truth: Intrinsics, seed: int) -> dict[str, Intrinsics]:
-    """Each method's K for ``image`` (an array: no EXIF)."""
-    return {
-        "fused": cal.calibrate(image, seed=seed).intrinsics,
-        "field": cal.calibrate(image, "simple", method="field", seed=seed).intrinsics,
-        "fov60": Intrinsics.from_fov(60.0, truth.width, truth.height),
-    }
+def estimates(cal: Calibrator, image: np.ndarray, truth: Intrinsics, seed: int,
+              failures: list[str], label: str) -> dict[str, Intrinsics]:
+    """Each method's K for ``image`` (an array: no EXIF). A field that no camera fits
+    (``--method field`` fails) is scored as the FoV-60 guess, as ``bench_calibration.py`` does, and
+    ``label`` is added to ``failures``."""
+    guess = Intrinsics.from_fov(60.0, truth.width, truth.height)
+    try:
+        field = cal.calibrate(image, "simple", method="field", seed=seed).intrinsics
+    except CalibrationError:
+        failures.append(label)
+        field = guess
+    return {"fused": cal.calibrate(image, seed=seed).intrinsics, "field": field, "fov60": guess}
 
 
 def fov_of(k: Intrinsics) -> float:
@@ -75,7 +81,8 @@ def row(label: str, n: int, errors: dict[str, float], ratios: dict[str, float]) 
             + " ".join(f"{ratios[m]:6.3f}" for m in METHODS))
 
 
-def crop_rows(cal: Calibrator, fractions: list[float], per_source: int, seed: int) -> list[str]:
+def crop_rows(cal: Calibrator, fractions: list[float], per_source: int, seed: int, failures: list[str]
+              ) -> list[str]:
     sources: dict[str, list] = {}
     for name, records in load_shared_sources(SHARED / "calibrated").items():
         folder = name.split("/")[0]
@@ -90,7 +97,7 @@ def crop_rows(cal: Calibrator, fractions: list[float], per_source: int, seed: in
             pixels = load_image(record.path).pixels
             for fraction in fractions:
                 image, truth = centred_crop(pixels, record.intr, fraction)
-                ks = estimates(cal, image, truth, seed)
+                ks = estimates(cal, image, truth, seed, failures, f"{record.path.name} crop {fraction:.2f}")
                 errors = {m: e_f(k, truth) for m, k in ks.items()}
                 ratios = {m: math.sqrt(k.fx * k.fy / (truth.fx * truth.fy)) for m, k in ks.items()}
                 table[fraction].setdefault(folder, []).append((errors, ratios, fov_of(truth)))
@@ -106,7 +113,8 @@ def crop_rows(cal: Calibrator, fractions: list[float], per_source: int, seed: in
     return lines
 
 
-def wide_rows(cal: Calibrator, fovs: list[float], views: int, min_width: int, seed: int) -> list[str]:
+def wide_rows(cal: Calibrator, fovs: list[float], views: int, min_width: int, seed: int, failures: list[str]
+              ) -> list[str]:
     held_out = panorama_paths(SHARED / "panoramas")[::10]
     sharp = [p for p in held_out if displayed_size(p)[0] >= min_width]
     if not sharp:
@@ -123,7 +131,7 @@ def wide_rows(cal: Calibrator, fovs: list[float], views: int, min_width: int, se
             truth = Intrinsics.from_fov(fov, 640, 480)
             R = rotation_from_ypr(rng.uniform(-180, 180), rng.uniform(-15, 15), rng.uniform(-5, 5))
             image = jpeg_round_trip(render_view(panoramas[path], truth, R), 90)
-            ks = estimates(cal, image, truth, seed)
+            ks = estimates(cal, image, truth, seed, failures, f"{path.name} at {fov:.0f} deg")
             results.append(({m: e_f(k, truth) for m, k in ks.items()},
                             {m: math.sqrt(k.fx * k.fy) / truth.fx for m, k in ks.items()}))
         errors = {m: statistics.fmean(r[0][m] for r in results) for m in METHODS}
@@ -150,11 +158,14 @@ def main() -> None:
         " ".join(f"{m:>6s}" for m in METHODS)
     print(f"{'':26s} {'':4s} | {'mean e_f':^20s} | {'median f^/f':^20s}")
     print(header)
-    for line in crop_rows(cal, [float(x) for x in args.crops.split(",")], args.per_source, args.seed):
+    failures: list[str] = []
+    for line in crop_rows(cal, [float(x) for x in args.crops.split(",")], args.per_source, args.seed, failures):
         print(line, flush=True)
     for line in wide_rows(cal, [float(x) for x in args.wide_fovs.split(",")], args.views,
-                          args.min_panorama_width, args.seed):
+                          args.min_panorama_width, args.seed, failures):
         print(line, flush=True)
+    if failures:
+        print(f"the field's solve failed on {len(failures)} views (scored as FoV-60 there): {', '.join(failures)}")
     prior = "" if args.prior_fov is None else f" --prior-fov {args.prior_fov:g}"
     print(f"fused = wildcam calibrate --no-exif{prior} (camera auto); field = --camera simple --method field; "
           f"{time.perf_counter() - start:.0f} s")
