@@ -93,9 +93,9 @@ def main() -> None:
                 size = (round(w * factor), round(h * factor))
                 big = cv2.resize(pixels, size, interpolation=INTERPOLATIONS[args.interpolation])
                 k = truth.resized(big.shape[1], big.shape[0])
-            if args.zoom and not args.crop_first:  # back to the photo's size, centred
-                x0, y0 = (big.shape[1] - w) // 2, (big.shape[0] - h) // 2
-                big, k = np.ascontiguousarray(big[y0 : y0 + h, x0 : x0 + w]), k.cropped(x0, y0, w, h)
+                if args.zoom:  # back to the photo's size, centred
+                    x0, y0 = (big.shape[1] - w) // 2, (big.shape[0] - h) // 2
+                    big, k = np.ascontiguousarray(big[y0 : y0 + h, x0 : x0 + w]), k.cropped(x0, y0, w, h)
             result = cal.calibrate(big, use_exif=False)
             default.append(e_f(result.intrinsics, k))
             plain.append(e_f(cal.calibrate(big, use_exif=False, undo_resampling=False).intrinsics, k))
