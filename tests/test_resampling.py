@@ -687,44 +687,55 @@ def test_a_second_axis_from_another_signal_needs_a_clear_reading():
 
 
 # ----------------------------------------------------------- whole photos resampled (session 37)
-def _harmonic_folds_beside(factor: float, n: int) -> bool:
-    """Whether the pattern's 2nd or 3rd harmonic, folded back into ``[0, 0.5]``, lies within 1.5
-    frequency bins (``1 / n``) of its fundamental ``f = 1 - 1 / factor`` without coinciding with
-    it: there :func:`~wildcam.cues.resampling_checks.origin_phase`'s windowed sum mixes the two."""
-    f = 1.0 - 1.0 / factor
-    gaps = (abs(abs((k * f + 0.5) % 1.0 - 0.5) - f) * n for k in (2, 3))
-    return any(1e-6 < gap < 1.5 for gap in gaps)
-
-
 @settings(max_examples=12, deadline=None)
 @given(factor=st.floats(1.15, 1.85), offset=st.integers(0, 40))
 def test_the_origin_phase_moves_with_the_crop_offset(factor, offset):
-    """A whole photo enlarged (half-pixel convention) has its pattern centred on its first column;
-    cropped ``d`` columns in, the pattern lies ``2 d f`` half-periods off (``f = 1 - 1 / s``).
-    Widths where a folded harmonic lies just beside the fundamental are the known exception
-    (:func:`test_a_harmonic_folded_beside_the_fundamental_biases_the_origin_phase`)."""
+    """A whole photo enlarged (half-pixel convention) has its pattern centred on its first column,
+    at the frequency ``f = (n - w) / n``. Cropped ``d`` columns in (``N = n - d`` left), the
+    pattern lies ``2 d f`` half-periods off. :func:`origin_phase` reads it at its peak, or, where
+    the peak lies within 0.2 bins of the whole-photo frequency ``nu = m / N`` nearest it and a
+    folded harmonic lies beside ``nu``, at ``nu``: ``(f - nu) N`` half-periods further. A crop
+    whose own pattern has a folded harmonic beside it has its peak pulled off ``f`` (its phase
+    with it, by up to 0.1), and is left out: a crop's phase is arbitrary anyway."""
     photo = _texture(11, 320, 240)
     big = cv2.resize(photo, (round(320 * factor), 240), interpolation=cv2.INTER_LINEAR)
     factor = big.shape[1] / 320  # the factor of the integer size
-    assume(not _harmonic_folds_beside(factor, big.shape[1] - offset))
+    columns = big.shape[1] - offset
     lines = cv2.cvtColor(big[:, offset:], cv2.COLOR_RGB2GRAY).astype(np.float32)
+    f = 1.0 - 1.0 / factor
+    assume(offset == 0 or not resampling_checks.harmonic_beside(f, columns))
     measured, snr, shift = resampling_checks.origin_phase(lines, factor)
     assert snr > 10 and abs(shift) < 0.3
-    expected = 2.0 * offset * (1.0 - 1.0 / factor)
+    nu = round(f * columns + shift) / columns
+    pulled = abs(f * columns + shift - nu * columns) < 0.2 and resampling_checks.harmonic_beside(nu, columns)
+    expected = 2.0 * offset * f + ((f - nu) * columns if pulled else 0.0)
     distance = min(abs((measured - sign * expected + 0.5) % 1.0 - 0.5) for sign in (1.0, -1.0))
     assert distance < 0.06
 
 
-@pytest.mark.xfail(strict=True, reason="known limit: 320 -> 427 px folds the 3rd harmonic of the pattern "
-                   "(f = 107 / 427) to 106 / 427, one bin beside it, and the windowed sum mixes the two")
-def test_a_harmonic_folded_beside_the_fundamental_biases_the_origin_phase():
-    """A whole photo enlarged from 320 to 427 columns should read as centred; it measures 0.10
-    half-periods off, at the edge of ``ORIGIN_PHASE_TOLERANCE``, because its 3rd harmonic folds one
-    frequency bin beside the fundamental. Strict: a fit that separates them will pass it."""
-    big = cv2.resize(_texture(11, 320, 240), (427, 240), interpolation=cv2.INTER_LINEAR)
-    assert _harmonic_folds_beside(427 / 320, 427)
+@settings(max_examples=12, deadline=None)
+@given(width=st.integers(300, 700), factor=st.floats(1.15, 1.9), cubic=st.booleans(), seed=st.integers(0, 99))
+def test_a_whole_photo_resized_reads_centred(width, factor, cubic, seed):
+    """Any width and factor, folded harmonics or not: a whole photo enlarged reads within 0.03
+    half-periods of its first column (the rule's tolerance is 0.1)."""
+    photo = _texture(seed, width, 200)
+    size = round(width * factor)
+    big = cv2.resize(photo, (size, 200), interpolation=cv2.INTER_CUBIC if cubic else cv2.INTER_LINEAR)
     lines = cv2.cvtColor(big, cv2.COLOR_RGB2GRAY).astype(np.float32)
-    assert abs(resampling_checks.origin_phase(lines, 427 / 320).offset) < 0.06
+    phase = resampling_checks.origin_phase(lines, size / width)
+    assert phase.snr > 10 and abs(phase.offset) < 0.03
+
+
+@pytest.mark.parametrize(("width", "size"), [(320, 427), (400, 533), (507, 760)])
+def test_a_harmonic_folded_beside_the_fundamental_does_not_move_the_origin_phase(width, size):
+    """Enlarged 320 -> 427 columns, the pattern's 3rd harmonic folds to 106 / 427, one bin beside
+    the fundamental (107 / 427), and pulls the windowed sum's peak a tenth of a bin off: read at
+    the peak, the phase was 0.10 half-periods off (session 38). Read at the whole-photo frequency
+    it is centred (so are the other two: the 3rd and the 2nd harmonic one bin beside)."""
+    assert resampling_checks.harmonic_beside(1.0 - width / size, size)
+    big = cv2.resize(_texture(11, width, 240), (size, 240), interpolation=cv2.INTER_LINEAR)
+    lines = cv2.cvtColor(big, cv2.COLOR_RGB2GRAY).astype(np.float32)
+    assert abs(resampling_checks.origin_phase(lines, size / width).offset) < 0.03
 
 
 def test_a_shrunk_camera_jpegs_block_grid_is_set_aside():

@@ -43,6 +43,7 @@ __all__ = [
     "OriginPhase",
     "band_limit_score",
     "column_exactness",
+    "harmonic_beside",
     "integer_period",
     "origin_phase",
     "phase_signals",
@@ -137,6 +138,17 @@ _SIGNAL_START = {"predictor": 2, "smoothness": 1}
 #: the frequency search of :func:`origin_phase`: +-40 steps of 0.05 bins
 _PHASE_SEARCH_STEPS = 40
 _PHASE_SEARCH_STEP = 0.05
+#: :func:`harmonic_beside`: the harmonics looked at, and how far from the frequency (bins) one
+#: pulls the peak off it ...
+_FOLDED_HARMONICS = 6
+_FOLDED_BINS = (0.5, 2.5)
+#: ... and how far (bins) it pulls it at most: a peak further from the whole-photo frequency is
+#: not a whole photo's pattern (the pull measured up to 0.15 bins, bicubic; a crop of an
+#: enlargement by exactly 1.5 has its peak at 1 / 3, a third of a bin from 213 / 640). Whole
+#: photos enlarged (300-700 px by 1.2-1.9, 486 sizes; OpenCV bilinear and bicubic, PIL bicubic and
+#: Lanczos) read within 0.009 half-periods; read at the peak, within 0.106-0.153, 3-4.5 % of them
+#: over :data:`ORIGIN_PHASE_TOLERANCE` (session 39)
+_PULL_BINS = 0.2
 #: the neighbouring frequencies (+- bins) the component is compared with
 _PHASE_NOISE_BINS = 30
 #: at most this many rows (columns) of an axis, evenly spaced, are averaged by :func:`origin_phase`
@@ -291,12 +303,24 @@ def origin_phase(lines: np.ndarray, reading: float, *,
 
     The component is the Hann-windowed Fourier sum of the predictor and of the smoothness signal
     (:func:`~wildcam.cues.resampling_signals.predictor_signal`,
-    :func:`~wildcam.cues.resampling_signals.smoothness_signal`), each at the frequency near ``f``
-    where it is largest within 2 bins (a step of 0.05 bins: the phase is read at ``x = 0``, far
-    from the window's centre, so the frequency must be exact), the signal with the clearer
-    component taken. A photo too short to measure gives ``OriginPhase(0.0, 0.0, 0.0)``.
-    ``signals``: the axis's :func:`phase_signals` when already computed (``lines`` is then not
-    read).
+    :func:`~wildcam.cues.resampling_signals.smoothness_signal`): each is searched for the
+    frequency near ``f`` where it is largest within 2 bins (a step of 0.05 bins), and the signal
+    with the clearer component is taken (``snr``, ``shift``). The phase is read at ``x = 0``, far
+    from the window's centre, so it needs the frequency exactly. It is read at the peak, except
+    where the peak lies within :data:`_PULL_BINS` of the whole-photo frequency ``m / n`` nearest
+    it (``n`` columns) and a folded harmonic of ``m / n`` lies one or two bins beside it
+    (:func:`harmonic_beside`): then at ``m / n``. A photo of ``w`` columns resized as a whole to
+    ``n`` has its pattern at exactly ``(n - w) / n``, and there the harmonic pulls the windowed
+    sum's peak up to a tenth of a bin off, which moved the phase read at the peak by as much
+    (320 -> 427 px: the 3rd harmonic at 106 / 427 beside the fundamental at 107 / 427, 0.10
+    half-periods; MODEL.md, session 39). Elsewhere the peak is kept, since a pattern a whole photo
+    carries from before its last resize (a HoloLens frame's, shrunk) is centred too but not at
+    any ``m / n``. A crop of an enlargement read at ``m / n`` has its phase moved by up to
+    :data:`_PULL_BINS` of a period more: as arbitrary as its offset already made it. A photo
+    too short to measure gives
+    ``OriginPhase(0.0, 0.0, 0.0)``.
+    ``signals``: the axis's :func:`phase_signals` when already computed (only the shape of
+    ``lines`` is then read).
 
     >>> import cv2
     >>> rng = np.random.default_rng(0)
@@ -309,6 +333,7 @@ def origin_phase(lines: np.ndarray, reading: float, *,
     True
     """
     signals = phase_signals(lines) if signals is None else signals
+    columns = np.shape(lines)[1]
     frequency = 1.0 - 1.0 / reading
     best = OriginPhase(0.0, 0.0, 0.0)
     for x, weighted in signals:
@@ -320,9 +345,28 @@ def origin_phase(lines: np.ndarray, reading: float, *,
                                                    x)) @ weighted
         snr = float(np.abs(sums[k]) / (np.median(np.abs(neighbours)) + 1e-12))
         if snr > best.snr:
-            half_periods = (float(np.angle(sums[k])) - math.pi * float(search[k])) / math.pi
+            read_at, component = float(search[k]), sums[k]
+            exact = round(read_at * columns) / columns
+            if abs(read_at - exact) * columns < _PULL_BINS and harmonic_beside(exact, columns):
+                read_at, component = exact, np.exp(-2j * np.pi * exact * x) @ weighted
+            half_periods = (float(np.angle(component)) - math.pi * read_at) / math.pi
             best = OriginPhase((half_periods + 0.5) % 1.0 - 0.5, snr, (k - _PHASE_SEARCH_STEPS) * _PHASE_SEARCH_STEP)
     return best
+
+
+def harmonic_beside(frequency: float, columns: int) -> bool:
+    """Whether a harmonic of ``frequency`` (cycles per pixel; the 2nd to the
+    :data:`_FOLDED_HARMONICS`-th), folded back into ``[0, 0.5]``, lies within
+    :data:`_FOLDED_BINS` frequency bins (``1 / columns``) of it without coinciding with it: where
+    it pulls the peak of :func:`origin_phase`'s windowed sum off ``frequency``.
+
+    >>> harmonic_beside(107 / 427, 427), harmonic_beside(160 / 480, 480)   # 320 -> 427, -> 480 px
+    (True, False)
+    """
+    low, high = _FOLDED_BINS
+    gaps = (abs(abs((k * frequency + 0.5) % 1.0 - 0.5) - frequency) * columns
+            for k in range(2, _FOLDED_HARMONICS + 1))
+    return any(low <= gap < high for gap in gaps)
 
 
 def phase_signals(lines: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
