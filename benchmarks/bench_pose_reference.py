@@ -12,7 +12,10 @@ the HoloLens. They measure what a K's error does to the pose where the guess is 
 denser set of matches (:data:`REFERENCE_FEATURES` SIFT features at full resolution, inliers at
 :data:`REFERENCE_THRESHOLD` px), not a measured pose. The variants of ``bench_pose.py`` run on the
 default set (4000 features at a long side of 1024, 1 px): the "true K" row therefore measures
-how far the matching alone moves the pose from the reference, the floor of every other row.
+how far the matching alone moves the pose from the reference, the floor of every other row. A
+pair whose true-K pose on the default set lies more than ``--max-floor`` degrees (5) from its
+reference is left out: its matches do not fix its pose (a short baseline, little texture), so
+no K could be judged on it. The choice uses the true K only, never an estimate.
 Errors are ``max(err_R, err_t)`` in degrees against the reference, summarised as the SuperGlue
 AUC at 5/10/20 degrees, per folder and averaged over folders (each folder once).
 
@@ -124,7 +127,8 @@ def pair_Ks(first: View, second: View, pts1: np.ndarray, pts2: np.ndarray, calib
 
 
 def measure_folder(folder: Path, gaps: tuple[int, ...], calibrator, args: argparse.Namespace) -> dict:
-    """Per row, the pose errors (degrees) against the reference and the focal errors of its K."""
+    """Per row, the pose errors (degrees) against the reference and the log focal ratios of its K
+    (``log(f / f_true)``), over the pairs kept (see the module)."""
     pairs = frame_pairs(load_frames(folder), gaps, args.max_pairs)
     errors: dict[str, list[float]] = {row: [] for row in ROWS}
     focal: dict[str, list[float]] = {row: [] for row in ROWS}
@@ -137,6 +141,14 @@ def measure_folder(folder: Path, gaps: tuple[int, ...], calibrator, args: argpar
         f1, f2 = features_of(first, args), features_of(second, args)
         idx1, idx2 = match_descriptors(f1, f2)
         pts1, pts2 = f1.keypoints[idx1], f2.keypoints[idx2]
+        try:
+            floor = relative_pose(pts1, pts2, first.K, second.K, threshold_px=args.threshold, seed=args.seed)
+            unfixed = max(pose_error(floor.R, floor.t, *reference)) > args.max_floor
+        except PoseError:
+            unfixed = True
+        if unfixed:
+            skipped += 1
+            continue
         for row, (K1, K2) in pair_Ks(first, second, pts1, pts2, calibrator, args).items():
             err = math.inf
             if K1 is not None and K2 is not None:
@@ -162,6 +174,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--max-side", type=int, default=1024)
     parser.add_argument("--max-features", type=int, default=4000)
     parser.add_argument("--threshold", type=float, default=1.0)
+    parser.add_argument("--max-floor", type=float, default=5.0,
+                        help="leave out pairs whose true-K pose moves more than this (degrees) between the match sets")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
@@ -197,8 +211,9 @@ def main(argv: list[str] | None = None) -> int:
             cells.append(f"{100 * auc[5.0]:4.1f} / {100 * auc[10.0]:4.1f} / {100 * auc[20.0]:4.1f} "
                          f"({np.median(errs):5.2f}) [{ratio}]")
         print(f"{row:<15}" + "".join(f" | {c:>32}" for c in cells) + f" | {100 * np.mean(auc20):17.1f}")
-    skipped = sum(r["skipped"] for r in results.values())
-    print(f"pairs without a reference pose (left out): {skipped}; time {wall:.0f} s")
+    skipped = ", ".join(f"{name} {results[name]['skipped']}" for name in names)
+    print(f"pairs left out (no reference pose, or its true-K pose over {args.max_floor:g} degrees from it): "
+          f"{skipped}; time {wall:.0f} s")
     return 0
 
 
