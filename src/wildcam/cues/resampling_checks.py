@@ -311,14 +311,13 @@ def origin_phase(lines: np.ndarray, reading: float, *,
     it (``n`` columns) and a folded harmonic of ``m / n`` lies one or two bins beside it
     (:func:`harmonic_beside`): then at ``m / n``. A photo of ``w`` columns resized as a whole to
     ``n`` has its pattern at exactly ``(n - w) / n``, and there the harmonic pulls the windowed
-    sum's peak up to a tenth of a bin off, which moved the phase read at the peak by as much
-    (320 -> 427 px: the 3rd harmonic at 106 / 427 beside the fundamental at 107 / 427, 0.10
-    half-periods; MODEL.md, session 39). Elsewhere the peak is kept, since a pattern a whole photo
-    carries from before its last resize (a HoloLens frame's, shrunk) is centred too but not at
-    any ``m / n``. A crop of an enlargement read at ``m / n`` has its phase moved by up to
-    :data:`_PULL_BINS` of a period more: as arbitrary as its offset already made it. A photo
-    too short to measure gives
-    ``OriginPhase(0.0, 0.0, 0.0)``.
+    sum's peak up to 0.15 bins off, which moved the phase read at the peak by as many
+    half-periods (320 -> 427 px: the 3rd harmonic at 106 / 427 beside the fundamental at
+    107 / 427, 0.10; MODEL.md, session 39). Elsewhere the peak is kept, since a pattern a whole
+    photo carries from before its last resize (a HoloLens frame's, shrunk) is centred too but not
+    at any ``m / n``. A crop of an enlargement read at ``m / n`` has its phase moved by up to
+    :data:`_PULL_BINS` half-periods more: as arbitrary as its offset already made it. A photo too
+    short to measure gives ``OriginPhase(0.0, 0.0, 0.0)``.
     ``signals``: the axis's :func:`phase_signals` when already computed (only the shape of
     ``lines`` is then read).
 
