@@ -48,6 +48,7 @@ from bench_pose import (  # noqa: E402 - the sibling benchmark's helpers
     estimated_K,
     features_of,
     fov60,
+    make_pairs,
     refined_pair,
 )
 
@@ -82,15 +83,6 @@ def load_frames(folder: Path) -> list[View]:
         K = Intrinsics(*(entry[k] for k in ("fx", "fy", "cx", "cy", "width", "height")))
         views.append(View(name, folder.name, index, folder / name, K, np.eye(3), np.zeros(3)))
     return views
-
-
-def frame_pairs(views: list[View], gaps: tuple[int, ...], max_pairs: int) -> list[tuple[View, View]]:
-    """Pairs ``(i, i + gap)``, evenly thinned to ``max_pairs``."""
-    pairs = [(views[i], views[i + g]) for i in range(len(views)) for g in gaps if i + g < len(views)]
-    if len(pairs) > max_pairs:
-        keep = np.unique(np.linspace(0, len(pairs) - 1, max_pairs).round().astype(int))
-        pairs = [pairs[k] for k in keep]
-    return pairs
 
 
 def reference_pose(first: View, second: View, args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray] | None:
@@ -129,7 +121,7 @@ def pair_Ks(first: View, second: View, pts1: np.ndarray, pts2: np.ndarray, calib
 def measure_folder(folder: Path, gaps: tuple[int, ...], calibrator, args: argparse.Namespace) -> dict:
     """Per row, the pose errors (degrees) against the reference and the log focal ratios of its K
     (``log(f / f_true)``), over the pairs kept (see the module)."""
-    pairs = frame_pairs(load_frames(folder), gaps, args.max_pairs)
+    pairs = make_pairs(load_frames(folder), list(gaps), args.max_pairs)
     errors: dict[str, list[float]] = {row: [] for row in ROWS}
     focal: dict[str, list[float]] = {row: [] for row in ROWS}
     skipped = 0
@@ -141,26 +133,25 @@ def measure_folder(folder: Path, gaps: tuple[int, ...], calibrator, args: argpar
         f1, f2 = features_of(first, args), features_of(second, args)
         idx1, idx2 = match_descriptors(f1, f2)
         pts1, pts2 = f1.keypoints[idx1], f2.keypoints[idx2]
-        try:
-            floor = relative_pose(pts1, pts2, first.K, second.K, threshold_px=args.threshold, seed=args.seed)
-            unfixed = max(pose_error(floor.R, floor.t, *reference)) > args.max_floor
-        except PoseError:
-            unfixed = True
-        if unfixed:
-            skipped += 1
-            continue
+        pair_errors, pair_focal = {}, {}
         for row, (K1, K2) in pair_Ks(first, second, pts1, pts2, calibrator, args).items():
-            err = math.inf
+            err, pair_focal[row] = math.inf, []
             if K1 is not None and K2 is not None:
                 for K, view in ((K1, first), (K2, second)):
                     truth = 0.5 * (view.K.fx + view.K.fy)
-                    focal[row].append(math.log(0.5 * (K.fx + K.fy) / truth))
+                    pair_focal[row].append(math.log(0.5 * (K.fx + K.fy) / truth))
                 try:
                     pose = relative_pose(pts1, pts2, K1, K2, threshold_px=args.threshold, seed=args.seed)
                     err = max(pose_error(pose.R, pose.t, *reference))
                 except PoseError:
                     pass
-            errors[row].append(err)
+            pair_errors[row] = err
+        if not pair_errors["true K"] <= args.max_floor:  # the matches do not fix the pose (or none)
+            skipped += 1
+            continue
+        for row in ROWS:
+            errors[row].append(pair_errors[row])
+            focal[row].extend(pair_focal[row])
     return {"pairs": len(pairs) - skipped, "skipped": skipped, "errors": errors, "focal": focal}
 
 

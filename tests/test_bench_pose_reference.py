@@ -4,6 +4,7 @@ are measured by the benchmark itself)."""
 from __future__ import annotations
 
 import sys
+from types import SimpleNamespace
 
 import pytest
 from conftest import REPO, SHARED_DATA
@@ -24,10 +25,10 @@ def test_frames_come_in_time_order_with_their_calibration():
 
 
 def test_pairs_join_frames_at_their_gaps_and_are_thinned_evenly():
-    frames = list(range(10))  # stand-ins: only their order matters
-    pairs = bench.frame_pairs(frames, (1, 3), max_pairs=100)
-    assert len(pairs) == 9 + 7 and all(b - a in (1, 3) for a, b in pairs)
-    thinned = bench.frame_pairs(frames, (1, 3), max_pairs=5)
+    frames = [SimpleNamespace(scene="video", index=i) for i in range(10)]  # stand-ins: their order only
+    pairs = bench.make_pairs(frames, [1, 3], max_pairs=100)
+    assert len(pairs) == 9 + 7 and all(b.index - a.index in (1, 3) for a, b in pairs)
+    thinned = bench.make_pairs(frames, [1, 3], max_pairs=5)
     assert len(thinned) == 5 and thinned[0] == pairs[0] and thinned[-1] == pairs[-1]
 
 
