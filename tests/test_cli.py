@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import subprocess
 import sys
@@ -9,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from PIL import Image
 
 from wildcam.cli import main
@@ -230,6 +232,54 @@ def test_corrupted_weights_are_refused(capsys, tmp_path):
     bad.with_suffix(".json").write_text(json.dumps({"sha256": "0" * 64}))
     code, _, err = run_cli(capsys, "calibrate", TUM, "--weights", bad)
     assert code == 2 and "sha256" in err
+
+
+def _with_its_card(path: Path) -> Path:
+    """Write ``path``'s card with its true sha256, so that only what the file holds is wrong."""
+    path.with_suffix(".json").write_text(json.dumps({"sha256": hashlib.sha256(path.read_bytes()).hexdigest()}))
+    return path
+
+
+def test_a_file_beside_a_card_without_a_checksum_is_not_taken_for_weights(capsys, tmp_path):
+    photo = tmp_path / "photo.jpg"
+    photo.write_bytes(TUM.read_bytes())
+    photo.with_suffix(".json").write_text(json.dumps({"fx": 500.0}))
+    code, _, err = run_cli(capsys, "calibrate", TUM, "--weights", photo)
+    assert code == 2 and "records no sha256" in err and "None" not in err
+
+
+def test_files_that_hold_no_wildcam_network_are_refused_in_one_line(capsys, tmp_path):
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(b"garbage")
+    tensor = tmp_path / "tensor.pt"
+    torch.save(torch.zeros(3), tensor)
+    listed = tmp_path / "listed.pt"
+    torch.save({"config": [1], "state_dict": {}}, listed)
+    cases = [(garbage, "not a PyTorch file"), (tensor, "not a wildcam weights file"), (listed, "not a wildcam")]
+    for path, says in cases:
+        code, _, err = run_cli(capsys, "calibrate", TUM, "--weights", _with_its_card(path))
+        assert code == 2 and says in err and len(err.strip().splitlines()) == 1, err
+
+
+@pytest.mark.parametrize("device", ["tpu", "cuda:x", "cpu:0", "gpu"])
+def test_an_unknown_device_is_a_usage_error(capsys, device):
+    with pytest.raises(SystemExit) as stop:
+        main(["calibrate", str(TUM), "--device", device])
+    assert stop.value.code == 2 and "expects cpu, cuda or cuda:N" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="this machine has a CUDA device")
+def test_cuda_without_a_gpu_is_a_usage_error(capsys):
+    with pytest.raises(SystemExit) as stop:
+        main(["pose", str(TUM), str(HOLOLENS), "--device", "cuda"])
+    assert stop.value.code == 2 and "sees no CUDA device" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("seed", ["-3", "1.5", "x"])
+def test_a_seed_must_be_a_non_negative_integer(capsys, seed):
+    with pytest.raises(SystemExit) as stop:
+        main(["restore", str(TUM), "--seed", seed])
+    assert stop.value.code == 2 and "--seed: expects a non-negative integer" in capsys.readouterr().err
 
 
 def test_train_without_config_file(capsys, tmp_path):

@@ -86,14 +86,46 @@ def _prior_fov(text: str) -> float:
     return value
 
 
+def _device(text: str) -> str:
+    """``--device``'s value: ``cpu``, ``cuda`` or ``cuda:N``, and CUDA only where this torch build
+    sees a GPU (else argparse's usage error, before any photo is read)."""
+    import argparse
+
+    kind, colon, index = text.partition(":")
+    if kind not in ("cpu", "cuda") or (colon and (kind == "cpu" or not index.isdigit())):
+        raise argparse.ArgumentTypeError(f"expects cpu, cuda or cuda:N, got {text!r}")
+    if kind == "cuda":
+        import torch
+
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if count == 0:
+            raise argparse.ArgumentTypeError(f"{text}: this torch build ({torch.__version__}) sees no CUDA device")
+        if colon and int(index) >= count:
+            raise argparse.ArgumentTypeError(f"{text}: this machine has {count} CUDA device(s), cuda:0-{count - 1}")
+    return text
+
+
+def _seed(text: str) -> int:
+    """``--seed``'s value: a non-negative integer (numpy's generators take no negative seeds)."""
+    import argparse
+
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expects a non-negative integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expects a non-negative integer, got {value}")
+    return value
+
+
 def add_model_options(parser: Any, *, long_side: bool = True) -> None:
     """The options every network-using sub-command shares: ``--weights``, ``--device``,
     ``--long-side`` (unless ``long_side=False``), ``--seed`` and ``--prior-fov``."""
     parser.add_argument("--weights", type=Path, help="weights file (default: the shipped model)")
-    parser.add_argument("--device", default="cpu", help="cpu or cuda (default: cpu)")
+    parser.add_argument("--device", type=_device, default="cpu", help="cpu, cuda or cuda:N (default: cpu)")
     if long_side:
         parser.add_argument("--long-side", type=int, help="network input long side in pixels (default: the model's)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the robust solvers")
+    parser.add_argument("--seed", type=_seed, default=0, help="seed of the robust solvers (a non-negative integer)")
     parser.add_argument(
         "--prior-fov",
         type=_prior_fov,

@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import pickle
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -38,6 +39,21 @@ def sha256_of(path: str | Path) -> str:
 
 def _card_path(path: Path) -> Path:
     return path.with_suffix(".json")
+
+
+def _read_card(card_path: Path) -> dict[str, Any]:
+    """A weights card's JSON object; empty when the file is missing or is no JSON object."""
+    try:
+        card = json.loads(card_path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError):
+        return {}
+    return card if isinstance(card, dict) else {}
+
+
+def _recorded_sha256(card_path: Path) -> str | None:
+    """The sha256 a weights card records; None when the file is no such card."""
+    value = _read_card(card_path).get("sha256")
+    return value if isinstance(value, str) else None
 
 
 def save_network(network: IncidenceNet, path: str | Path, meta: dict[str, Any] | None = None) -> Path:
@@ -85,20 +101,29 @@ def load_network(
     if verify or shipped:
         if not card_path.is_file():
             raise WeightsError(f"{path}: no checksum card {card_path.name} beside it")
-        expected = json.loads(card_path.read_text()).get("sha256")
+        expected = _recorded_sha256(card_path)
+        if expected is None:
+            raise WeightsError(f"{path}: {card_path.name} beside it records no sha256 (not a wildcam weights card)")
         actual = sha256_of(path)
         if actual != expected:
             raise WeightsError(f"{path}: sha256 {actual} does not match the recorded {expected}")
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
+    except (RuntimeError, ValueError, EOFError, pickle.UnpicklingError):
+        raise WeightsError(f"{path}: not a PyTorch file that loads safely (weights_only=True)") from None
+    parts = (payload.get("config"), payload.get("state_dict")) if isinstance(payload, dict) else (None, None)
+    if not all(isinstance(part, dict) for part in parts):
+        raise WeightsError(f"{path}: not a wildcam weights file (no network config and state_dict)")
+    try:
         network = IncidenceNet.from_config(payload["config"])
         state = {k: (v.float() if v.is_floating_point() else v) for k, v in payload["state_dict"].items()}
         network.load_state_dict(state, strict=True)
-    except (RuntimeError, KeyError, TypeError, ValueError, EOFError) as exc:
+    except (RuntimeError, KeyError, AttributeError, TypeError, ValueError) as exc:
         raise WeightsError(f"{path}: cannot load the network ({exc})") from None
     network.to(device).eval()
     network.to(memory_format=torch.channels_last)
-    meta = dict(payload.get("meta", {}))
-    if card_path.is_file():  # the card may add settings measured after training (e.g. fusion sigmas)
-        meta.update(json.loads(card_path.read_text()).get("meta", {}))
+    meta = dict(payload["meta"]) if isinstance(payload.get("meta"), dict) else {}
+    card_meta = _read_card(card_path).get("meta", {})  # settings measured after training (e.g. fusion sigmas)
+    if isinstance(card_meta, dict):
+        meta.update(card_meta)
     return network, meta
