@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 from conftest import faint_noise
+from PIL import Image
 
 from wildcam.calibrator import Calibrator
 from wildcam.camera import Intrinsics
@@ -140,6 +141,17 @@ def test_batch_equals_single_calls():
     batch = cal.calibrate_batch(images, "simple", method="field")
     single = cal.calibrate(images[0], "simple", method="field")
     assert all(r.intrinsics == single.intrinsics for r in batch)
+
+
+def test_a_grey_pil_image_is_calibrated_like_its_file(tmp_path):
+    intr = Intrinsics.from_fov(70.0, 320, 240)
+    cal = Calibrator(network=PerfectNet(intr, 320))
+    grey = Image.fromarray(faint_noise(240, 320)).convert("L")
+    grey.save(tmp_path / "grey.png")
+    from_memory = cal.calibrate(grey, "full", method="field")
+    from_file = cal.calibrate(tmp_path / "grey.png", "full", method="field")
+    assert from_memory.intrinsics == from_file.intrinsics
+    assert cal.calibrate(np.asarray(grey), "full", method="field").intrinsics == from_file.intrinsics
 
 
 def test_the_network_predicts_in_eval_mode_and_keeps_its_own():

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from wildcam.io import ImageLoadError, displayed_size, load_image
+from wildcam.io import ImageLoadError, displayed_size, load_image, rgb_pixels
 
 
 def write_jpeg(path, array, orientation=None):
@@ -186,3 +186,36 @@ def test_only_a_jpeg_is_decoded_smaller(tmp_path):
     Image.fromarray(_gradient(120, 160)).save(path)
     with pytest.raises(ImageLoadError, match="over the limit"):
         load_image(path, max_pixels=10_000, reduce_large_jpeg=True)
+
+
+def test_in_memory_images_become_rgb_like_a_file_of_their_mode(tmp_path):
+    """Grey arrays repeat their channel, RGBA drops alpha, and a PIL image of any mode gives the
+    pixels that its file would."""
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(0, 256, (12, 17, 3), dtype=np.uint8)
+    grey = rgb[..., 0]
+    assert np.array_equal(rgb_pixels(rgb), rgb)
+    assert np.array_equal(rgb_pixels(grey), np.dstack([grey] * 3))
+    assert np.array_equal(rgb_pixels(grey[..., None]), np.dstack([grey] * 3))
+    assert np.array_equal(rgb_pixels(np.dstack([rgb, grey])), rgb)
+    for mode in ("L", "P", "RGBA", "CMYK"):
+        image = Image.fromarray(rgb).convert(mode)
+        image.save(tmp_path / f"x_{mode}.{'jpg' if mode == 'CMYK' else 'png'}")
+        if mode != "CMYK":  # JPEG is lossy
+            assert np.array_equal(rgb_pixels(image), load_image(tmp_path / f"x_{mode}.png").pixels), mode
+
+
+@pytest.mark.parametrize(
+    ("array", "says"),
+    [
+        (np.zeros((12, 17, 3), np.float32), "convert it to 0-255 uint8"),
+        (np.zeros((3, 12, 17), np.uint8), "channels go last"),
+        (np.zeros((12, 17, 2), np.uint8), "got uint8 (12, 17, 2)"),
+        (np.zeros(5, np.uint8), "got uint8 (5,)"),
+        (None, "got object ()"),
+    ],
+)
+def test_arrays_that_are_no_image_say_what_they_are_and_how_to_convert(array, says):
+    with pytest.raises(ValueError, match="image must be a path, a PIL image, or a uint8 array") as caught:
+        rgb_pixels(array)
+    assert says in str(caught.value)

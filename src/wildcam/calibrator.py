@@ -38,7 +38,7 @@ from .field_calibration import (
 )
 from .framing import file_calibration, framed_calibration, shared_bars, trimmed_photo
 from .fusion import FocalEvidence, FusionSettings, fuse_focal
-from .io import LoadedImage, load_image
+from .io import LoadedImage, load_image, rgb_pixels
 from .model.field_offset import FieldOffset
 from .model.inference import fold_batchnorm
 from .model.network import IncidenceNet
@@ -243,9 +243,9 @@ class Calibrator:
         trace: ResamplingTrace | None = None,
         trim_borders: bool = True,
     ) -> Calibration:
-        """Calibrate one image: a path, a :class:`~wildcam.io.LoadedImage` or an ``(H, W, 3)``
-        uint8 RGB array. ``trace``: its resampling trace when already detected (not detected
-        again). See :meth:`calibrate_batch`."""
+        """Calibrate one image: a path, a :class:`~wildcam.io.LoadedImage`, or a PIL image or uint8
+        array (RGB, RGBA or grey; :func:`~wildcam.io.rgb_pixels`). ``trace``: its resampling trace
+        when already detected (not detected again). See :meth:`calibrate_batch`."""
         return self.calibrate_batch(
             [image], camera, method=method, use_exif=use_exif, seed=seed, undo_resampling=undo_resampling,
             traces=None if trace is None else [trace], trim_borders=trim_borders,
@@ -278,7 +278,8 @@ class Calibrator:
         crop back to the original size). ``evidence["resampling"]`` reports the trace.
 
         Args:
-            images: paths, :class:`~wildcam.io.LoadedImage` or RGB uint8 arrays. A JPEG over the
+            images: paths, :class:`~wildcam.io.LoadedImage`, PIL images or uint8 arrays (RGB, RGBA
+                or grey; :func:`~wildcam.io.rgb_pixels`: their pixels as given). A JPEG over the
                 pixel limit (:data:`~wildcam.io.DEFAULT_MAX_PIXELS`, 80 MP) is decoded at 1/2,
                 1/4 or 1/8 (``load_image(..., reduce_large_jpeg=True)``), calibrated so, and its
                 K mapped to the file's pixels (``evidence["decoded"]``), as for any
@@ -492,7 +493,4 @@ def _as_rgb(image: Any) -> np.ndarray:
         return load_image(image).pixels
     if isinstance(image, LoadedImage):
         return image.pixels
-    array = np.asarray(image)
-    if array.ndim != 3 or array.shape[2] != 3 or array.dtype != np.uint8:
-        raise ValueError(f"image must be a path or an (H, W, 3) uint8 RGB array, got {array.dtype} {array.shape}")
-    return array
+    return rgb_pixels(image)

@@ -37,6 +37,7 @@ __all__ = [
     "jpeg_round_trip",
     "load_image",
     "readable_file",
+    "rgb_pixels",
     "write_bytes_atomic",
 ]
 
@@ -138,6 +139,38 @@ def _to_rgb8(image: Image.Image) -> np.ndarray:
         grey = np.clip(values / top * 255.0 if top > 0 else values, 0, 255).astype(np.uint8)
         return np.repeat(grey[..., None], 3, axis=2)
     return np.asarray(image.convert("RGB"), dtype=np.uint8)
+
+
+def rgb_pixels(image: Any) -> np.ndarray:
+    """An in-memory image as ``(H, W, 3)`` uint8 RGB, its pixels as given (no EXIF orientation).
+
+    Accepted: a PIL image of any mode (grey, palette, RGBA, CMYK, 16-bit: as a file of that mode
+    is read), or a uint8 array ``(H, W)`` / ``(H, W, 1)`` (grey), ``(H, W, 3)`` (RGB) or
+    ``(H, W, 4)`` (RGBA; alpha dropped).
+
+    Raises:
+        ValueError: any other array; the message says how to convert it.
+
+    >>> rgb_pixels(np.full((2, 3), 7, np.uint8)).shape, rgb_pixels(np.zeros((2, 3, 4), np.uint8)).shape
+    ((2, 3, 3), (2, 3, 3))
+    """
+    if isinstance(image, Image.Image):
+        return _to_rgb8(image)
+    array = np.asarray(image)
+    shape_ok = array.ndim == 2 or (array.ndim == 3 and array.shape[2] in (1, 3, 4))
+    if array.dtype == np.uint8 and shape_ok:
+        if array.ndim == 2:
+            array = array[..., None]
+        return np.repeat(array, 3, axis=2) if array.shape[2] == 1 else array[..., :3]
+    hint = ""
+    if array.dtype != np.uint8 and shape_ok:
+        hint = ": convert it to 0-255 uint8 first"
+    elif array.ndim == 3 and array.shape[0] in (1, 3, 4) and array.shape[2] not in (1, 3, 4):
+        hint = ": channels go last, e.g. array.transpose(1, 2, 0)"
+    raise ValueError(
+        f"image must be a path, a PIL image, or a uint8 array (H, W, 3) RGB, (H, W, 4) RGBA or (H, W) grey, "
+        f"got {array.dtype} {array.shape}{hint}"
+    )
 
 
 def _exif_metadata(image: Image.Image) -> dict[str, Any]:

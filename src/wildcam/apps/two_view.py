@@ -39,7 +39,7 @@ import cv2
 import numpy as np
 
 from ..camera import Intrinsics, resize_transform
-from ..io import LoadedImage, load_image
+from ..io import LoadedImage, load_image, rgb_pixels
 
 __all__ = [
     "Features",
@@ -96,19 +96,17 @@ class Features:
 
 
 def _as_grey(image: Any) -> np.ndarray:
-    """``(H, W)`` uint8 grey image of a path, a LoadedImage, or an RGB / grey uint8 array."""
+    """``(H, W)`` uint8 grey image of a path, a LoadedImage, or an image :func:`~wildcam.io.rgb_pixels`
+    takes."""
     if isinstance(image, (str, Path)):
         image = load_image(image)
     if isinstance(image, LoadedImage):
         image = image.pixels
-    array = np.asarray(image)
-    if array.dtype != np.uint8 or not (array.ndim == 2 or (array.ndim == 3 and array.shape[2] == 3)):
-        raise ValueError(
-            f"image must be a path or an (H, W, 3) RGB / (H, W) grey uint8 array, got {array.dtype} {array.shape}"
-        )
+    grey = isinstance(image, np.ndarray) and image.dtype == np.uint8 and image.ndim == 2
+    array = image if grey else rgb_pixels(image)
     if array.shape[0] == 0 or array.shape[1] == 0:
         raise ValueError(f"image is empty: shape {array.shape}")
-    return array if array.ndim == 2 else cv2.cvtColor(array, cv2.COLOR_RGB2GRAY)
+    return array if grey else cv2.cvtColor(np.ascontiguousarray(array), cv2.COLOR_RGB2GRAY)
 
 
 def detect_features(image: Any, *, max_features: int = 4000, max_side: int | None = 1024) -> Features:
