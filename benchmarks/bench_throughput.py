@@ -19,13 +19,24 @@ the two (network batches change float rounding, so K may differ in the last digi
 ``--device cuda`` the network runs on the GPU (the issue's batched-throughput figure is for an
 H100); ``torch`` and OpenCV use ``--threads`` threads in this process.
 
+With ``--stages`` it prints instead where one photo's CPU time goes, photo by photo, torch and OpenCV on one thread
+(:func:`stage_times`): decoding, the network, the resampling trace, the vanishing points, the
+field's solve, the chromatic centre, and for photos with a trace the crop's lines and placement
+and the check for a whole photo enlarged; then the rest. Some of these 640x480 copies are
+enlarged from their folder's photos (a KITTI frame is scaled by 1.28 to cover 480 rows), so they
+carry a trace, as edited photos do. What is not the network stays on the CPU when
+the network runs on a GPU, so it bounds what a host of ``C`` cores can feed the GPU: about
+``C / (CPU seconds per photo outside the network)`` photos per second.
+
 No timing assertions anywhere: the table is the measurement.
 """
 
 from __future__ import annotations
 
 import argparse
+import cProfile
 import os
+import pstats
 import tempfile
 import time
 from pathlib import Path
@@ -97,6 +108,62 @@ def start_up(calibrator: Calibrator, path: Path, workers: int) -> float:
     return time.perf_counter() - start
 
 
+#: the stages :func:`stage_times` reports: ``(label, module file, function name)``; none calls another
+STAGES = (
+    ("decode", "wildcam/io.py", "load_image"),
+    ("network", "wildcam/calibrator.py", "_network_rays"),
+    ("resampling trace", "wildcam/cues/resampling.py", "detect_resampling"),
+    ("vanishing points", "wildcam/cues/vanishing.py", "estimate_from_vanishing_points"),
+    ("field solve", "wildcam/field_calibration.py", "solve_field"),
+    ("chromatic centre", "wildcam/cues/chromatic.py", "chromatic_centre"),
+    ("crop lines", "wildcam/cues/crop_position.py", "crop_lines"),
+    ("crop placement", "wildcam/crop_placement.py", "crop_principal_point"),
+    ("whole-photo check", "wildcam/enlargement.py", "whole_photo_reading"),
+)
+
+
+def stage_times(calibrator: Calibrator, paths: list[Path], method: str) -> tuple[dict[str, float], float]:
+    """``({stage: CPU ms per photo}, CPU ms per photo without the profiler)`` of
+    :meth:`Calibrator.calibrate` on each of ``paths``, from the profiler's cumulative times of the
+    functions in :data:`STAGES` (``"rest"``: the remainder of the profiled total). The profiler
+    slows Python code down, so the stages sum to more than the unprofiled time."""
+    calibrator.calibrate(paths[0], method=method)  # warm-up
+    start = time.process_time()
+    for path in paths:
+        calibrator.calibrate(path, method=method)
+    plain = (time.process_time() - start) / len(paths) * 1e3
+    profile = cProfile.Profile(timer=time.process_time)
+    profile.enable()
+    for path in paths:
+        calibrator.calibrate(path, method=method)
+    profile.disable()
+    stats = pstats.Stats(profile).stats  # type: ignore[attr-defined]
+    cumulative: dict[str, float] = {}
+    total = 0.0
+    for (filename, _, name), (_, _, _, cum, _) in stats.items():
+        if filename.endswith("wildcam/calibrator.py") and name == "calibrate":
+            total = cum
+        for label, file, function in STAGES:
+            if filename.endswith(file) and name == function:
+                cumulative[label] = cumulative.get(label, 0.0) + cum
+    per_photo = {label: cumulative.get(label, 0.0) / len(paths) * 1e3 for label, _, _ in STAGES}
+    per_photo["rest"] = total / len(paths) * 1e3 - sum(per_photo.values())
+    return per_photo, plain
+
+
+def print_stages(calibrator: Calibrator, paths: list[Path], methods: list[str]) -> None:
+    cores = os.cpu_count() or 1
+    for method in methods:
+        per_photo, plain = stage_times(calibrator, paths, method)
+        profiled = sum(per_photo.values())
+        print(f"{method}: {plain:.1f} ms CPU per photo ({profiled:.1f} ms profiled), torch and OpenCV on one thread")
+        for label, ms in per_photo.items():
+            print(f"  {label:18s} {ms:7.1f} ms  {ms / profiled:6.1%}")
+        outside = plain * (1.0 - per_photo["network"] / profiled)
+        print(f"  outside the network about {outside:.1f} ms: at most {1e3 / outside:.1f} photos/s per core, "
+              f"{cores * 1e3 / outside:.0f} on this machine's {cores} cores, {16e3 / outside:.0f} on 16\n")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--root", type=Path, default=REPO.parent / "shared" / "data" / "calibrated")
@@ -106,14 +173,21 @@ def main() -> None:
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--threads", type=int, default=2, help="torch and OpenCV threads in this process")
     parser.add_argument("--methods", default="fused,field")
+    parser.add_argument("--stages", action="store_true",
+                        help="print where one photo's CPU time goes (one thread) instead")
     args = parser.parse_args()
-    torch.set_num_threads(args.threads)
-    cv2.setNumThreads(args.threads)
+    threads = 1 if args.stages else args.threads
+    torch.set_num_threads(threads)
+    cv2.setNumThreads(threads)
 
     calibrator = Calibrator(device=args.device)
     device = torch.cuda.get_device_name(0) if args.device.startswith("cuda") else f"CPU ({os.cpu_count()} cores)"
     with tempfile.TemporaryDirectory() as tmp:
         paths = make_photos(args.root, args.photos, Path(tmp))
+        if args.stages:
+            print(f"{len(paths)} photos at 640x480 (JPEG q95); network on {args.device}: {device}\n")
+            print_stages(calibrator, paths, args.methods.split(","))
+            return
         print(f"{len(paths)} photos at 640x480 (JPEG q95); network on {args.device}: {device}; "
               f"{args.threads} threads here; pipeline: {args.workers} workers, batches of {args.batch_size}\n")
         print(f"pipeline start-up (one photo, fresh workers): {start_up(calibrator, paths[0], args.workers):.1f} s\n")

@@ -1,0 +1,36 @@
+"""``benchmarks/bench_throughput.py --stages``: the per-stage CPU split of one photo (the times
+themselves are the benchmark's to measure, not the test's)."""
+
+from __future__ import annotations
+
+import sys
+
+import pytest
+from conftest import REPO
+
+from wildcam.calibrator import Calibrator
+
+sys.path.insert(0, str(REPO / "benchmarks"))
+bench = pytest.importorskip("bench_throughput")
+
+PHOTO = REPO / "tests" / "data" / "tum_office.jpg"
+
+
+def test_every_stage_is_one_the_calibration_really_runs():
+    """Each stage names a function that exists where the table says, so a renamed function cannot
+    drop out of the split unnoticed (it would count as "rest")."""
+    import importlib
+
+    for label, file, function in bench.STAGES:
+        module = importlib.import_module(file.removesuffix(".py").replace("/", "."))
+        assert callable(getattr(module, function, None) or getattr(module.Calibrator, function, None)), label
+
+
+def test_the_stages_of_a_real_photo_account_for_its_calibration():
+    per_photo, plain = bench.stage_times(Calibrator(), [PHOTO], "fused")
+    assert set(per_photo) == {label for label, _, _ in bench.STAGES} | {"rest"}
+    assert plain > 0 and all(ms >= 0 for label, ms in per_photo.items() if label != "rest")
+    # the photo is decoded, goes through the network, and its trace and vanishing points are sought
+    assert min(per_photo[s] for s in ("decode", "network", "resampling trace", "vanishing points")) > 0
+    # what the named stages leave is small next to them (the fusion, the prior, bookkeeping)
+    assert abs(per_photo["rest"]) < 0.5 * sum(per_photo.values())
