@@ -287,6 +287,14 @@ def test_train_without_config_file(capsys, tmp_path):
     assert code == 2 and "no such config" in err
 
 
+def test_train_override_of_the_wrong_type_is_one_error_line(capsys, tmp_path):
+    config = tmp_path / "c.json"
+    config.write_text(json.dumps({"out_dir": str(tmp_path)}))
+    code, _, err = run_cli(capsys, "train", "--config", config, "--set", "steps=abc")
+    assert code == 2 and "config field steps must be int, got 'abc'" in err
+    assert not (tmp_path / "lite0").exists()
+
+
 def test_console_script_end_to_end_in_a_subprocess():
     done = subprocess.run([sys.executable, "-m", "wildcam", "calibrate", str(TUM), "--json"],
                           capture_output=True, text=True, timeout=300)

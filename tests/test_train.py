@@ -58,6 +58,43 @@ def test_unknown_config_keys_are_rejected(tmp_path):
         load_config(path)
 
 
+@pytest.mark.parametrize(
+    ("text", "suffix", "says"),
+    [
+        ('{"steps": "many"}', ".json", "config field steps must be int, got 'many'"),
+        ('{"batch_size": 2.5}', ".json", "config field batch_size must be int"),
+        ('{"freeze_encoder_bn": "yes"}', ".json", "config field freeze_encoder_bn must be bool"),
+        ('{"lr": null}', ".json", "config field lr must be float"),
+        ('{"train_sources": "cubefaces"}', ".json", "config field train_sources must be list[str]"),
+        ('{"soften_range": [1, 2, 3]}', ".json", "config field soften_range must be tuple[float, float]"),
+        ("[1, 2]", ".json", "one object of TrainConfig fields, got a list"),
+        ('{"steps": 3', ".json", "not valid JSON at line 1"),
+        ("steps: [", ".yaml", "not valid YAML at line 1"),
+    ],
+)
+def test_a_config_of_the_wrong_shape_or_types_is_refused_in_one_line(tmp_path, text, suffix, says):
+    path = tmp_path / f"c{suffix}"
+    path.write_text(text)
+    with pytest.raises(ValueError) as caught:
+        load_config(path)
+    assert says in str(caught.value) and "\n" not in str(caught.value)
+
+
+def test_a_config_keeps_what_json_gives_for_its_optional_and_tuple_fields(tmp_path):
+    path = tmp_path / "c.json"
+    path.write_text(json.dumps({"steps": 3, "lr": 1, "max_minutes": None, "soften_range": [1.2, 1.8],
+                                "network_options": {"global_slope": True}}))
+    cfg = load_config(path)
+    assert cfg.lr == 1 and cfg.max_minutes is None and cfg.soften_range == (1.2, 1.8)
+    assert cfg.network_options == {"global_slope": True}
+
+
+def test_training_refuses_a_config_built_in_python_with_a_wrong_type(tmp_path):
+    with pytest.raises(ValueError, match="config field steps must be int"):
+        train(TrainConfig(out_dir=str(tmp_path), steps="3"))  # type: ignore[arg-type]
+    assert not (tmp_path / "lite0").exists()
+
+
 def test_view_options_reach_the_rendered_views(tmp_path):
     from wildcam.train import TrainingStream, view_config
 

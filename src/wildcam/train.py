@@ -23,9 +23,11 @@ import math
 import signal
 import threading
 import time
+import types
+import typing
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -144,7 +146,12 @@ class TrainConfig:
 
 
 def load_config(path: str | Path) -> TrainConfig:
-    """Read a JSON (or YAML, if PyYAML is installed) file of :class:`TrainConfig` fields."""
+    """Read a JSON (or YAML, if PyYAML is installed) file of :class:`TrainConfig` fields.
+
+    Raises:
+        ValueError: the file does not parse, is not one object (mapping), names an unknown field
+            or gives a field a value of the wrong type (:func:`checked_config`).
+    """
     path = Path(path)
     text = path.read_text()
     if path.suffix in (".yaml", ".yml"):
@@ -152,14 +159,79 @@ def load_config(path: str | Path) -> TrainConfig:
             import yaml
         except ImportError:
             raise RuntimeError("YAML configs need PyYAML: pip install 'wildcam[train]'") from None
-        data = yaml.safe_load(text) or {}
+        try:
+            data = yaml.safe_load(text) or {}
+        except yaml.YAMLError as exc:
+            mark = getattr(exc, "problem_mark", None)
+            where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+            raise ValueError(f"not valid YAML{where}: {getattr(exc, 'problem', None) or exc}") from None
     else:
-        data = json.loads(text)
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"not valid JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"a config is one object of TrainConfig fields, got a {type(data).__name__}")
     known = set(TrainConfig.__dataclass_fields__)
-    unknown = set(data) - known
+    unknown = set(map(str, data)) - known
     if unknown:
         raise ValueError(f"unknown config key(s) {sorted(unknown)}; valid: {sorted(known)}")
-    return TrainConfig(**data)
+    return checked_config(TrainConfig(**data))
+
+
+def checked_config(cfg: TrainConfig) -> TrainConfig:
+    """``cfg`` with each field's value checked against its annotation (JSON lists given for
+    tuples become tuples).
+
+    Raises:
+        ValueError: a field's value has the wrong type, e.g. ``"steps": "many"``.
+
+    >>> checked_config(TrainConfig(soften_range=[1.2, 1.8])).soften_range
+    (1.2, 1.8)
+    >>> checked_config(TrainConfig(steps="many"))
+    Traceback (most recent call last):
+    ...
+    ValueError: config field steps must be int, got 'many'
+    """
+    hints = typing.get_type_hints(TrainConfig)
+    changes = {}
+    for name in TrainConfig.__dataclass_fields__:
+        value, hint = getattr(cfg, name), hints[name]
+        if not _fits(value, hint):
+            raise ValueError(f"config field {name} must be {_type_name(hint)}, got {value!r}")
+        if typing.get_origin(hint) is tuple and isinstance(value, list):
+            changes[name] = tuple(value)
+    return replace(cfg, **changes) if changes else cfg
+
+
+def _fits(value: Any, hint: Any) -> bool:
+    """Whether ``value`` (as JSON or YAML gives it) is of the type ``hint``."""
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if hint is Any:
+        return True
+    if origin in (typing.Union, types.UnionType):
+        return any(_fits(value, arg) for arg in args)
+    if hint is type(None):
+        return value is None
+    if hint is bool:
+        return isinstance(value, bool)
+    if hint is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if hint is float:
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    if origin is list:
+        return isinstance(value, (list, tuple)) and all(_fits(v, args[0]) for v in value)
+    if origin is tuple:
+        return isinstance(value, (list, tuple)) and len(value) == len(args) and all(
+            _fits(v, a) for v, a in zip(value, args, strict=True))
+    if origin is dict:
+        return isinstance(value, dict) and all(isinstance(k, str) for k in value)
+    return isinstance(value, hint)
+
+
+def _type_name(hint: Any) -> str:
+    """A type annotation as a reader writes it (``int``, ``float | None``, ``list[str]``)."""
+    return getattr(hint, "__name__", None) if typing.get_origin(hint) is None else str(hint).replace("typing.", "")
 
 
 # ---------------------------------------------------------------------------------------- train
@@ -297,7 +369,12 @@ def stop_on_signal() -> Iterator[StopRequest]:
 
 
 def train(cfg: TrainConfig) -> Path:
-    """Run (or resume) training; returns the path of the last checkpoint."""
+    """Run (or resume) training; returns the path of the last checkpoint.
+
+    Raises:
+        ValueError: a field of ``cfg`` has the wrong type (:func:`checked_config`).
+    """
+    cfg = checked_config(cfg)
     with stop_on_signal() as stop:
         return _train(cfg, stop)
 

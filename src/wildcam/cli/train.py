@@ -25,7 +25,7 @@ def add_parser(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     try:
-        from ..train import iterate_config_overrides, load_config, train
+        from ..train import checked_config, iterate_config_overrides, load_config, train
     except ImportError as exc:
         return fail(f"training needs extra packages ({exc}); install with: pip install 'wildcam[train]'")
     if not args.config.is_file():
@@ -33,7 +33,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         config = load_config(args.config)
         overrides = dict(iterate_config_overrides(args.set))
-        config = replace(config, **overrides)
+        config = checked_config(replace(config, **overrides))
     except (ValueError, TypeError) as exc:
         return fail(f"{args.config}: {exc}")
     checkpoint = train(config)
