@@ -6,9 +6,11 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import signal
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -93,6 +95,27 @@ def test_training_refuses_a_config_built_in_python_with_a_wrong_type(tmp_path):
     with pytest.raises(ValueError, match="config field steps must be int"):
         train(TrainConfig(out_dir=str(tmp_path), steps="3"))  # type: ignore[arg-type]
     assert not (tmp_path / "lite0").exists()
+
+
+def test_a_run_whose_data_or_device_is_missing_stops_before_making_its_folder(tmp_path):
+    panoramas = tmp_path / "panoramas"
+    panoramas.mkdir()
+
+    def refused(says: str, **options: Any) -> None:
+        cfg = TrainConfig(out_dir=str(tmp_path / "runs"), steps=1, **options)
+        with pytest.raises(ValueError, match=re.escape(says)):
+            train(cfg)
+        assert not (tmp_path / "runs").exists()
+
+    refused("no such folder", panorama_root=str(tmp_path / "none"))
+    refused("no panoramas in it", panorama_root=str(panoramas))
+    Image.fromarray(np.zeros((32, 64, 3), np.uint8)).save(panoramas / "p.jpg")
+    refused("leaves none to train on", panorama_root=str(panoramas))
+    Image.fromarray(np.zeros((32, 64, 3), np.uint8)).save(panoramas / "q.jpg")
+    refused("train_sources ['cubefaces']: no source with usable photos", panorama_root=str(panoramas),
+            calibrated_root=str(tmp_path), train_sources=["cubefaces"])
+    if not torch.cuda.is_available():
+        refused("sees no CUDA device", panorama_root=str(panoramas), train_sources=[], device="cuda")
 
 
 def test_view_options_reach_the_rendered_views(tmp_path):

@@ -33,7 +33,7 @@ from typing import Any
 
 import torch
 
-from .data.datasets import load_shared_sources
+from .data.datasets import ImageRecord, load_shared_sources
 from .data.panorama_views import panorama_paths
 from .model.network import IncidenceNet
 from .model.weights import load_network, save_network
@@ -379,7 +379,42 @@ def train(cfg: TrainConfig) -> Path:
         return _train(cfg, stop)
 
 
+def training_inputs(cfg: TrainConfig) -> tuple[list[Path], list[Path], list[ImageRecord]]:
+    """``(training panoramas, held-out panoramas, calibrated training photos)`` of a run.
+
+    Raises:
+        ValueError: ``panorama_root`` is no folder or holds no panoramas to train on (after
+            ``holdout_every``), or a name in
+            ``train_sources`` is no source with usable photos under ``calibrated_root`` (a typo, or
+            a distorted camera without ``undistort_train_sources``), or ``device`` is a CUDA device
+            this torch build does not see. Checked before the run's folder is made.
+    """
+    root = Path(cfg.panorama_root)
+    if not root.is_dir():
+        raise ValueError(f"panorama_root {root}: no such folder")
+    all_panoramas = panorama_paths(root)
+    if not all_panoramas:
+        raise ValueError(f"panorama_root {root}: no panoramas in it (.jpg / .png, or a manifest.json)")
+    held_out = all_panoramas[:: cfg.holdout_every]
+    if len(held_out) == len(all_panoramas):
+        raise ValueError(f"panorama_root {root}: holding out every {cfg.holdout_every}th of its "
+                         f"{len(all_panoramas)} panorama(s) leaves none to train on")
+    sources = load_shared_sources(cfg.calibrated_root, include_distorted=cfg.undistort_train_sources)
+    usable = sorted({name.split("/")[0] for name in sources})
+    missing = sorted(set(cfg.train_sources) - set(usable))
+    if missing:
+        raise ValueError(
+            f"train_sources {missing}: no source with usable photos of that name under {cfg.calibrated_root} "
+            f"(usable: {usable}; a distorted camera needs undistort_train_sources)"
+        )
+    if cfg.device.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"device {cfg.device}: this torch build ({torch.__version__}) sees no CUDA device")
+    calibrated = [r for name, recs in sources.items() if name.split("/")[0] in cfg.train_sources for r in recs]
+    return [p for p in all_panoramas if p not in held_out], held_out, calibrated
+
+
 def _train(cfg: TrainConfig, stop: StopRequest) -> Path:
+    train_panoramas, held_out, calibrated = training_inputs(cfg)
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)  # module init only; the data stream has its own generators
     device = torch.device(cfg.device)
@@ -387,11 +422,6 @@ def _train(cfg: TrainConfig, stop: StopRequest) -> Path:
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "config.json").write_text(json.dumps(asdict(cfg), indent=2))
 
-    all_panoramas = panorama_paths(cfg.panorama_root)
-    held_out = all_panoramas[:: cfg.holdout_every]
-    train_panoramas = [p for p in all_panoramas if p not in held_out]
-    sources = load_shared_sources(cfg.calibrated_root, include_distorted=cfg.undistort_train_sources)
-    calibrated = [r for name, recs in sources.items() if name.split("/")[0] in cfg.train_sources for r in recs]
     stream = TrainingStream(cfg, train_panoramas, calibrated)
     val_real = real_validation_set(cfg)
     val_views = view_validation_set(cfg, held_out)

@@ -25,6 +25,7 @@ def add_parser(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     try:
+        from ..model.weights import WeightsError
         from ..train import checked_config, iterate_config_overrides, load_config, train
     except ImportError as exc:
         return fail(f"training needs extra packages ({exc}); install with: pip install 'wildcam[train]'")
@@ -36,6 +37,9 @@ def run(args: argparse.Namespace) -> int:
         config = checked_config(replace(config, **overrides))
     except (ValueError, TypeError) as exc:
         return fail(f"{args.config}: {exc}")
-    checkpoint = train(config)
+    try:
+        checkpoint = train(config)
+    except (ValueError, WeightsError) as exc:  # what the run needs is missing (train.training_inputs)
+        return fail(f"{args.config}: {exc}")
     print(f"last checkpoint: {checkpoint}")
     return EXIT_OK
