@@ -34,7 +34,7 @@ from .incidence import incidence_field
 from .model.preprocess import image_layout, output_grid_intrinsics, output_size, prepare_image, valid_output_size
 
 if TYPE_CHECKING:
-    from .train import TrainConfig
+    from .training_config import TrainConfig
 
 __all__ = ["TrainingStream", "batch_valid_size", "make_batch", "photos_by_source", "view_config"]
 

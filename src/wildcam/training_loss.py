@@ -17,7 +17,7 @@ import torch
 import torch.nn.functional as F
 
 if TYPE_CHECKING:
-    from .train import TrainConfig
+    from .training_config import TrainConfig
 
 __all__ = ["field_lines", "field_loss"]
 

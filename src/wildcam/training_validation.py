@@ -19,7 +19,7 @@ from .solvers import CalibrationError
 from .training_data import TrainingStream
 
 if TYPE_CHECKING:
-    from .train import TrainConfig
+    from .training_config import TrainConfig
 
 __all__ = ["ValidationSet", "evaluate", "real_validation_set", "view_validation_set"]
 
