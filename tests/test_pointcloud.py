@@ -87,6 +87,20 @@ def test_resized_depth_colours_follow_the_image():
     assert (colours[:, :16] == (200, 10, 10)).all() and (colours[:, 16:] == (10, 10, 200)).all()
 
 
+def test_colours_come_from_grey_rgba_and_pil_images_alike():
+    from PIL import Image
+
+    intr = Intrinsics.from_fov(60, 8, 6)
+    rgb = np.random.default_rng(0).integers(0, 256, (6, 8, 3), dtype=np.uint8)
+    _, want = depth_to_points(np.ones((6, 8)), intr, rgb)
+    for given in (np.dstack([rgb, np.full((6, 8), 9, np.uint8)]), Image.fromarray(rgb)):
+        assert np.array_equal(depth_to_points(np.ones((6, 8)), intr, given)[1], want)
+    _, grey = depth_to_points(np.ones((6, 8)), intr, rgb[..., 0])
+    assert np.array_equal(grey, np.repeat(rgb[..., 0].reshape(-1, 1), 3, axis=1))
+    with pytest.raises(ValueError, match="convert it to 0-255 uint8"):
+        depth_to_points(np.ones((6, 8)), intr, rgb / 255.0)
+
+
 # ---------------------------------------------------------------------------------------- PLY
 def test_ply_round_trip(tmp_path):
     points = np.array([[0.0, 1.5, -2.25], [1e-3, 7.0, 3.0]])

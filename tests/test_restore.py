@@ -285,7 +285,11 @@ def run_cli(args, capsys):
         (["--original-K", "500,500,320,240", "--original-size", "640by480"], 2, "WIDTHxHEIGHT"),
         (["-o", "{tmp}/out.xyz"], 2, "suffix"),
         (["-o", "{tmp}/missing/out.png"], 2, "does not exist"),
+        (["--original-K", "500,500,320,240", "--original-size", "0x480"], 2, "must be positive"),
         (["--scale-tol", "0.2"], 2, "only with"),
+        (["--original-K", "500,500,320,240", "--aspect-tol", "0.2"], 2, "only without"),
+        (["--centre-tol", "-0.1"], 2, "non-negative number"),
+        (["--original-K", "500,500,320,240", "--shift-tol", "nan"], 2, "non-negative number"),
         (["--exif"], 1, "no usable focal length in EXIF"),
     ],
 )

@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 
 from ..camera import Intrinsics
-from ..io import write_bytes_atomic
+from ..io import rgb_pixels, write_bytes_atomic
 
 __all__ = [
     "DEPTH_SUFFIXES",
@@ -155,7 +155,7 @@ def depth_camera(intr: Intrinsics, depth_shape: tuple[int, ...], depth_scale_to:
     return intr.resized(wd, hd)
 
 
-def depth_to_points(depth: np.ndarray, intr: Intrinsics, image: np.ndarray | None = None, *,
+def depth_to_points(depth: np.ndarray, intr: Intrinsics, image: Any = None, *,
                     depth_scale_to: str | None = None) -> tuple[np.ndarray, np.ndarray | None]:
     """Back-project a depth map.
 
@@ -163,7 +163,8 @@ def depth_to_points(depth: np.ndarray, intr: Intrinsics, image: np.ndarray | Non
         depth: ``(H_d, W_d)`` depth in metres along the optical axis (z, not ray length);
             0, negative, NaN and inf are skipped.
         intr: K of the image (its size is the image's).
-        image: optional ``(H, W, 3)`` uint8 RGB (or ``(H, W)`` grey) of ``intr``'s size for colours.
+        image: optional image of ``intr``'s size for colours: ``(H, W, 3)`` uint8 RGB, or
+            anything :func:`~wildcam.io.rgb_pixels` takes (grey, RGBA, a PIL image).
         depth_scale_to: see :func:`depth_camera`; with ``"image"`` the colours are the image
             resized to the depth's size (area average when shrinking, else bilinear; pixel
             centres aligned like the K).
@@ -190,12 +191,8 @@ def depth_to_points(depth: np.ndarray, intr: Intrinsics, image: np.ndarray | Non
     return points, np.ascontiguousarray(rgb[rows, cols])
 
 
-def _image_rgb(image: np.ndarray, intr: Intrinsics) -> np.ndarray:
-    image = np.asarray(image)
-    if image.ndim == 2:
-        image = np.repeat(image[..., None], 3, axis=2)
-    if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
-        raise ValueError(f"image must be (H, W, 3) uint8 RGB or (H, W) grey, got {image.dtype} {image.shape}")
+def _image_rgb(image: Any, intr: Intrinsics) -> np.ndarray:
+    image = rgb_pixels(image)
     if image.shape[:2] != (intr.height, intr.width):
         raise ValueError(f"image of shape {image.shape} does not match the intrinsics' {intr.width}x{intr.height}")
     return image
