@@ -69,7 +69,7 @@ def test_text_line_gives_the_focal_spread_from_the_json_sigma(capsys):
     assert main(["calibrate", str(TUM)]) == 0
     line = capsys.readouterr().out
     spread = round(100 * (np.exp(records[0]["focal_sigma"]) - 1))
-    assert f"focal +-{spread} % (1 sigma)" in line and "inliers" not in line
+    assert f"focal +-{spread} % (90% of held-out errors are smaller)" in line and "inliers" not in line
 
 
 def test_colmap_cameras_match_the_json_and_skip_failed_photos(capsys, tmp_path):

@@ -132,13 +132,21 @@ def _describe(record: dict[str, Any]) -> str:
     )
 
 
+#: the share of held-out photos whose focal error ``|log(f_hat / f)|`` is under their
+#: ``focal_sigma`` (``benchmarks/bench_uncertainty.py``: 87 genuine photos of 7 folders, simple
+#: camera; per folder 0.58-1.00, the least on KITTI's 82-degree camera). ``focal_sigma`` ranks the
+#: errors (Spearman +0.53) but is wider than a normal one-sigma (0.68): the errors are heavy-tailed,
+#: 68 % of them under 0.32 of it and 95 % under 1.43 of it.
+HELD_OUT_WITHIN_SIGMA = 0.90
+
+
 def _confidence(record: dict[str, Any]) -> str:
-    """The answer's confidence for the text line: the focal's one-sigma spread in per cent (from
-    ``focal_sigma``, which ranks the errors on held-out cameras: ``bench_uncertainty.py``), or the
+    """The answer's confidence for the text line: the focal's spread ``focal_sigma`` in per cent,
+    with the share of held-out photos whose error it holds (:data:`HELD_OUT_WITHIN_SIGMA`), or the
     field's inlier ratio when there is no sigma (``--method field``)."""
     sigma = record.get("focal_sigma")
     if isinstance(sigma, (int, float)) and math.isfinite(sigma) and sigma > 0:
-        return f"focal +-{100.0 * math.expm1(sigma):.0f} % (1 sigma)"
+        return f"focal +-{100.0 * math.expm1(sigma):.0f} % ({HELD_OUT_WITHIN_SIGMA:.0%} of held-out errors are smaller)"
     return f"field inliers {record['inlier_ratio']:.2f}"
 
 
