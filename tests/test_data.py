@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import pickle
+import re
 from pathlib import Path
 
 import cv2
@@ -508,6 +509,43 @@ def test_read_table_csv_and_json(tmp_path):
     assert read_table(tmp_path / "k.json")[0].intr == expected
     rec = read_table(tmp_path / "k2.json", image_root=tmp_path / "imgs", source="table")[0]
     assert rec.intr == expected and rec.source == "table" and rec.path == tmp_path / "imgs" / "x.png"
+
+
+def test_read_dataset_reads_each_layout_as_its_reader_does(tmp_path):
+    from wildcam.data import read_dataset
+
+    _write_image(tmp_path / "imgs" / "x.png", 50, 40)
+    (tmp_path / "k.csv").write_text("file,fx,fy,cx,cy\nimgs/x.png,40,41,24.5,19.5\n")
+    model = tmp_path / "sparse"
+    model.mkdir()
+    (model / "cameras.txt").write_text("1 PINHOLE 50 40 40 41 25 20\n")
+    (model / "images.txt").write_text("1 1 0 0 0 0 0 0 1 x.png\n\n")
+    table = read_dataset({"format": "table", "path": str(tmp_path / "k.csv"), "source": "mine"})
+    colmap = read_dataset({"format": "colmap", "path": str(model), "images_dir": str(tmp_path / "imgs")})
+    assert table == read_table(tmp_path / "k.csv", source="mine")
+    assert colmap == read_colmap(model, images_dir=tmp_path / "imgs")
+    assert table[0].intr == colmap[0].intr == Intrinsics(40.0, 41.0, 24.5, 19.5, 50, 40)
+
+
+@pytest.mark.parametrize(
+    ("spec", "says"),
+    [
+        ({"path": "k.csv"}, "an object with 'format' and 'path'"),
+        ({"format": "xml", "path": "k.csv"}, "format must be one of"),
+        ({"format": "table", "path": "k.csv", "images_dir": "x"}, "table takes"),
+        ({"format": "colmap", "path": "none"}, "no such file or folder"),
+        ({"format": "kitti", "path": "imgs"}, "cannot read it as kitti"),
+        ({"format": "table", "path": "empty.csv"}, "no usable images in it"),
+    ],
+)
+def test_read_dataset_says_what_is_wrong_with_a_spec(tmp_path, spec, says):
+    from wildcam.data import read_dataset
+
+    (tmp_path / "imgs").mkdir()
+    (tmp_path / "empty.csv").write_text("file,fx,fy,cx,cy\n")
+    spec = {k: (str(tmp_path / v) if k == "path" else v) for k, v in spec.items()}
+    with pytest.raises(ValueError, match=re.escape(says)):
+        read_dataset(spec)
 
 
 def test_calibrated_images_resize_augment_and_exif(tmp_path):

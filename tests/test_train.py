@@ -156,6 +156,40 @@ def test_tiny_run_checkpoints_and_resumes(tmp_path):
     assert all("images_seen" in record for record in log)
 
 
+def test_extra_datasets_are_trained_on_in_any_layout(tmp_path, monkeypatch):
+    """A COLMAP model's photos join the training photos (and a run draws them); a source given
+    by its camera (``folder/camera``) is trained on as validation leaves it out."""
+    from wildcam.train import training_inputs
+
+    panoramas = tmp_path / "panoramas"
+    panoramas.mkdir()
+    for name in ("p.jpg", "q.jpg"):
+        Image.fromarray(np.zeros((32, 64, 3), np.uint8)).save(panoramas / name)
+    model = tmp_path / "scene" / "sparse" / "0"
+    model.mkdir(parents=True)
+    (tmp_path / "scene" / "images").mkdir()
+    Image.fromarray(np.random.default_rng(0).integers(0, 256, (60, 80, 3), dtype=np.uint8)).save(
+        tmp_path / "scene" / "images" / "a.png")
+    (model / "cameras.txt").write_text("1 PINHOLE 80 60 70 70 40 30\n")
+    (model / "images.txt").write_text("1 1 0 0 0 0 0 0 1 a.png\n\n")
+    cfg = TrainConfig(out_dir=str(tmp_path / "runs"), panorama_root=str(panoramas), calibrated_root=str(tmp_path),
+                      train_sources=[], extra_datasets=[{"format": "colmap", "path": str(model)}])
+    _, _, calibrated = training_inputs(cfg)
+    assert [(r.path.name, r.intr) for r in calibrated] == [("a.png", Intrinsics(70.0, 70.0, 39.5, 29.5, 80, 60))]
+    loaded: list[str] = []
+    load = training_data.load_image
+    monkeypatch.setattr(training_data, "load_image", lambda path: loaded.append(Path(path).name) or load(path))
+    checkpoint = train(replace(cfg, name="extra", steps=1, batch_size=2, long_sides=[64], p_calibrated=1.0,
+                               val_every=10**6, val_views=1, inference_long_side=64, pano_max_width=64))
+    assert torch.load(checkpoint, weights_only=True)["images_seen"] == 2 and loaded == ["a.png"]
+    with pytest.raises(ValueError, match="dataset .*none: no such file or folder"):
+        training_inputs(replace(cfg, extra_datasets=[{"format": "colmap", "path": str(tmp_path / "none")}]))
+    if (SHARED / "calibrated" / "exif_consumer" / "manifest.json").is_file():
+        shared = replace(cfg, calibrated_root=str(SHARED / "calibrated"), extra_datasets=[])
+        iphone = ["exif_consumer/apple_iphone_6"]
+        assert {r.source for r in training_inputs(replace(shared, train_sources=iphone))[2]} == set(iphone)
+
+
 def test_a_signal_inside_stop_on_signal_is_a_request_and_the_handler_comes_back():
     before = signal.getsignal(signal.SIGTERM)
     with stop_on_signal() as stop:

@@ -31,7 +31,7 @@ from typing import Any
 
 import torch
 
-from .data.datasets import ImageRecord, load_shared_sources
+from .data.datasets import ImageRecord, load_shared_sources, read_dataset
 from .data.panorama_views import panorama_paths
 from .model.network import IncidenceNet
 from .model.weights import load_network, save_network
@@ -213,7 +213,8 @@ def training_inputs(cfg: TrainConfig) -> tuple[list[Path], list[Path], list[Imag
 
     Raises:
         ValueError: ``panorama_root`` is no folder or holds no panoramas to train on (after
-            ``holdout_every``), or a name in
+            ``holdout_every``), an ``extra_datasets`` entry that cannot be read
+            (:func:`~wildcam.data.read_dataset`), or a name in
             ``train_sources`` is no source with usable photos under ``calibrated_root`` (a typo, or
             a distorted camera without ``undistort_train_sources``), or ``device`` is a CUDA device
             this torch build does not see. Checked before the run's folder is made.
@@ -230,7 +231,7 @@ def training_inputs(cfg: TrainConfig) -> tuple[list[Path], list[Path], list[Imag
                          f"{len(all_panoramas)} panorama(s) leaves none to train on")
     sources = load_shared_sources(cfg.calibrated_root, include_distorted=cfg.undistort_train_sources)
     usable = sorted({name.split("/")[0] for name in sources})
-    missing = sorted(set(cfg.train_sources) - set(usable))
+    missing = sorted(set(cfg.train_sources) - set(usable) - set(sources))
     if missing:
         raise ValueError(
             f"train_sources {missing}: no source with usable photos of that name under {cfg.calibrated_root} "
@@ -238,8 +239,16 @@ def training_inputs(cfg: TrainConfig) -> tuple[list[Path], list[Path], list[Imag
         )
     if cfg.device.startswith("cuda") and not torch.cuda.is_available():
         raise ValueError(f"device {cfg.device}: this torch build ({torch.__version__}) sees no CUDA device")
-    calibrated = [r for name, recs in sources.items() if name.split("/")[0] in cfg.train_sources for r in recs]
+    calibrated = [r for name, recs in sources.items() if _trained_on(name, cfg.train_sources) for r in recs]
+    for spec in cfg.extra_datasets:
+        calibrated += read_dataset(spec, include_distorted=cfg.undistort_train_sources)
     return [p for p in all_panoramas if p not in held_out], held_out, calibrated
+
+
+def _trained_on(source: str, train_sources: list[str]) -> bool:
+    """Whether ``source`` (``"folder"`` or ``"folder/camera"``) is named, or its folder is, in
+    ``train_sources``: as :func:`~wildcam.training_validation.real_validation_set` leaves it out."""
+    return source in train_sources or source.split("/")[0] in train_sources
 
 
 def _train(cfg: TrainConfig, stop: StopRequest) -> Path:
@@ -303,6 +312,8 @@ def _train(cfg: TrainConfig, stop: StopRequest) -> Path:
         record = {"step": step, "images_seen": images_seen, "time": time.time()}
         evaluated = shipped_network()
         for name, data in (("real", val_real), ("views", val_views)):
+            if not data.items:  # no held-out source (a run on the user's own photos only)
+                continue
             result = evaluate(evaluated, data, long_side=cfg.inference_long_side)
             record[name] = result
             print(

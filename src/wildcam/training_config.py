@@ -25,6 +25,11 @@ class TrainConfig:
     panorama_root: str = "../shared/data/panoramas"
     calibrated_root: str = "../shared/data/calibrated"
     train_sources: list[str] = field(default_factory=lambda: ["cubefaces"])
+    # More calibrated photos to train on, in any layout :func:`wildcam.data.read_dataset` reads:
+    # ``{"format": "colmap" | "kitti" | "table" | "manifest", "path": ..., reader options}``,
+    # e.g. ``{"format": "colmap", "path": "scene/sparse/0"}``. Used like ``train_sources``
+    # (``p_calibrated``, ``undistort_train_sources``); never validated on.
+    extra_datasets: list[dict[str, Any]] = field(default_factory=list)
     undistort_train_sources: bool = False  # also train on distorted sources, undistorted first
     p_calibrated: float = 0.1
     # Draw a calibrated photo's source (top-level folder, i.e. camera or collection) uniformly

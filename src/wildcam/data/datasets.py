@@ -44,6 +44,7 @@ __all__ = [
     "load_shared_sources",
     "read_colmap",
     "read_colmap_cameras",
+    "read_dataset",
     "read_kitti",
     "read_manifest",
     "read_table",
@@ -304,6 +305,50 @@ def read_table(path: str | Path, *, image_root: str | Path | None = None, source
         fx, fy, cx, cy = (float(row[k]) for k in ("fx", "fy", "cx", "cy"))
         intr = Intrinsics(fx, fy, cx - shift, cy - shift, width, height)
         records.append(ImageRecord(file, intr, source))
+    return records
+
+
+#: the formats :func:`read_dataset` reads, and the options each reader takes besides its path
+DATASET_FORMATS = {
+    "manifest": ("source", "split_by"),
+    "colmap": ("images_dir", "source"),
+    "kitti": ("calib", "camera", "source"),
+    "table": ("image_root", "source", "convention"),
+}
+
+
+def read_dataset(spec: dict[str, Any], *, include_distorted: bool = False) -> list[ImageRecord]:
+    """Records of one calibrated collection described by ``spec``: ``{"format": F, "path": P,
+    ...}`` with ``F`` one of :data:`DATASET_FORMATS` and the reader's options
+    (:func:`read_manifest`, :func:`read_colmap`, :func:`read_kitti`, :func:`read_table`), e.g.
+    ``{"format": "colmap", "path": "scene/sparse/0"}`` or ``{"format": "table", "path": "k.csv"}``.
+    ``include_distorted`` goes to the readers that can keep distorted images.
+
+    Raises:
+        ValueError: an unknown format or option, a missing path, a reader that fails, or no
+            usable image (the message names the spec's path).
+    """
+    if not isinstance(spec, dict) or "format" not in spec or "path" not in spec:
+        raise ValueError(f"a dataset is an object with 'format' and 'path', got {spec!r}")
+    kind, path = spec["format"], Path(str(spec["path"]))
+    if kind not in DATASET_FORMATS:
+        raise ValueError(f"dataset {path}: format must be one of {sorted(DATASET_FORMATS)}, got {kind!r}")
+    options = {k: v for k, v in spec.items() if k not in ("format", "path")}
+    unknown = sorted(set(options) - set(DATASET_FORMATS[kind]))
+    if unknown:
+        raise ValueError(f"dataset {path}: {kind} takes {list(DATASET_FORMATS[kind])}, not {unknown}")
+    if not path.exists():
+        raise ValueError(f"dataset {path}: no such file or folder")
+    readers = {"manifest": read_manifest, "colmap": read_colmap, "kitti": read_kitti, "table": read_table}
+    if kind in ("manifest", "colmap"):
+        options["include_distorted"] = include_distorted
+    try:
+        records = readers[kind](path, **options)
+    except (OSError, KeyError, ValueError, IndexError, StopIteration) as exc:
+        raise ValueError(f"dataset {path}: cannot read it as {kind} ({type(exc).__name__}: {exc})") from None
+    if not records:
+        raise ValueError(f"dataset {path}: no usable images in it" + ("" if include_distorted else
+                         " (distorted ones are left out unless undistorted)"))
     return records
 
 
