@@ -134,9 +134,9 @@ def _describe(record: dict[str, Any]) -> str:
 
 #: the share of held-out photos whose focal error ``|log(f_hat / f)|`` is under their
 #: ``focal_sigma`` (``benchmarks/bench_uncertainty.py``: 87 genuine photos of 7 folders, simple
-#: camera; per folder 0.58-1.00, the least on KITTI's 82-degree camera). ``focal_sigma`` ranks the
-#: errors (Spearman +0.53) but is wider than a normal one-sigma (0.68): the errors are heavy-tailed,
-#: 68 % of them under 0.32 of it and 95 % under 1.43 of it.
+#: camera, and the same with ``auto``; per folder 0.58-1.00, the least on KITTI's 82-degree
+#: camera). ``focal_sigma`` ranks the errors (Spearman +0.53) but is wider than a normal one-sigma
+#: (0.68): the errors are heavy-tailed, 68 % of them under 0.32 of it and 95 % under 1.43 of it.
 HELD_OUT_WITHIN_SIGMA = 0.90
 
 
