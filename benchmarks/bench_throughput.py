@@ -22,7 +22,9 @@ H100); ``torch`` and OpenCV use ``--threads`` threads in this process.
 With ``--stages`` it prints instead where one photo's CPU time goes, photo by photo, torch and OpenCV on one thread
 (:func:`stage_times`): decoding, the network, the resampling trace, the vanishing points, the
 field's solve, the chromatic centre, and for photos with a trace the crop's lines and placement
-and the check for a whole photo enlarged; then the rest. Some of these 640x480 copies are
+and the check for a whole photo enlarged; then the rest. The profiler slows Python code more than
+the network, so the CPU left outside the network is measured without it, by replaying the
+network's recorded answers (:func:`stage_times`). Some of these 640x480 copies are
 enlarged from their folder's photos (a KITTI frame is scaled by 1.28 to cover 480 rows), so they
 carry a trace, as edited photos do. What is not the network stays on the CPU when
 the network runs on a GPU, so it bounds what a host of ``C`` cores can feed the GPU: about
@@ -122,16 +124,35 @@ STAGES = (
 )
 
 
-def stage_times(calibrator: Calibrator, paths: list[Path], method: str) -> tuple[dict[str, float], float]:
-    """``({stage: CPU ms per photo}, CPU ms per photo without the profiler)`` of
-    :meth:`Calibrator.calibrate` on each of ``paths``, from the profiler's cumulative times of the
-    functions in :data:`STAGES` (``"rest"``: the remainder of the profiled total). The profiler
-    slows Python code down, so the stages sum to more than the unprofiled time."""
+def stage_times(calibrator: Calibrator, paths: list[Path], method: str) -> tuple[dict[str, float], float, float]:
+    """``({stage: CPU ms per photo}, CPU ms per photo, CPU ms per photo outside the network)`` of
+    :meth:`Calibrator.calibrate` on each of ``paths``.
+
+    The stages are the profiler's cumulative times of the functions in :data:`STAGES` (``"rest"``:
+    the remainder of the profiled total). The profiler slows Python code more than the network, so
+    the two totals are measured without it: one pass records what the network returns, and a
+    second pass replays those answers in the same order instead of running it, so that everything
+    else runs as before and costs what it costs."""
     calibrator.calibrate(paths[0], method=method)  # warm-up
+    answers: list[np.ndarray] = []
+    network_rays = calibrator._network_rays
+
+    def recorded(batch: torch.Tensor, valid_sizes: list[tuple[int, int]]) -> np.ndarray:
+        answers.append(network_rays(batch, valid_sizes))
+        return answers[-1]
+
+    calibrator._network_rays = recorded  # type: ignore[method-assign]
     start = time.process_time()
     for path in paths:
         calibrator.calibrate(path, method=method)
     plain = (time.process_time() - start) / len(paths) * 1e3
+    replay = iter(answers)
+    calibrator._network_rays = lambda batch, valid_sizes: next(replay)  # type: ignore[method-assign]
+    start = time.process_time()
+    for path in paths:
+        calibrator.calibrate(path, method=method)
+    outside = (time.process_time() - start) / len(paths) * 1e3
+    del calibrator._network_rays  # the class's own again
     profile = cProfile.Profile(timer=time.process_time)
     profile.enable()
     for path in paths:
@@ -148,20 +169,20 @@ def stage_times(calibrator: Calibrator, paths: list[Path], method: str) -> tuple
                 cumulative[label] = cumulative.get(label, 0.0) + cum
     per_photo = {label: cumulative.get(label, 0.0) / len(paths) * 1e3 for label, _, _ in STAGES}
     per_photo["rest"] = total / len(paths) * 1e3 - sum(per_photo.values())
-    return per_photo, plain
+    return per_photo, plain, outside
 
 
 def print_stages(calibrator: Calibrator, paths: list[Path], methods: list[str]) -> None:
     cores = os.cpu_count() or 1
     for method in methods:
-        per_photo, plain = stage_times(calibrator, paths, method)
+        per_photo, plain, outside = stage_times(calibrator, paths, method)
         profiled = sum(per_photo.values())
         print(f"{method}: {plain:.1f} ms CPU per photo ({profiled:.1f} ms profiled), torch and OpenCV on one thread")
         for label, ms in per_photo.items():
             print(f"  {label:18s} {ms:7.1f} ms  {ms / profiled:6.1%}")
-        outside = plain * (1.0 - per_photo["network"] / profiled)
-        print(f"  outside the network about {outside:.1f} ms: at most {1e3 / outside:.1f} photos/s per core, "
-              f"{cores * 1e3 / outside:.0f} on this machine's {cores} cores, {16e3 / outside:.0f} on 16\n")
+        print(f"  outside the network (its answers replayed): {outside:.1f} ms, at most {1e3 / outside:.1f} "
+              f"photos/s per core, {cores * 1e3 / outside:.0f} on this machine's {cores} cores, "
+              f"{16e3 / outside:.0f} on 16\n")
 
 
 def main() -> None:

@@ -27,9 +27,13 @@ def test_every_stage_is_one_the_calibration_really_runs():
 
 
 def test_the_stages_of_a_real_photo_account_for_its_calibration():
-    per_photo, plain = bench.stage_times(Calibrator(), [PHOTO], "fused")
+    calibrator = Calibrator()
+    expected = calibrator.calibrate(PHOTO).intrinsics
+    per_photo, plain, outside = bench.stage_times(calibrator, [PHOTO], "fused")
     assert set(per_photo) == {label for label, _, _ in bench.STAGES} | {"rest"}
-    assert plain > 0 and all(ms >= 0 for label, ms in per_photo.items() if label != "rest")
+    assert plain > outside > 0 and all(ms >= 0 for label, ms in per_photo.items() if label != "rest")
+    # the replay leaves the calibrator as it was
+    assert "_network_rays" not in vars(calibrator) and calibrator.calibrate(PHOTO).intrinsics == expected
     # the photo is decoded, goes through the network, and its trace and vanishing points are sought
     assert min(per_photo[s] for s in ("decode", "network", "resampling trace", "vanishing points")) > 0
     # what the named stages leave is small next to them (the fusion, the prior, bookkeeping)
