@@ -141,18 +141,20 @@ def stage_times(calibrator: Calibrator, paths: list[Path], method: str) -> tuple
         answers.append(network_rays(batch, valid_sizes))
         return answers[-1]
 
-    calibrator._network_rays = recorded  # type: ignore[method-assign]
-    start = time.process_time()
-    for path in paths:
-        calibrator.calibrate(path, method=method)
-    plain = (time.process_time() - start) / len(paths) * 1e3
-    replay = iter(answers)
-    calibrator._network_rays = lambda batch, valid_sizes: next(replay)  # type: ignore[method-assign]
-    start = time.process_time()
-    for path in paths:
-        calibrator.calibrate(path, method=method)
-    outside = (time.process_time() - start) / len(paths) * 1e3
-    del calibrator._network_rays  # the class's own again
+    try:
+        calibrator._network_rays = recorded  # type: ignore[method-assign]
+        start = time.process_time()
+        for path in paths:
+            calibrator.calibrate(path, method=method)
+        plain = (time.process_time() - start) / len(paths) * 1e3
+        replay = iter(answers)
+        calibrator._network_rays = lambda batch, valid_sizes: next(replay)  # type: ignore[method-assign]
+        start = time.process_time()
+        for path in paths:
+            calibrator.calibrate(path, method=method)
+        outside = (time.process_time() - start) / len(paths) * 1e3
+    finally:
+        del calibrator._network_rays  # the class's own again
     profile = cProfile.Profile(timer=time.process_time)
     profile.enable()
     for path in paths:
