@@ -50,12 +50,6 @@ def _read_card(card_path: Path) -> dict[str, Any]:
     return card if isinstance(card, dict) else {}
 
 
-def _recorded_sha256(card_path: Path) -> str | None:
-    """The sha256 a weights card records; None when the file is no such card."""
-    value = _read_card(card_path).get("sha256")
-    return value if isinstance(value, str) else None
-
-
 def save_network(network: IncidenceNet, path: str | Path, meta: dict[str, Any] | None = None) -> Path:
     """Write ``network`` in fp16 to ``path`` (atomically) and its JSON card with the sha256."""
     path = Path(path)
@@ -98,11 +92,12 @@ def load_network(
     if not path.is_file():
         raise WeightsError(f"weights file not found: {path}")
     card_path = _card_path(path)
+    card = _read_card(card_path)
     if verify or shipped:
         if not card_path.is_file():
             raise WeightsError(f"{path}: no checksum card {card_path.name} beside it")
-        expected = _recorded_sha256(card_path)
-        if expected is None:
+        expected = card.get("sha256")
+        if not isinstance(expected, str):
             raise WeightsError(f"{path}: {card_path.name} beside it records no sha256 (not a wildcam weights card)")
         actual = sha256_of(path)
         if actual != expected:
@@ -123,7 +118,7 @@ def load_network(
     network.to(device).eval()
     network.to(memory_format=torch.channels_last)
     meta = dict(payload["meta"]) if isinstance(payload.get("meta"), dict) else {}
-    card_meta = _read_card(card_path).get("meta", {})  # settings measured after training (e.g. fusion sigmas)
+    card_meta = card.get("meta", {})  # settings measured after training (e.g. fusion sigmas)
     if isinstance(card_meta, dict):
         meta.update(card_meta)
     return network, meta
