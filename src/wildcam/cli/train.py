@@ -26,7 +26,7 @@ def add_parser(subparsers: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     try:
         from ..model.weights import WeightsError
-        from ..train import checked_config, iterate_config_overrides, load_config, train
+        from ..train import iterate_config_overrides, load_config, train
     except ImportError as exc:
         return fail(f"training needs extra packages ({exc}); install with: pip install 'wildcam[train]'")
     if not args.config.is_file():
@@ -34,12 +34,12 @@ def run(args: argparse.Namespace) -> int:
     try:
         config = load_config(args.config)
         overrides = dict(iterate_config_overrides(args.set))
-        config = checked_config(replace(config, **overrides))
+        config = replace(config, **overrides)
     except (ValueError, TypeError) as exc:
         return fail(f"{args.config}: {exc}")
     try:
-        checkpoint = train(config)
-    except (ValueError, WeightsError) as exc:  # what the run needs is missing (train.training_inputs)
+        checkpoint = train(config)  # checks the overridden fields' types first (train.checked_config)
+    except (ValueError, WeightsError) as exc:  # a field of the wrong type, or what the run needs is missing
         return fail(f"{args.config}: {exc}")
     print(f"last checkpoint: {checkpoint}")
     return EXIT_OK
