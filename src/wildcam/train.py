@@ -239,16 +239,10 @@ def training_inputs(cfg: TrainConfig) -> tuple[list[Path], list[Path], list[Imag
         )
     if cfg.device.startswith("cuda") and not torch.cuda.is_available():
         raise ValueError(f"device {cfg.device}: this torch build ({torch.__version__}) sees no CUDA device")
-    calibrated = [r for name, recs in sources.items() if _trained_on(name, cfg.train_sources) for r in recs]
+    calibrated = [r for name, recs in sources.items() if cfg.trains_on(name) for r in recs]
     for spec in cfg.extra_datasets:
         calibrated += read_dataset(spec, include_distorted=cfg.undistort_train_sources)
     return [p for p in all_panoramas if p not in held_out], held_out, calibrated
-
-
-def _trained_on(source: str, train_sources: list[str]) -> bool:
-    """Whether ``source`` (``"folder"`` or ``"folder/camera"``) is named, or its folder is, in
-    ``train_sources``: as :func:`~wildcam.training_validation.real_validation_set` leaves it out."""
-    return source in train_sources or source.split("/")[0] in train_sources
 
 
 def _train(cfg: TrainConfig, stop: StopRequest) -> Path:

@@ -104,6 +104,15 @@ class TrainConfig:
     def run_dir(self) -> Path:
         return Path(self.out_dir) / self.name
 
+    def trains_on(self, source: str) -> bool:
+        """Whether the calibrated source ``source`` (``"folder"`` or ``"folder/camera"``) is
+        trained on: it, or its folder, is named in ``train_sources`` (then it is not validated on).
+
+        >>> TrainConfig(train_sources=["exif_consumer"]).trains_on("exif_consumer/apple_iphone_6")
+        True
+        """
+        return source in self.train_sources or source.split("/")[0] in self.train_sources
+
 
 def load_config(path: str | Path) -> TrainConfig:
     """Read a JSON (or YAML, if PyYAML is installed) file of :class:`TrainConfig` fields.

@@ -37,7 +37,7 @@ def real_validation_set(cfg: TrainConfig) -> ValidationSet:
     sources = load_shared_sources(cfg.calibrated_root)
     items = []
     for name, records in sorted(sources.items()):
-        if name.split("/")[0] in cfg.train_sources or name in cfg.train_sources:
+        if cfg.trains_on(name):
             continue
         picks = np.linspace(0, len(records) - 1, min(cfg.val_images_per_source, len(records))).round().astype(int)
         for k in sorted(set(picks.tolist())):
