@@ -33,6 +33,7 @@ import torch
 
 from .data.datasets import ImageRecord, load_shared_sources, read_dataset
 from .data.panorama_views import panorama_paths
+from .model.devices import cuda_unavailable
 from .model.network import IncidenceNet
 from .model.weights import load_network, save_network
 from .training_config import TrainConfig, checked_config, iterate_config_overrides, load_config
@@ -237,8 +238,9 @@ def training_inputs(cfg: TrainConfig) -> tuple[list[Path], list[Path], list[Imag
             f"train_sources {missing}: no source with usable photos of that name under {cfg.calibrated_root} "
             f"(usable: {usable}; a distorted camera needs undistort_train_sources)"
         )
-    if cfg.device.startswith("cuda") and not torch.cuda.is_available():
-        raise ValueError(f"device {cfg.device}: this torch build ({torch.__version__}) sees no CUDA device")
+    problem = cuda_unavailable(cfg.device)
+    if problem is not None:
+        raise ValueError(f"device {cfg.device}: {problem}")
     calibrated = [r for name, recs in sources.items() if cfg.trains_on(name) for r in recs]
     for spec in cfg.extra_datasets:
         calibrated += read_dataset(spec, include_distorted=cfg.undistort_train_sources)

@@ -94,14 +94,11 @@ def _device(text: str) -> str:
     kind, colon, index = text.partition(":")
     if kind not in ("cpu", "cuda") or (colon and (kind == "cpu" or not index.isdigit())):
         raise argparse.ArgumentTypeError(f"expects cpu, cuda or cuda:N, got {text!r}")
-    if kind == "cuda":
-        import torch
+    from ..model.devices import cuda_unavailable
 
-        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
-        if count == 0:
-            raise argparse.ArgumentTypeError(f"{text}: this torch build ({torch.__version__}) sees no CUDA device")
-        if colon and int(index) >= count:
-            raise argparse.ArgumentTypeError(f"{text}: this machine has {count} CUDA device(s), cuda:0-{count - 1}")
+    problem = cuda_unavailable(text)
+    if problem is not None:
+        raise argparse.ArgumentTypeError(f"{text}: {problem}")
     return text
 
 
