@@ -308,12 +308,22 @@ def read_table(path: str | Path, *, image_root: str | Path | None = None, source
     return records
 
 
-#: the formats :func:`read_dataset` reads, and the options each reader takes besides its path
+@dataclass(frozen=True)
+class _DatasetReader:
+    """One format of :func:`read_dataset`: its reader, the options a spec may give it besides its
+    path, and whether it takes ``include_distorted``."""
+
+    read: Any
+    options: tuple[str, ...]
+    keeps_distorted: bool
+
+
+#: the formats :func:`read_dataset` reads
 DATASET_FORMATS = {
-    "manifest": ("source", "split_by"),
-    "colmap": ("images_dir", "source"),
-    "kitti": ("calib", "camera", "source"),
-    "table": ("image_root", "source", "convention"),
+    "manifest": _DatasetReader(read_manifest, ("source", "split_by"), True),
+    "colmap": _DatasetReader(read_colmap, ("images_dir", "source"), True),
+    "kitti": _DatasetReader(read_kitti, ("calib", "camera", "source"), False),
+    "table": _DatasetReader(read_table, ("image_root", "source", "convention"), False),
 }
 
 
@@ -333,17 +343,17 @@ def read_dataset(spec: dict[str, Any], *, include_distorted: bool = False) -> li
     kind, path = spec["format"], Path(str(spec["path"]))
     if kind not in DATASET_FORMATS:
         raise ValueError(f"dataset {path}: format must be one of {sorted(DATASET_FORMATS)}, got {kind!r}")
+    reader = DATASET_FORMATS[kind]
     options = {k: v for k, v in spec.items() if k not in ("format", "path")}
-    unknown = sorted(set(options) - set(DATASET_FORMATS[kind]))
+    unknown = sorted(set(options) - set(reader.options))
     if unknown:
-        raise ValueError(f"dataset {path}: {kind} takes {list(DATASET_FORMATS[kind])}, not {unknown}")
+        raise ValueError(f"dataset {path}: {kind} takes {list(reader.options)}, not {unknown}")
     if not path.exists():
         raise ValueError(f"dataset {path}: no such file or folder")
-    readers = {"manifest": read_manifest, "colmap": read_colmap, "kitti": read_kitti, "table": read_table}
-    if kind in ("manifest", "colmap"):
+    if reader.keeps_distorted:
         options["include_distorted"] = include_distorted
     try:
-        records = readers[kind](path, **options)
+        records = reader.read(path, **options)
     except (OSError, KeyError, ValueError, IndexError, StopIteration) as exc:
         raise ValueError(f"dataset {path}: cannot read it as {kind} ({type(exc).__name__}: {exc})") from None
     if not records:
