@@ -26,7 +26,8 @@ and the check for a whole photo enlarged; then the rest. The profiler slows Pyth
 the network, so the CPU left outside the network is measured without it, by replaying the
 network's recorded answers (:func:`stage_times`). Some of these 640x480 copies are
 enlarged from their folder's photos (a KITTI frame is scaled by 1.28 to cover 480 rows), so they
-carry a trace, as edited photos do. What is not the network stays on the CPU when
+carry a trace, as edited photos do; the CPU outside the network is printed for those and for the
+others apart. What is not the network stays on the CPU when
 the network runs on a GPU, so it bounds what a host of ``C`` cores can feed the GPU: about
 ``C / (CPU seconds per photo outside the network)`` photos per second.
 
@@ -124,13 +125,16 @@ STAGES = (
 )
 
 
-def stage_times(calibrator: Calibrator, paths: list[Path], method: str) -> tuple[dict[str, float], float, float]:
-    """``({stage: CPU ms per photo}, CPU ms per photo, CPU ms per photo outside the network)`` of
-    :meth:`Calibrator.calibrate` on each of ``paths``.
+def stage_times(
+    calibrator: Calibrator, paths: list[Path], method: str
+) -> tuple[dict[str, float], float, float, dict[bool, list[float]]]:
+    """``({stage: CPU ms per photo}, CPU ms per photo, CPU ms per photo outside the network,
+    {traced: [CPU ms outside the network of each such photo]})`` of :meth:`Calibrator.calibrate`
+    on each of ``paths``; ``traced``: whether the photo's resampling trace showed an enlargement.
 
     The stages are the profiler's cumulative times of the functions in :data:`STAGES` (``"rest"``:
     the remainder of the profiled total). The profiler slows Python code more than the network, so
-    the two totals are measured without it: one pass records what the network returns, and a
+    the totals are measured without it: one pass records what the network returns, and a
     second pass replays those answers in the same order instead of running it, so that everything
     else runs as before and costs what it costs."""
     calibrator.calibrate(paths[0], method=method)  # warm-up
@@ -149,10 +153,13 @@ def stage_times(calibrator: Calibrator, paths: list[Path], method: str) -> tuple
         plain = (time.process_time() - start) / len(paths) * 1e3
         replay = iter(answers)
         calibrator._network_rays = lambda batch, valid_sizes: next(replay)  # type: ignore[method-assign]
-        start = time.process_time()
+        by_trace: dict[bool, list[float]] = {False: [], True: []}
         for path in paths:
-            calibrator.calibrate(path, method=method)
-        outside = (time.process_time() - start) / len(paths) * 1e3
+            start = time.process_time()
+            result = calibrator.calibrate(path, method=method)
+            traced = bool((result.evidence or {}).get("resampling", {}).get("detected"))
+            by_trace[traced].append((time.process_time() - start) * 1e3)
+        outside = sum(map(sum, by_trace.values())) / len(paths)
     finally:
         del calibrator._network_rays  # the class's own again
     profile = cProfile.Profile(timer=time.process_time)
@@ -171,20 +178,26 @@ def stage_times(calibrator: Calibrator, paths: list[Path], method: str) -> tuple
                 cumulative[label] = cumulative.get(label, 0.0) + cum
     per_photo = {label: cumulative.get(label, 0.0) / len(paths) * 1e3 for label, _, _ in STAGES}
     per_photo["rest"] = total / len(paths) * 1e3 - sum(per_photo.values())
-    return per_photo, plain, outside
+    return per_photo, plain, outside, by_trace
 
 
 def print_stages(calibrator: Calibrator, paths: list[Path], methods: list[str]) -> None:
     cores = os.cpu_count() or 1
     for method in methods:
-        per_photo, plain, outside = stage_times(calibrator, paths, method)
+        per_photo, plain, outside, by_trace = stage_times(calibrator, paths, method)
         profiled = sum(per_photo.values())
         print(f"{method}: {plain:.1f} ms CPU per photo ({profiled:.1f} ms profiled), torch and OpenCV on one thread")
         for label, ms in per_photo.items():
             print(f"  {label:18s} {ms:7.1f} ms  {ms / profiled:6.1%}")
         print(f"  outside the network (its answers replayed): {outside:.1f} ms, at most {1e3 / outside:.1f} "
               f"photos/s per core, {cores * 1e3 / outside:.0f} on this machine's {cores} cores, "
-              f"{16e3 / outside:.0f} on 16\n")
+              f"{16e3 / outside:.0f} on 16")
+        for traced, times in sorted(by_trace.items()):
+            if times:
+                kind = "with an enlargement's trace" if traced else "without a trace"
+                mean, median = np.mean(times), np.median(times)
+                print(f"    {len(times):3d} photos {kind}: {mean:.1f} ms each (median {median:.1f})")
+        print()
 
 
 def main() -> None:

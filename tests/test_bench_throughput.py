@@ -29,7 +29,9 @@ def test_every_stage_is_one_the_calibration_really_runs():
 def test_the_stages_of_a_real_photo_account_for_its_calibration():
     calibrator = Calibrator()
     expected = calibrator.calibrate(PHOTO).intrinsics
-    per_photo, plain, outside = bench.stage_times(calibrator, [PHOTO], "fused")
+    per_photo, plain, outside, by_trace = bench.stage_times(calibrator, [PHOTO], "fused")
+    assert by_trace[True] == [] and len(by_trace[False]) == 1  # a genuine photo: no trace
+    assert by_trace[False][0] == pytest.approx(outside)
     assert set(per_photo) == {label for label, _, _ in bench.STAGES} | {"rest"}
     assert plain > outside > 0 and all(ms >= 0 for label, ms in per_photo.items() if label != "rest")
     # the replay leaves the calibrator as it was
