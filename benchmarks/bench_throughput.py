@@ -59,12 +59,14 @@ SIZE = (640, 480)
 
 def make_photos(root: Path, count: int, folder: Path) -> list[Path]:
     """``count`` real photos at 640x480 as JPEG files in ``folder``, taken round-robin from the
-    undistorted calibrated folders (cube faces left out: they are renders)."""
+    undistorted calibrated folders (cube faces left out: they are renders); fewer when the folders
+    hold fewer."""
     sources = {name: recs for name, recs in sorted(load_shared_sources(root).items()) if "cubefaces" not in name}
     queues = [list(recs) for recs in sources.values() if recs]
+    rounds = max((len(records) for records in queues), default=0)
     paths: list[Path] = []
     round_index = 0
-    while len(paths) < count and any(queues):
+    while len(paths) < count and round_index < rounds:
         for records in queues:
             if round_index < len(records) and len(paths) < count:
                 pixels = load_image(records[round_index].path).pixels

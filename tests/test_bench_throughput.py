@@ -40,3 +40,37 @@ def test_the_stages_of_a_real_photo_account_for_its_calibration():
     assert min(per_photo[s] for s in ("decode", "network", "resampling trace", "vanishing points")) > 0
     # what the named stages leave is small next to them (the fusion, the prior, bookkeeping)
     assert abs(per_photo["rest"]) < 0.5 * sum(per_photo.values())
+
+
+def test_a_root_with_fewer_photos_than_asked_gives_them_all(tmp_path):
+    """``make_photos`` takes the folders round-robin and stops when they run out (the device's
+    pack holds about 90 photos; asked for 96 it once looped for ever)."""
+    import json
+    import signal
+
+    import cv2
+    import numpy as np
+
+    rng = np.random.default_rng(0)
+    for folder, count in (("one", 2), ("two", 1)):
+        (tmp_path / folder).mkdir()
+        images = {}
+        for i in range(count):
+            cv2.imwrite(str(tmp_path / folder / f"{i}.png"), rng.integers(0, 255, (300, 400, 3), dtype=np.uint8))
+            images[f"{i}.png"] = {"width": 400, "height": 300, "fx": 350.0, "fy": 350.0, "cx": 199.5, "cy": 149.5}
+        (tmp_path / folder / "manifest.json").write_text(json.dumps({"images": images}))
+    out = tmp_path / "out"
+    out.mkdir()
+
+    def stuck(signum: int, frame: object) -> None:
+        raise TimeoutError("make_photos did not stop when the folders ran out")
+
+    previous = signal.signal(signal.SIGALRM, stuck)
+    signal.alarm(60)
+    try:
+        paths = bench.make_photos(tmp_path, 96, out)
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)
+    assert len(paths) == 3 and all(cv2.imread(str(p)).shape == (480, 640, 3) for p in paths)
+    assert len(bench.make_photos(tmp_path, 2, out)) == 2
