@@ -450,3 +450,33 @@ def test_real_edit_probability_decides_whether_a_photo_keeps_its_camera(tmp_path
         assert all(k.fx == pytest.approx(camera.fx * 160 / 320, rel=5e-3) for _, k in samples)
     else:
         assert np.median([abs(math.log(a)) for a in aspects]) > 0.05  # log U(1, 2) / U(1, 2): median ~0.2
+
+
+@pytest.mark.skipif(not (SHARED / "panoramas").is_dir(), reason="shared panoramas not present")
+def test_batch_workers_make_the_same_batches_and_a_run_with_them_trains(tmp_path):
+    """``data_workers`` changes who renders the batches, not what they are: batch ``step``
+    depends only on the seed and the step (a worker's stream arrives without the caches)."""
+    import pickle
+
+    from wildcam.data.panorama_views import panorama_paths
+    from wildcam.training_data import TrainingStream, training_batches
+
+    cfg = TrainConfig(panorama_root=str(SHARED / "panoramas"), pano_max_width=256, batch_size=2,
+                      long_sides=[64, 96], seed=5)
+    stream = TrainingStream(cfg, panorama_paths(SHARED / "panoramas")[:3], [])
+    here = list(training_batches(stream, 4, 2, 5))
+    assert stream._pano_cache and not pickle.loads(pickle.dumps(stream))._pano_cache
+    there = list(training_batches(stream, 4, 2, 5, workers=2))
+    assert [b.step for b in here] == [b.step for b in there] == [2, 3, 4]
+    for a, b in zip(here, there, strict=True):
+        assert a.long_side == b.long_side and len(a) == len(b) == 2
+        for name in ("images", "tangents", "mask", "grid_k", "valid_size"):
+            assert torch.equal(getattr(a, name), getattr(b, name)), name
+    run = TrainConfig(
+        name="workers", out_dir=str(tmp_path), panorama_root=str(SHARED / "panoramas"),
+        calibrated_root=str(SHARED / "calibrated"), steps=1, batch_size=1, long_sides=[96], val_every=10**6,
+        val_images_per_source=1, val_views=1, pano_max_width=512, inference_long_side=96, data_workers=1,
+    )
+    assert torch.load(train(run), weights_only=True)["step"] == 1
+    with pytest.raises(ValueError, match="data_workers must be 0"):
+        training.training_inputs(replace(run, data_workers=-1))

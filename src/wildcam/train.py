@@ -37,7 +37,7 @@ from .model.devices import cuda_unavailable
 from .model.network import IncidenceNet
 from .model.weights import load_network, save_network
 from .training_config import TrainConfig, checked_config, iterate_config_overrides, load_config
-from .training_data import TrainingStream, batch_valid_size, make_batch, photos_by_source, view_config
+from .training_data import TrainingStream, batch_valid_size, make_batch, photos_by_source, training_batches, view_config
 from .training_loss import field_lines, field_loss
 from .training_validation import ValidationSet, evaluate, real_validation_set, view_validation_set
 
@@ -217,8 +217,9 @@ def training_inputs(cfg: TrainConfig) -> tuple[list[Path], list[Path], list[Imag
             ``holdout_every``), an ``extra_datasets`` entry that cannot be read
             (:func:`~wildcam.data.read_dataset`), or a name in
             ``train_sources`` is no source with usable photos under ``calibrated_root`` (a typo, or
-            a distorted camera without ``undistort_train_sources``), or ``device`` is a CUDA device
-            this torch build does not see. Checked before the run's folder is made.
+            a distorted camera without ``undistort_train_sources``), ``device`` is a CUDA device
+            this torch build does not see, or ``data_workers`` is negative. Checked before the
+            run's folder is made.
     """
     root = Path(cfg.panorama_root)
     if not root.is_dir():
@@ -241,6 +242,9 @@ def training_inputs(cfg: TrainConfig) -> tuple[list[Path], list[Path], list[Imag
     problem = cuda_unavailable(cfg.device)
     if problem is not None:
         raise ValueError(f"device {cfg.device}: {problem}")
+    if cfg.data_workers < 0:
+        raise ValueError(f"data_workers must be 0 (the training process makes the batches) or more, "
+                         f"got {cfg.data_workers}")
     calibrated = [r for name, recs in sources.items() if cfg.trains_on(name) for r in recs]
     for spec in cfg.extra_datasets:
         calibrated += read_dataset(spec, include_distorted=cfg.undistort_train_sources)
@@ -323,6 +327,7 @@ def _train(cfg: TrainConfig, stop: StopRequest) -> Path:
     window_images, window_start = 0, time.time()
     if step == 0:
         validate()
+    feed = training_batches(stream, network.stride, step, cfg.steps, cfg.data_workers)
     while step < cfg.steps:
         if stop.requested:
             print(f"{stop.signal_name}: stopping at step {step} ({images_seen} images seen), saving {checkpoint}")
@@ -330,14 +335,20 @@ def _train(cfg: TrainConfig, stop: StopRequest) -> Path:
         if cfg.max_minutes is not None and time.time() - start > 60 * cfg.max_minutes:
             print(f"time budget of {cfg.max_minutes} min reached at step {step}")
             break
-        long_side, samples = stream.batch(step)
-        images, tangents, mask, grid_k = make_batch(samples, long_side, network.stride)
-        images = images.to(device).contiguous(memory_format=torch.channels_last)
-        tangents, mask, grid_k = tangents.to(device), mask.to(device), grid_k.to(device)
+        try:
+            batch = next(feed)
+        except RuntimeError:  # a batch worker ended by a signal before it could ignore it
+            if not stop.requested:
+                raise
+            print(f"{stop.signal_name}: stopping at step {step} ({images_seen} images seen), saving {checkpoint}")
+            break
+        assert batch.step == step, (batch.step, step)
+        images = batch.images.to(device).contiguous(memory_format=torch.channels_last)
+        tangents, mask, grid_k = batch.tangents.to(device), batch.mask.to(device), batch.grid_k.to(device)
         for group, base in zip(optimizer.param_groups, base_lrs, strict=True):
             group["lr"] = base * _lr_factor(step, cfg)
         _set_train_mode(network, cfg.freeze_encoder_bn, cfg.freeze_decoder_bn)
-        valid = batch_valid_size(samples, long_side).to(device) if network.uses_valid_size else None
+        valid = batch.valid_size.to(device) if network.uses_valid_size else None
         pred = network.forward_tangents(images, valid)
         loss, parts = field_loss(pred, tangents, mask, grid_k, cfg)
         optimizer.zero_grad(set_to_none=True)
@@ -347,8 +358,8 @@ def _train(cfg: TrainConfig, stop: StopRequest) -> Path:
         if average is not None:
             average.update(network)
         step += 1
-        images_seen += len(samples)
-        window_images += len(samples)
+        images_seen += len(batch)
+        window_images += len(batch)
         if time.time() - last_print > 30:
             rate = window_images / (time.time() - window_start)
             print(_progress(step, cfg.steps, images_seen, rate, parts), flush=True)
@@ -362,6 +373,7 @@ def _train(cfg: TrainConfig, stop: StopRequest) -> Path:
         if time.time() - last_ckpt > 60 * cfg.ckpt_minutes:
             save()
             last_ckpt = time.time()
+    feed.close()  # stops the batch workers
     save()
     if not stop.requested:  # a stopped run is left as it is, its validation to the resumed run
         validate()

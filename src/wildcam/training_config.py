@@ -97,6 +97,10 @@ class TrainConfig:
     val_views: int = 48
     ckpt_minutes: float = 8.0
     threads: int = 2
+    # processes that make the batches ahead of the training step (spawned; each renders on one
+    # thread); 0: the training process makes them. Batch ``step`` depends only on (seed, step),
+    # so a run is the same whatever the number (wildcam.training_data.training_batches).
+    data_workers: int = 0
     device: str = "cpu"
     seed: int = 0
 

@@ -8,10 +8,13 @@ carried exactly through each edit to the network's output grid. Used by :mod:`wi
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+import signal
+from collections.abc import Iterator
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import cv2
 import numpy as np
 import torch
 from PIL import Image
@@ -36,7 +39,16 @@ from .model.preprocess import image_layout, output_grid_intrinsics, output_size,
 if TYPE_CHECKING:
     from .training_config import TrainConfig
 
-__all__ = ["TrainingStream", "batch_valid_size", "make_batch", "photos_by_source", "view_config"]
+__all__ = [
+    "TrainingBatch",
+    "TrainingStream",
+    "batch_valid_size",
+    "make_batch",
+    "photos_by_source",
+    "training_batch",
+    "training_batches",
+    "view_config",
+]
 
 
 def view_config(options: dict[str, Any]) -> ViewConfig:
@@ -81,6 +93,13 @@ class TrainingStream:
         self._by_source = photos_by_source(calibrated)
         self._pano_widths: np.ndarray | None = None
         self.photometric = PhotometricConfig()
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled without its caches of decoded panoramas and photos (a worker process decodes
+        its own), which the batches do not depend on."""
+        state = self.__dict__.copy()
+        state["_pano_cache"], state["_image_cache"] = {}, {}
+        return state
 
     def panorama_widths(self) -> np.ndarray:
         """``(n,)`` width of each panorama as :meth:`panorama` decodes it (from the file headers)."""
@@ -215,3 +234,76 @@ def batch_valid_size(samples: list[tuple[np.ndarray, Intrinsics]], long_side: in
     :func:`make_batch`'s images (what :meth:`IncidenceNet.forward_tangents` takes as ``valid_size``)."""
     sizes = [image_layout(image.shape[1], image.shape[0], long_side).resized_size for image, _ in samples]
     return torch.tensor(sizes, dtype=torch.float32)
+
+
+@dataclass(frozen=True)
+class TrainingBatch:
+    """One training step's network inputs and targets (:func:`training_batch`).
+
+    Attributes:
+        step: the step it is for.
+        long_side: the batch's long side (network-input pixels).
+        images, tangents, mask, grid_k: :func:`make_batch`'s tensors.
+        valid_size: :func:`batch_valid_size`, ``(B, 2)``.
+    """
+
+    step: int
+    long_side: int
+    images: torch.Tensor
+    tangents: torch.Tensor
+    mask: torch.Tensor
+    grid_k: torch.Tensor
+    valid_size: torch.Tensor
+
+    def __len__(self) -> int:
+        return int(self.images.shape[0])
+
+
+def training_batch(stream: TrainingStream, step: int, stride: int) -> TrainingBatch:
+    """Batch ``step`` of ``stream`` as tensors for a network of output ``stride``."""
+    long_side, samples = stream.batch(step)
+    images, tangents, mask, grid_k = make_batch(samples, long_side, stride)
+    return TrainingBatch(step, long_side, images, tangents, mask, grid_k, batch_valid_size(samples, long_side))
+
+
+class _StepBatches(torch.utils.data.Dataset):
+    """Item ``i``: :func:`training_batch` of step ``first + i`` (for a DataLoader's workers)."""
+
+    def __init__(self, stream: TrainingStream, stride: int, first: int, last: int) -> None:
+        self.stream, self.stride, self.first, self.last = stream, stride, first, last
+
+    def __len__(self) -> int:
+        return max(0, self.last - self.first)
+
+    def __getitem__(self, index: int) -> TrainingBatch:
+        return training_batch(self.stream, self.first + index, self.stride)
+
+
+def _quiet_worker(_worker_id: int) -> None:
+    """A batch worker's set-up: one thread each, and SIGTERM / SIGINT left to the training
+    process, which stops at the end of a step and saves (the workers are shut down with it)."""
+    torch.set_num_threads(1)
+    cv2.setNumThreads(1)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def training_batches(stream: TrainingStream, stride: int, first: int, last: int, workers: int = 0
+                     ) -> Iterator[TrainingBatch]:
+    """:func:`training_batch` of steps ``first`` .. ``last - 1``, in order.
+
+    With ``workers`` > 0, that many spawned processes make them ahead of the training step
+    (a torch DataLoader, two batches each in flight), so that a GPU does not wait for the CPU to
+    render views: one thread renders about 56 images per second at the shipped sizes. Batch
+    ``step`` depends only on the seed and the step, so the batches are the same whatever the
+    number of workers. Close the iterator (or let it go) to stop the workers.
+    """
+    if workers == 0:
+        for step in range(first, last):
+            yield training_batch(stream, step, stride)
+        return
+    loader = torch.utils.data.DataLoader(
+        _StepBatches(stream, stride, first, last), batch_size=None, shuffle=False, num_workers=workers,
+        worker_init_fn=_quiet_worker, multiprocessing_context="spawn", prefetch_factor=2,
+    )
+    yield from loader
