@@ -480,3 +480,18 @@ def test_batch_workers_make_the_same_batches_and_a_run_with_them_trains(tmp_path
     assert torch.load(train(run), weights_only=True)["step"] == 1
     with pytest.raises(ValueError, match="data_workers must be 0"):
         training.training_inputs(replace(run, data_workers=-1))
+
+
+def test_the_weight_average_lives_on_the_trained_networks_device():
+    """On a GPU the average must sit beside the network it follows (a resumed average comes from
+    the CPU) and its eval copy, validated and shipped, too; the ``meta`` device stands in for CUDA."""
+    from wildcam.model.network import IncidenceNet
+    from wildcam.train import WeightAverage
+
+    network = IncidenceNet.from_config({}).to("meta")
+    resumed = {k: torch.zeros(v.shape, dtype=v.dtype) for k, v in network.state_dict().items()}
+    for average in (WeightAverage(network, 0.9), WeightAverage(network, 0.9, resumed)):
+        assert {v.device.type for v in average.state.values()} == {"meta"}
+        average.update(network)  # a device mismatch would raise here
+        copy = average.network()
+        assert next(copy.parameters()).device.type == "meta" and not copy.training

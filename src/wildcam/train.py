@@ -128,9 +128,11 @@ class WeightAverage:
     def __init__(self, network: IncidenceNet, decay: float, state: dict[str, torch.Tensor] | None = None) -> None:
         self.decay = decay
         self.config = dict(network.config)
+        self.device = next(network.parameters()).device  # a resumed state comes from the CPU
         source = state if state is not None else network.state_dict()
         self.state = {
-            k: v.detach().clone().float() if v.is_floating_point() else v.detach().clone() for k, v in source.items()
+            k: (v.detach().float() if v.is_floating_point() else v.detach()).to(self.device, copy=True)
+            for k, v in source.items()
         }
 
     @torch.no_grad()
@@ -143,7 +145,8 @@ class WeightAverage:
                 average.copy_(value)
 
     def network(self) -> IncidenceNet:
-        copy = IncidenceNet.from_config(self.config)
+        """An eval copy of the network with the averaged state, on the trained network's device."""
+        copy = IncidenceNet.from_config(self.config).to(self.device)
         copy.load_state_dict(self.state, strict=True)
         return copy.eval()
 

@@ -61,7 +61,7 @@ def evaluate(network: IncidenceNet, data: ValidationSet, long_side: int = 320) -
     median signed focal ratio."""
     from .calibrator import Calibrator  # the one field -> K path, shared with inference
 
-    calibrator = Calibrator(network=network, long_side=long_side)
+    calibrator = Calibrator(network=network, long_side=long_side, device=next(network.parameters()).device)
     per_source: dict[str, dict[str, list[float]]] = {}
     fields = calibrator.predict_fields([image for _, image, _ in data.items])
     for (source, image, truth), (field_, cell_to_pixel) in zip(data.items, fields, strict=True):
