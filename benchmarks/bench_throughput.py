@@ -27,9 +27,10 @@ the network, so the CPU left outside the network is measured without it, by repl
 network's recorded answers (:func:`stage_times`). Some of these 640x480 copies are
 enlarged from their folder's photos (a KITTI frame is scaled by 1.28 to cover 480 rows), so they
 carry a trace, as edited photos do; the CPU outside the network is printed for those and for the
-others apart. What is not the network stays on the CPU when
-the network runs on a GPU, so it bounds what a host of ``C`` cores can feed the GPU: about
-``C / (CPU seconds per photo outside the network)`` photos per second.
+others apart, and ``--no-enlarge`` leaves them out (every photo is then a genuine one shrunk).
+What is not the network stays on the CPU when the network runs on a GPU, so it bounds what a
+host of ``C`` cores can feed the GPU: about ``C / (CPU seconds per photo outside the network)``
+photos per second.
 
 No timing assertions anywhere: the table is the measurement.
 """
@@ -57,12 +58,16 @@ REPO = Path(__file__).resolve().parents[1]
 SIZE = (640, 480)
 
 
-def make_photos(root: Path, count: int, folder: Path) -> list[Path]:
+def make_photos(root: Path, count: int, folder: Path, *, enlarge: bool = True) -> list[Path]:
     """``count`` real photos at 640x480 as JPEG files in ``folder``, taken round-robin from the
     undistorted calibrated folders (cube faces left out: they are renders); fewer when the folders
-    hold fewer."""
+    hold fewer. ``enlarge=False`` leaves out the photos that would have to be enlarged to cover
+    640x480 (a KITTI frame's 376 rows), whose copies carry an enlargement's trace as edited
+    photos do: the rest are genuine photos shrunk."""
     sources = {name: recs for name, recs in sorted(load_shared_sources(root).items()) if "cubefaces" not in name}
-    queues = [list(recs) for recs in sources.values() if recs]
+    queues = [[r for r in recs if enlarge or (r.intr.width >= SIZE[0] and r.intr.height >= SIZE[1])]
+              for recs in sources.values()]
+    queues = [records for records in queues if records]
     rounds = max((len(records) for records in queues), default=0)
     paths: list[Path] = []
     round_index = 0
@@ -213,6 +218,8 @@ def main() -> None:
     parser.add_argument("--methods", default="fused,field")
     parser.add_argument("--stages", action="store_true",
                         help="print where one photo's CPU time goes (one thread) instead")
+    parser.add_argument("--no-enlarge", action="store_true",
+                        help="leave out the photos that would be enlarged to 640x480 (their copies read as edited)")
     args = parser.parse_args()
     threads = 1 if args.stages else args.threads
     torch.set_num_threads(threads)
@@ -220,13 +227,14 @@ def main() -> None:
 
     calibrator = Calibrator(device=args.device)
     device = torch.cuda.get_device_name(0) if args.device.startswith("cuda") else f"CPU ({os.cpu_count()} cores)"
+    kind = ", none enlarged to it" if args.no_enlarge else ""
     with tempfile.TemporaryDirectory() as tmp:
-        paths = make_photos(args.root, args.photos, Path(tmp))
+        paths = make_photos(args.root, args.photos, Path(tmp), enlarge=not args.no_enlarge)
         if args.stages:
-            print(f"{len(paths)} photos at 640x480 (JPEG q95); network on {args.device}: {device}\n")
+            print(f"{len(paths)} photos at 640x480{kind} (JPEG q95); network on {args.device}: {device}\n")
             print_stages(calibrator, paths, args.methods.split(","))
             return
-        print(f"{len(paths)} photos at 640x480 (JPEG q95); network on {args.device}: {device}; "
+        print(f"{len(paths)} photos at 640x480{kind} (JPEG q95); network on {args.device}: {device}; "
               f"{args.threads} threads here; pipeline: {args.workers} workers, batches of {args.batch_size}\n")
         print(f"pipeline start-up (one photo, fresh workers): {start_up(calibrator, paths[0], args.workers):.1f} s\n")
         print(f"{'method':8s} {'one by one':>12s} {'pipeline':>12s} {'ratio':>7s} {'max |dfx|/fx':>13s}")

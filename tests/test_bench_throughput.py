@@ -44,7 +44,8 @@ def test_the_stages_of_a_real_photo_account_for_its_calibration():
 
 def test_a_root_with_fewer_photos_than_asked_gives_them_all(tmp_path):
     """``make_photos`` takes the folders round-robin and stops when they run out (the device's
-    pack holds about 90 photos; asked for 96 it once looped for ever)."""
+    pack holds about 90 photos; asked for 96 it once looped for ever); ``enlarge=False`` keeps
+    only the photos that cover 640x480 already."""
     import json
     import signal
 
@@ -52,12 +53,13 @@ def test_a_root_with_fewer_photos_than_asked_gives_them_all(tmp_path):
     import numpy as np
 
     rng = np.random.default_rng(0)
-    for folder, count in (("one", 2), ("two", 1)):
+    for folder, sizes in (("one", [(400, 300), (400, 300)]), ("two", [(700, 500)])):
         (tmp_path / folder).mkdir()
         images = {}
-        for i in range(count):
-            cv2.imwrite(str(tmp_path / folder / f"{i}.png"), rng.integers(0, 255, (300, 400, 3), dtype=np.uint8))
-            images[f"{i}.png"] = {"width": 400, "height": 300, "fx": 350.0, "fy": 350.0, "cx": 199.5, "cy": 149.5}
+        for i, (w, h) in enumerate(sizes):
+            cv2.imwrite(str(tmp_path / folder / f"{i}.png"), rng.integers(0, 255, (h, w, 3), dtype=np.uint8))
+            centre = {"cx": (w - 1) / 2, "cy": (h - 1) / 2}
+            images[f"{i}.png"] = {"width": w, "height": h, "fx": 350.0, "fy": 350.0, **centre}
         (tmp_path / folder / "manifest.json").write_text(json.dumps({"images": images}))
     out = tmp_path / "out"
     out.mkdir()
@@ -74,3 +76,5 @@ def test_a_root_with_fewer_photos_than_asked_gives_them_all(tmp_path):
         signal.signal(signal.SIGALRM, previous)
     assert len(paths) == 3 and all(cv2.imread(str(p)).shape == (480, 640, 3) for p in paths)
     assert len(bench.make_photos(tmp_path, 2, out)) == 2
+    # without the photos that would be enlarged to cover 640x480 (their copies read as edited)
+    assert [p.name for p in bench.make_photos(tmp_path, 96, out, enlarge=False)] == ["photo_0000.jpg"]
