@@ -13,7 +13,9 @@ not used for training (whole cameras held out), e_f per source with the 1-DoF an
 solvers, logged with the number of images seen. Checkpoints every few minutes; a run resumes
 from its last checkpoint (the data stream is a function of the step, so resuming is exact).
 SIGTERM or Ctrl-C stops a run at the end of its current step with a checkpoint saved (a second
-one stops it at once); rerunning the same config resumes there.
+one stops it at once); rerunning the same config resumes there. With ``data_workers``, spawned
+processes make the batches ahead of the step (the same batches: see
+:func:`wildcam.training_data.training_batches`).
 """
 
 from __future__ import annotations
@@ -37,7 +39,15 @@ from .model.devices import cuda_unavailable
 from .model.network import IncidenceNet
 from .model.weights import load_network, save_network
 from .training_config import TrainConfig, checked_config, iterate_config_overrides, load_config
-from .training_data import TrainingStream, batch_valid_size, make_batch, photos_by_source, training_batches, view_config
+from .training_data import (
+    TrainingBatch,
+    TrainingStream,
+    batch_valid_size,
+    make_batch,
+    photos_by_source,
+    training_batches,
+    view_config,
+)
 from .training_loss import field_lines, field_loss
 from .training_validation import ValidationSet, evaluate, real_validation_set, view_validation_set
 
@@ -149,6 +159,17 @@ class WeightAverage:
         copy = IncidenceNet.from_config(self.config).to(self.device)
         copy.load_state_dict(self.state, strict=True)
         return copy.eval()
+
+
+def _next_batch(feed: Iterator[TrainingBatch], stop: StopRequest) -> TrainingBatch | None:
+    """The next training batch; None when a stop was requested and a batch worker ended first
+    (a signal that reached it before it could ignore it, :func:`~wildcam.training_data.training_batches`)."""
+    try:
+        return next(feed)
+    except RuntimeError:
+        if stop.requested:
+            return None
+        raise
 
 
 def _log(run_dir: Path, record: dict[str, Any]) -> None:
@@ -332,17 +353,11 @@ def _train(cfg: TrainConfig, stop: StopRequest) -> Path:
         validate()
     feed = training_batches(stream, network.stride, step, cfg.steps, cfg.data_workers)
     while step < cfg.steps:
-        if stop.requested:
-            print(f"{stop.signal_name}: stopping at step {step} ({images_seen} images seen), saving {checkpoint}")
-            break
         if cfg.max_minutes is not None and time.time() - start > 60 * cfg.max_minutes:
             print(f"time budget of {cfg.max_minutes} min reached at step {step}")
             break
-        try:
-            batch = next(feed)
-        except RuntimeError:  # a batch worker ended by a signal before it could ignore it
-            if not stop.requested:
-                raise
+        batch = None if stop.requested else _next_batch(feed, stop)
+        if batch is None:
             print(f"{stop.signal_name}: stopping at step {step} ({images_seen} images seen), saving {checkpoint}")
             break
         assert batch.step == step, (batch.step, step)
