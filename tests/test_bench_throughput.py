@@ -44,7 +44,7 @@ def test_the_stages_of_a_real_photo_account_for_its_calibration():
 
 def test_a_root_with_fewer_photos_than_asked_gives_them_all(tmp_path):
     """``make_photos`` takes the folders round-robin and stops when they run out (the device's
-    pack holds about 90 photos; asked for 96 it once looped for ever); ``enlarge=False`` keeps
+    pack holds 74 photos; asked for 96 it once looped for ever); ``enlarge=False`` keeps
     only the photos that cover 640x480 already."""
     import json
     import signal
