@@ -373,3 +373,26 @@ def test_output_grid_field_is_original_field_at_cell_centres(stride: int, size: 
     )
     shifted /= np.linalg.norm(shifted, axis=-1, keepdims=True)
     assert np.abs(shifted - predicted).max() > 1e-5
+
+
+def test_a_batch_normalised_on_the_device_is_the_prepared_one():
+    """``normalised_batch`` (uint8 to the device, normalised there) gives the very values of
+    ``normalise_resized`` + ``stack_prepared``, padding zeros included, in channels-last memory;
+    the calibrator's two ways to the network agree to the bit."""
+    from wildcam.calibrator import Calibrator
+    from wildcam.model.preprocess import normalise_resized, normalised_batch, resize_for_network
+
+    pairs = [resize_for_network(_random_image(w, h, seed=w), 160) for w, h in ((640, 480), (630, 470), (500, 377))]
+    layouts = [layout for layout, _ in pairs]
+    assert len({layout.padded_size for layout in layouts}) == 1 and layouts[1].resized_size != layouts[0].resized_size
+    batch = normalised_batch(pairs)
+    assert torch.equal(batch, stack_prepared([normalise_resized(*pair) for pair in pairs]))
+    assert batch.is_contiguous(memory_format=torch.channels_last) and batch.dtype == torch.float32
+    with pytest.raises(ValueError, match="one padded size"):
+        normalised_batch([pairs[0], resize_for_network(_random_image(480, 640), 160)])
+    with pytest.raises(ValueError, match="the layout says"):
+        normalised_batch([(pairs[0][0], pairs[0][1][:-1])])
+    calibrator = Calibrator(network=IncidenceNet(pretrained=False).eval(), long_side=160)
+    for (a, ka), (b, kb) in zip(calibrator.predict_resized(pairs),
+                                calibrator.predict_prepared([normalise_resized(*pair) for pair in pairs]), strict=True):
+        assert np.array_equal(a, b) and np.array_equal(ka, kb)

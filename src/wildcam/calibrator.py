@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -45,9 +45,8 @@ from .model.network import IncidenceNet
 from .model.preprocess import (
     ImageLayout,
     PreparedImage,
-    normalise_resized,
+    normalised_batch,
     output_grid_transform,
-    prepare_image,
     resize_for_network,
     stack_prepared,
     turned_for_network,
@@ -159,26 +158,44 @@ class Calibrator:
         valid part of the output grid, and the 3x3 map from grid cells to image pixels.
         Images sharing a padded input size run as one batch.
         """
-        return self.predict_prepared([prepare_image(image, self.long_side) for image in images])
+        return self.predict_resized([resize_for_network(image, self.long_side) for image in images])
 
-    @torch.inference_mode()
+    def predict_resized(self, resized: Sequence[tuple[ImageLayout, np.ndarray]]) -> list[tuple[np.ndarray, np.ndarray]]:
+        """:meth:`predict_fields` of images already resized for the network
+        (:func:`~wildcam.model.preprocess.resize_for_network`'s ``(layout, resized)`` at this
+        calibrator's ``long_side``, e.g. in worker processes): their uint8 pixels go to the
+        calibrator's device and are normalised there (:func:`~wildcam.model.preprocess.normalised_batch`)."""
+        layouts = [layout for layout, _ in resized]
+        return self._predict(layouts, lambda indices: normalised_batch([resized[i] for i in indices], self.device))
+
     def predict_prepared(self, prepared: Sequence[PreparedImage]) -> list[tuple[np.ndarray, np.ndarray]]:
         """:meth:`predict_fields` of images already prepared (:func:`~wildcam.model.preprocess.prepare_image`
-        at this calibrator's ``long_side``, e.g. in worker processes)."""
-        out: list[tuple[np.ndarray, np.ndarray] | None] = [None] * len(prepared)
+        at this calibrator's ``long_side``)."""
+
+        def batch_of(indices: list[int]) -> torch.Tensor:
+            batch = stack_prepared([prepared[i] for i in indices]).to(self.device)
+            return batch.contiguous(memory_format=torch.channels_last)
+
+        return self._predict([prep.layout for prep in prepared], batch_of)
+
+    @torch.inference_mode()
+    def _predict(
+        self, layouts: Sequence[ImageLayout], batch_of: Callable[[list[int]], torch.Tensor]
+    ) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The fields of images with these ``layouts``, one network pass per padded size;
+        ``batch_of(indices)`` gives those images' ``(B, 3, Hp, Wp)`` input on the device."""
+        out: list[tuple[np.ndarray, np.ndarray] | None] = [None] * len(layouts)
         groups: dict[tuple[int, int], list[int]] = {}
-        for index, prep in enumerate(prepared):
-            groups.setdefault(prep.padded_size, []).append(index)
+        for index, layout in enumerate(layouts):
+            groups.setdefault(layout.padded_size, []).append(index)
         was_training = self.network.training
         if was_training:  # eval() and train() walk every module: about 2 ms a photo together
             self.network.eval()
         try:
             for indices in groups.values():
-                batch = stack_prepared([prepared[i] for i in indices]).to(self.device)
-                batch = batch.contiguous(memory_format=torch.channels_last)
-                rays = self._network_rays(batch, [prepared[i].resized_size for i in indices])
+                rays = self._network_rays(batch_of(indices), [layouts[i].resized_size for i in indices])
                 for row, index in enumerate(indices):
-                    out[index] = self._crop_valid(rays[row], prepared[index].layout)
+                    out[index] = self._crop_valid(rays[row], layouts[index])
         finally:
             if was_training:
                 self.network.train()
@@ -205,7 +222,7 @@ class Calibrator:
         (:func:`~wildcam.model.preprocess.resize_for_network`'s ``(layout, resized)`` at this
         calibrator's ``long_side``), in one batch where sizes allow: each image's own network
         input turned (:func:`~wildcam.model.preprocess.turned_for_network`)."""
-        return self.predict_prepared([normalise_resized(*turned_for_network(*pair)) for pair in resized])
+        return self.predict_resized([turned_for_network(*pair) for pair in resized])
 
     def _crop_valid(self, rays: np.ndarray, layout: ImageLayout) -> tuple[np.ndarray, np.ndarray]:
         wo, ho = valid_output_size(layout, self.stride)

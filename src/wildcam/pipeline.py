@@ -8,7 +8,8 @@ each photo's calibration into its steps and runs them where they go fastest:
    (:func:`~wildcam.staging.stage_photo`), resize for the network
    (:func:`~wildcam.model.preprocess.resize_for_network`), find the vanishing points;
 2. in this process: the network, on batches of up to ``batch_size`` photos (on the
-   calibrator's device, e.g. a GPU);
+   calibrator's device, e.g. a GPU, where the uint8 pixels are also normalised:
+   :meth:`~wildcam.calibrator.Calibrator.predict_resized`);
 3. in a worker process: the solvers and the fusion (:func:`~wildcam.staging.finish_photo`).
    A portrait-shaped photo whose field is judged stretched by its aspect alone needs the field
    of the photo turned by 90 degrees (the quarter-turn check of
@@ -49,7 +50,7 @@ from .calibration import Calibration
 from .calibrator import Calibrator, _as_loaded
 from .cues.vanishing import VanishingPointResult, estimate_from_vanishing_points
 from .field_calibration import CAMERA_MODELS, METHODS, CalibrationSettings
-from .model.preprocess import ImageLayout, normalise_resized, resize_for_network
+from .model.preprocess import ImageLayout, resize_for_network
 from .solvers import CalibrationError
 from .staging import PhotoWork, finish_photo, stage_photo
 
@@ -262,8 +263,7 @@ def _run(
         ready = [(index, staged) for index, staged in batch if isinstance(staged, _Staged)]
         fields: list[tuple[Any, Any]] = [(None, None)] * len(ready)
         if options.method != "vp" and ready:
-            prepared = [normalise_resized(s.layout, s.resized) for _, s in ready]  # type: ignore[arg-type]
-            fields = calibrator.predict_prepared(prepared)
+            fields = calibrator.predict_resized([(s.layout, s.resized) for _, s in ready])  # type: ignore[misc]
         by_index = {index: field for (index, _), field in zip(ready, fields, strict=True)}
         for index, staged in batch:
             if isinstance(staged, _Failed):

@@ -45,6 +45,7 @@ __all__ = [
     "prepare_image",
     "resize_for_network",
     "normalise_resized",
+    "normalised_batch",
     "turned_for_network",
     "stack_prepared",
     "output_size",
@@ -192,6 +193,45 @@ def normalise_resized(
     canvas[:hr, :wr] = (resized.astype(np.float32) / 255.0 - mean_a) / std_a
     tensor = torch.from_numpy(np.ascontiguousarray(canvas.transpose(2, 0, 1)))
     return PreparedImage(layout.original_size, layout.resized_size, layout.padded_size, tensor)
+
+
+def normalised_batch(
+    resized: Sequence[tuple[ImageLayout, np.ndarray]],
+    device: str | torch.device = "cpu",
+    *,
+    mean: Sequence[float] = IMAGENET_MEAN,
+    std: Sequence[float] = IMAGENET_STD,
+) -> torch.Tensor:
+    """The network input of images resized for it (:func:`resize_for_network`'s ``(layout,
+    resized)``, one padded size): ``(B, 3, Hp, Wp)`` float32 on ``device`` in channels-last
+    memory, each image normalised and padded as :func:`normalise_resized` does (the same values).
+
+    The uint8 pixels travel to ``device`` and are normalised there, so a GPU host's process that
+    feeds the network does none of that work on its CPU. Stored ``(B, Hp, Wp, 3)``, the canvas
+    seen as ``(B, 3, Hp, Wp)`` is channels-last already: no copy to reorder it.
+    """
+    if not resized:
+        raise ValueError("need at least one resized image")
+    sizes = {layout.padded_size for layout, _ in resized}
+    if len(sizes) != 1:
+        raise ValueError(f"resized images must share one padded size to be batched, got {sorted(sizes)}")
+    (wp, hp), = sizes
+    canvas = np.zeros((len(resized), hp, wp, 3), dtype=np.uint8)
+    for i, (layout, pixels) in enumerate(resized):
+        wr, hr = layout.resized_size
+        if pixels.shape != (hr, wr, 3) or pixels.dtype != np.uint8:
+            raise ValueError(f"resized image is a {pixels.dtype} array of shape {pixels.shape}, the layout says "
+                             f"{wr}x{hr} uint8 RGB")
+        canvas[i, :hr, :wr] = pixels
+    batch = torch.from_numpy(canvas).to(device).permute(0, 3, 1, 2).float()
+    mean_t = torch.tensor(mean, dtype=torch.float32, device=batch.device).reshape(1, 3, 1, 1)
+    std_t = torch.tensor(std, dtype=torch.float32, device=batch.device).reshape(1, 3, 1, 1)
+    batch = (batch / 255.0 - mean_t) / std_t
+    for i, (layout, _) in enumerate(resized):  # zeros in the padding, after normalising
+        wr, hr = layout.resized_size
+        batch[i, :, hr:, :] = 0.0
+        batch[i, :, :, wr:] = 0.0
+    return batch
 
 
 def stack_prepared(prepared: Sequence[PreparedImage]) -> torch.Tensor:
