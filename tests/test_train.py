@@ -495,3 +495,28 @@ def test_the_weight_average_lives_on_the_trained_networks_device():
         average.update(network)  # a device mismatch would raise here
         copy = average.network()
         assert next(copy.parameters()).device.type == "meta" and not copy.training
+
+
+@pytest.mark.skipif(not (SHARED / "panoramas").is_dir(), reason="shared panoramas not present")
+def test_when_the_batch_workers_fail_the_batches_go_on_here(monkeypatch):
+    """A worker killed, or shared memory full (the DataLoader raises RuntimeError): the remaining
+    batches are made in this process, with a warning, and they are still the ones of their steps."""
+    from wildcam.data.panorama_views import panorama_paths
+    from wildcam.training_data import TrainingStream, training_batches
+
+    class FailsAfterOne:
+        def __init__(self, dataset: Any, **_: Any) -> None:
+            self.dataset = dataset
+
+        def __iter__(self) -> Any:
+            yield self.dataset[0]
+            raise RuntimeError("DataLoader worker (pid 1) exited unexpectedly")
+
+    cfg = TrainConfig(panorama_root=str(SHARED / "panoramas"), pano_max_width=256, batch_size=1, long_sides=[64])
+    stream = TrainingStream(cfg, panorama_paths(SHARED / "panoramas")[:2], [])
+    expected = list(training_batches(stream, 4, 0, 3))
+    monkeypatch.setattr(torch.utils.data, "DataLoader", FailsAfterOne)
+    with pytest.warns(RuntimeWarning, match="making the batches here from step 1"):
+        got = list(training_batches(stream, 4, 0, 3, workers=4))
+    assert [b.step for b in got] == [0, 1, 2]
+    assert all(torch.equal(a.images, b.images) for a, b in zip(expected, got, strict=True))

@@ -40,7 +40,6 @@ from .model.network import IncidenceNet
 from .model.weights import load_network, save_network
 from .training_config import TrainConfig, checked_config, iterate_config_overrides, load_config
 from .training_data import (
-    TrainingBatch,
     TrainingStream,
     batch_valid_size,
     make_batch,
@@ -159,17 +158,6 @@ class WeightAverage:
         copy = IncidenceNet.from_config(self.config).to(self.device)
         copy.load_state_dict(self.state, strict=True)
         return copy.eval()
-
-
-def _next_batch(feed: Iterator[TrainingBatch], stop: StopRequest) -> TrainingBatch | None:
-    """The next training batch; None when a stop was requested and a batch worker ended first
-    (a signal that reached it before it could ignore it, :func:`~wildcam.training_data.training_batches`)."""
-    try:
-        return next(feed)
-    except RuntimeError:
-        if stop.requested:
-            return None
-        raise
 
 
 def _log(run_dir: Path, record: dict[str, Any]) -> None:
@@ -356,10 +344,10 @@ def _train(cfg: TrainConfig, stop: StopRequest) -> Path:
         if cfg.max_minutes is not None and time.time() - start > 60 * cfg.max_minutes:
             print(f"time budget of {cfg.max_minutes} min reached at step {step}")
             break
-        batch = None if stop.requested else _next_batch(feed, stop)
-        if batch is None:
+        if stop.requested:
             print(f"{stop.signal_name}: stopping at step {step} ({images_seen} images seen), saving {checkpoint}")
             break
+        batch = next(feed)
         assert batch.step == step, (batch.step, step)
         images = batch.images.to(device).contiguous(memory_format=torch.channels_last)
         tangents, mask, grid_k = batch.tangents.to(device), batch.mask.to(device), batch.grid_k.to(device)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import signal
+import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -296,14 +297,23 @@ def training_batches(stream: TrainingStream, stride: int, first: int, last: int,
     (a torch DataLoader, two batches each in flight), so that a GPU does not wait for the CPU to
     render views: one thread renders about 56 images per second at the shipped sizes. Batch
     ``step`` depends only on the seed and the step, so the batches are the same whatever the
-    number of workers. Close the iterator (or let it go) to stop the workers.
+    number of workers. Should the workers fail (one killed, or the shared memory their batches
+    pass through full, as a container may have little), the rest are made here, with a
+    warning: a long unattended run goes on, only slower. Close the iterator (or let it go) to
+    stop the workers.
     """
-    if workers == 0:
-        for step in range(first, last):
-            yield training_batch(stream, step, stride)
-        return
-    loader = torch.utils.data.DataLoader(
-        _StepBatches(stream, stride, first, last), batch_size=None, shuffle=False, num_workers=workers,
-        worker_init_fn=_quiet_worker, multiprocessing_context="spawn", prefetch_factor=2,
-    )
-    yield from loader
+    done = first  # the first step not yet handed out
+    if workers > 0:
+        loader = torch.utils.data.DataLoader(
+            _StepBatches(stream, stride, first, last), batch_size=None, shuffle=False, num_workers=workers,
+            worker_init_fn=_quiet_worker, multiprocessing_context="spawn", prefetch_factor=2,
+        )
+        try:
+            for batch in loader:
+                yield batch
+                done += 1
+        except RuntimeError as exc:  # a worker that died, or shared memory that ran out
+            warnings.warn(f"the batch workers failed ({exc}); making the batches here from step {done}",
+                          RuntimeWarning, stacklevel=2)
+    for step in range(done, last):
+        yield training_batch(stream, step, stride)
