@@ -386,6 +386,12 @@ def test_a_batch_normalised_on_the_device_is_the_prepared_one():
     layouts = [layout for layout, _ in pairs]
     assert len({layout.padded_size for layout in layouts}) == 1 and layouts[1].resized_size != layouts[0].resized_size
     batch = normalised_batch(pairs)
+    expected = np.zeros((len(pairs), *batch.shape[2:], 3), np.float32)  # the NumPy formula, written out
+    mean, std = np.float32(IMAGENET_MEAN), np.float32(IMAGENET_STD)
+    for i, (layout, pixels) in enumerate(pairs):
+        wr, hr = layout.resized_size
+        expected[i, :hr, :wr] = (pixels.astype(np.float32) / 255.0 - mean) / std
+    assert torch.equal(batch, torch.from_numpy(expected).permute(0, 3, 1, 2))
     assert torch.equal(batch, stack_prepared([normalise_resized(*pair) for pair in pairs]))
     assert batch.is_contiguous(memory_format=torch.channels_last) and batch.dtype == torch.float32
     with pytest.raises(ValueError, match="one padded size"):

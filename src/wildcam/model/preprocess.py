@@ -183,15 +183,9 @@ def normalise_resized(
     std: Sequence[float] = IMAGENET_STD,
 ) -> PreparedImage:
     """The second half of :func:`prepare_image`: normalise ``resized`` (from
-    :func:`resize_for_network`) and pad it bottom/right to ``layout.padded_size``."""
-    (wr, hr), (wp, hp) = layout.resized_size, layout.padded_size
-    if resized.shape[:2] != (hr, wr):
-        raise ValueError(f"resized image is {resized.shape[1]}x{resized.shape[0]}, the layout says {wr}x{hr}")
-    mean_a = np.asarray(mean, dtype=np.float32).reshape(1, 1, 3)
-    std_a = np.asarray(std, dtype=np.float32).reshape(1, 1, 3)
-    canvas = np.zeros((hp, wp, 3), dtype=np.float32)
-    canvas[:hr, :wr] = (resized.astype(np.float32) / 255.0 - mean_a) / std_a
-    tensor = torch.from_numpy(np.ascontiguousarray(canvas.transpose(2, 0, 1)))
+    :func:`resize_for_network`, uint8) and pad it bottom/right to ``layout.padded_size``
+    (:func:`normalised_batch` of the one image, on the CPU)."""
+    tensor = normalised_batch([(layout, resized)], mean=mean, std=std)[0].contiguous()
     return PreparedImage(layout.original_size, layout.resized_size, layout.padded_size, tensor)
 
 
