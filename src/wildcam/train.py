@@ -341,11 +341,11 @@ def _train(cfg: TrainConfig, stop: StopRequest) -> Path:
         validate()
     feed = training_batches(stream, network.stride, step, cfg.steps, cfg.data_workers)
     while step < cfg.steps:
-        if cfg.max_minutes is not None and time.time() - start > 60 * cfg.max_minutes:
-            print(f"time budget of {cfg.max_minutes} min reached at step {step}")
-            break
         if stop.requested:
             print(f"{stop.signal_name}: stopping at step {step} ({images_seen} images seen), saving {checkpoint}")
+            break
+        if cfg.max_minutes is not None and time.time() - start > 60 * cfg.max_minutes:
+            print(f"time budget of {cfg.max_minutes} min reached at step {step}")
             break
         batch = next(feed)
         assert batch.step == step, (batch.step, step)
