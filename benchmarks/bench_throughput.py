@@ -230,12 +230,13 @@ def main() -> None:
     kind = ", none enlarged to it" if args.no_enlarge else ""
     with tempfile.TemporaryDirectory() as tmp:
         paths = make_photos(args.root, args.photos, Path(tmp), enlarge=not args.no_enlarge)
+        header = f"{len(paths)} photos at 640x480{kind} (JPEG q95); network on {args.device}: {device}"
         if args.stages:
-            print(f"{len(paths)} photos at 640x480{kind} (JPEG q95); network on {args.device}: {device}\n")
+            print(f"{header}\n")
             print_stages(calibrator, paths, args.methods.split(","))
             return
-        print(f"{len(paths)} photos at 640x480{kind} (JPEG q95); network on {args.device}: {device}; "
-              f"{args.threads} threads here; pipeline: {args.workers} workers, batches of {args.batch_size}\n")
+        print(f"{header}; {args.threads} threads here; pipeline: {args.workers} workers, "
+              f"batches of {args.batch_size}\n")
         print(f"pipeline start-up (one photo, fresh workers): {start_up(calibrator, paths[0], args.workers):.1f} s\n")
         print(f"{'method':8s} {'one by one':>12s} {'pipeline':>12s} {'ratio':>7s} {'max |dfx|/fx':>13s}")
         for method in args.methods.split(","):
