@@ -1,6 +1,6 @@
 """``benchmarks/bench_calibration.py`` with the fused focal taken as the median of the
 posterior's dominant mode (``fuse_focal(..., split_modes=True)``) instead of the posterior's
-median. Measured in session 12, not adopted (``MODEL.md``); the arguments are the benchmark's.
+median. Measured in session 12, not adopted (``docs/model_history.md``); the arguments are the benchmark's.
 
     python scripts/bench_calibration_mode_split.py --cache runs/cache12.pkl --no-timing
 """

@@ -1,4 +1,5 @@
-"""The shipped field's 1-DoF focal error on panorama views at ordinary fields of view (MODEL.md, session 32).
+"""The shipped field's 1-DoF focal error on panorama views at ordinary fields of view
+(docs/model_history.md, session 32).
 
 Renders ``--views`` views (640x480, yaw uniform, pitch +-10, roll +-3 degrees) of each held-out
 panorama (every 10th, as training holds them out) at 45 / 60 / 75 / 90 degrees and prints the

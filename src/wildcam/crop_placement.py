@@ -38,7 +38,7 @@ __all__ = [
 #: field's, drawn half-way to the centre) when the photo's chromatic centre is merged with it
 #: (:func:`with_chromatic_centre`). That answer errs by about 0.33 half-sides on the paper's edits
 #: without a trace and 0.10 on genuine photos (``bench_calibration.py``, ``f-full`` e_b); on the
-#: measurement of MODEL.md (session 19) 0.2 / 0.3 / 0.4 / 0.6 gave edited e_b 0.248 / 0.245 /
+#: measurement of docs/model_history.md (session 19) 0.2 / 0.3 / 0.4 / 0.6 gave edited e_b 0.248 / 0.245 /
 #: 0.246 / 0.249 after a quality-90 JPEG re-save
 FUSED_CENTRE_SIGMA = 0.3
 

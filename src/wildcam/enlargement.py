@@ -82,7 +82,7 @@ def whole_photo_reading(
     is left out because it reads any view as a typical one, a crop included, so it would always
     vote for the whole photo. The whole photo needs ``min_log_odds``: the two priors are only
     ``log s`` apart, the vanishing points of a crop are weak, and most such photos measured here
-    are crops (see MODEL.md, session 16).
+    are crops (see docs/model_history.md, session 16).
     """
     if frame is None or not trace.uniform:
         return None

@@ -188,7 +188,7 @@ def fuse_focal(evidence: list[FocalEvidence], *, step: float = 1e-3, split_modes
     disagrees); a piece is used when its probability of being right is at least 0.5 at the
     answer. With ``split_modes`` the median is taken inside :func:`dominant_mode` only, so a
     posterior with two well-separated modes is not answered between them (measured worse on
-    ``bench_calibration.py``, off by default; see MODEL.md, session 12).
+    ``bench_calibration.py``, off by default; see docs/model_history.md, session 12).
 
     >>> a = FocalEvidence("prior", 500.0, 0.35)
     >>> b = FocalEvidence("vp", 600.0, 0.04, trust=0.9)

@@ -39,7 +39,7 @@ class TrainConfig:
     # Probability that a calibrated photo gets the paper's edit (per-axis resize U(1, 2), cropped
     # back). 1 (the paper; all runs up to session 24): a real photo is never seen as it was taken,
     # only narrower than its camera and stretched, so "a real photo" itself becomes a cue to a
-    # narrow, stretched field (MODEL.md, session 25). Below 1 the rest are seen whole, K exact.
+    # narrow, stretched field (docs/model_history.md, session 25). Below 1 the rest are seen whole, K exact.
     real_edit_probability: float = 1.0
     holdout_every: int = 10  # every n-th panorama (sorted) is held out for validation
     init_weights: str | None = None  # start from these weights (e.g. the shipped model)
@@ -68,7 +68,7 @@ class TrainConfig:
     # In train mode a decoder batch norm centres each batch by its own mean, and a batch has one
     # input shape, so the network learns to lean on a per-shape centring that eval mode (one
     # running mean for all shapes) does not give: the shipped weights' principal point moves by
-    # the input's aspect at inference and not in training (MODEL.md, session 23). Frozen, the
+    # the input's aspect at inference and not in training (docs/model_history.md, session 23). Frozen, the
     # loss sees the field that inference computes.
     freeze_decoder_bn: bool = False
     ema_decay: float = 0.998  # exponential moving average of the weights, validated and shipped
@@ -90,7 +90,7 @@ class TrainConfig:
     # runs up to session 20): a random panorama, whose resolution then redraws narrow views wider
     # under ``max_view_upsampling`` -- with this folder's panoramas (most 1024-2048 px) 68 % of
     # the views were wider than 80 degrees and 5 % narrower than 40; matched, 38 % and 21 %
-    # (a log-uniform focal over 25-120 degrees: 35 % and 24 %; MODEL.md, session 21).
+    # (a log-uniform focal over 25-120 degrees: 35 % and 24 %; docs/model_history.md, session 21).
     match_panorama_to_fov: bool = False
     val_every: int = 400
     val_images_per_source: int = 4

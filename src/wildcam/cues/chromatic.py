@@ -36,7 +36,7 @@ The fit (:func:`chromatic_centre`):
    case of it was wrong (below).
 
 Measured on the genuine photos of ``shared/data`` (12 per folder; the worse axis's error in
-half-sides, against the calibrated principal point; MODEL.md, session 19):
+half-sides, against the calibrated principal point; docs/model_history.md, session 19):
 
 - Strecha (1600 px, a DSLR): all 12 answer, red ``alpha`` about -4e-4, error 0.075 (median
   0.053), sigma about 65 px;

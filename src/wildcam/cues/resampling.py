@@ -51,7 +51,7 @@ What it can and cannot see:
   Of the paper's edits' enlarged axes 0.3-2.3 % fewer are found (``bench_resampling.py``:
   0.985 -> 0.982 at the stored size, 0.730 -> 0.707 after a JPEG re-save at quality 90). The
   strength, the band limit above the reading's cut-off and the shape of the folded pattern do
-  not separate them (session 17, MODEL.md);
+  not separate them (session 17, docs/model_history.md);
 * the strongest peak is taken as the enlargement's. A genuine periodic pattern enlarged along
   with the photo (a sensor's 2-pixel pattern, at ``0.5 / s``) can outgrow it: measured on
   ``shared/data``, 2 % of the detected axes, all from one camera (TUM RGB-D), got a wrong factor;
@@ -511,7 +511,7 @@ def resampled_as_a_whole(trace: ResamplingTrace, lines: dict[int, np.ndarray]) -
     once when the resize was uniform. The paper's edit crops an enlargement at a random offset,
     which puts its pattern at a random phase: both axes centred by chance on about 4 % of the
     edits, and a reading on the other axis as well almost never; two factors alike to 0.005 are
-    rare. Measured in session 37 (MODEL.md): ``bench_resampling.py`` finds the same edits in every
+    rare. Measured in session 37 (docs/model_history.md): ``bench_resampling.py`` finds the same edits in every
     column (unsaved, JPEG 75-95, stored and 640 px), and genuine photos re-saved at quality 90 are
     misread half as often (0.014 -> 0.007); genuine photos shrunk (``--downscales``, 640 px) are
     misread less, e.g. OpenCV area at 5/6 0.110 -> 0.030 and at 25/32 0.080 -> 0.008, PIL bicubic
@@ -665,7 +665,7 @@ def _strongest(traces: list[AxisTrace]) -> AxisTrace:
 #: at ``Q``), the share of edited photos found: 0.995 unsaved, 0.963 at 95, 0.833 at 90, 0.630 at 85
 #: and 0.345 at 75 (Pillow's default); with the agreement signal (session 35) 0.963 at 95, 0.906 at 90
 #: and 0.388 at 75. A lower threshold finds more of them but misreads more genuine photos shrunk and
-#: saved again (MODEL.md, sessions 30 and 31)
+#: saved again (docs/model_history.md, sessions 30 and 31)
 TRACE_MIN_JPEG_QUALITY = 90
 
 

@@ -83,7 +83,7 @@ _EXACT_LINES = 400
 _EXACT_CHUNK = 512
 #: a detected axis whose :func:`column_exactness` is above this is not counted (a shrink's pattern).
 #: Chosen in session 18 on the paper's edits and on shrinks of the photos of ``shared/data`` at 640
-#: px (MODEL.md, "Session 18"; ``bench_resampling.py`` measures both)
+#: px (docs/model_history.md, "Session 18"; ``bench_resampling.py`` measures both)
 MAX_EXACTNESS = -0.02
 #: a uniform reading (a shrink's are) is not counted either when the mean of its two axes'
 #: exactness is above this. Measured in session 18 on 16 photos per folder at 640 px (seed 31): of
@@ -104,7 +104,7 @@ UNIFORM_MAX_EXACTNESS = -0.03
 #: three draws of the paper's edits (334) 3.3 % do, the edits' exactness median -0.14. A whole photo
 #: enlarged by a simple ratio (1.5, 1.25) whose columns are not clearly exact is then calibrated as
 #: it is, which is right for a whole photo and wrong for a crop of one (a digital zoom without EXIF).
-#: ``bench_shrunk.py`` and ``bench_calibration.py`` measure the effect (MODEL.md, session 29)
+#: ``bench_shrunk.py`` and ``bench_calibration.py`` measure the effect (docs/model_history.md, session 29)
 INTEGER_PERIOD_MAX = 12
 INTEGER_PERIOD_BINS = 0.3
 INTEGER_PERIOD_MAX_EXACTNESS = -0.08
@@ -207,7 +207,7 @@ def column_exactness(lines: np.ndarray, reading: float) -> float:
     on the paper's edits of the photos of ``shared/data`` (eight OpenCV and PIL kernels, and JPEG
     re-saves at quality 75-95) the median by kernel was -0.06 to -0.30 (nearest neighbour -0.76). A
     shrink's columns have no such exact mix: shrinks by 0.9 to 0.6 that the trace misread gave
-    medians of -0.034 to +0.003 (session 18, MODEL.md).
+    medians of -0.034 to +0.003 (session 18, docs/model_history.md).
     The median, not the mean square, is what separates them: a few strong edges dominate a mean
     square and fit better per column whatever the kernel."""
     g = np.asarray(lines, dtype=np.float64)
@@ -313,7 +313,7 @@ def origin_phase(lines: np.ndarray, reading: float, *,
     ``n`` has its pattern at exactly ``(n - w) / n``, and there the harmonic pulls the windowed
     sum's peak up to 0.15 bins off, which moved the phase read at the peak by as many
     half-periods (320 -> 427 px: the 3rd harmonic at 106 / 427 beside the fundamental at
-    107 / 427, 0.10; MODEL.md, session 39). Elsewhere the peak is kept, since a pattern a whole
+    107 / 427, 0.10; docs/model_history.md, session 39). Elsewhere the peak is kept, since a pattern a whole
     photo carries from before its last resize (a HoloLens frame's, shrunk) is centred too but not
     at any ``m / n``. A crop of an enlargement read at ``m / n`` has its phase moved by up to
     :data:`_PULL_BINS` half-periods more: as arbitrary as its offset already made it. A photo too

@@ -105,7 +105,7 @@ def principal_point_given_focal(
             point, which fixes ``cx``. Not used by the crop placement: measured at 3 degrees
             (rolls of real photos in ``shared/data``: mostly within 3, some 10-20), restore Case 1
             mIoU moved +0.008 / -0.001 / +0.004 over three draws of 30 per folder, and edited
-            ``--camera full`` e_b 0.275 -> 0.277 (MODEL.md, "Session 15").
+            ``--camera full`` e_b 0.275 -> 0.277 (docs/model_history.md, "Session 15").
 
     Returns:
         The estimate, or None when ``result`` has no Manhattan frame or fewer than 8 segments

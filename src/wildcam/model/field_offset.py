@@ -16,7 +16,7 @@ long side no correction is made.
 
 Only the 4-DoF solve's principal point is corrected (:meth:`FieldOffset.shifted`, applied by
 :meth:`wildcam.calibrator.Calibrator.solve_field`). The 1-DoF solve keeps the field as predicted:
-measured (``bench_calibration.py``, MODEL.md "Session 22"), moving the field's cells for every
+measured (``bench_calibration.py``, docs/model_history.md, "Session 22"), moving the field's cells for every
 solver left its 1-DoF focal about where it was (median log error within 0.01 on five of seven
 folders, +0.04 on two) but raised its inlier ratios, which the fusion reads as confidence, and
 the default's genuine e_f went from 0.067 to 0.078.

@@ -41,7 +41,7 @@ default_conf: dict[str, Any] = {
     "global_slope": False,
     # add each cell's position ``(u, v)`` (as for ``global_slope``) to every FPN level through a
     # 1x1 convolution, so that the network need not infer where it is from the border padding
-    # (the shipped weights shift their principal point by the input's shape; MODEL.md,
+    # (the shipped weights shift their principal point by the input's shape; docs/model_history.md,
     # session 22). Zero-initialised: added to a trained network, it keeps its output
     "coord_channels": False,
 }
