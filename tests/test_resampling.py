@@ -493,6 +493,21 @@ def test_column_exactness_finds_an_enlargements_dependent_columns():
             assert detect_resampling(edited).x.detected
 
 
+def test_column_exactness_normal_equations_are_the_design_matrices():
+    """The lag sums give the same least-squares systems as design matrices built column by column
+    (each column's neighbours at +-1 .. +-EXACT_TAPS, then a constant)."""
+    from wildcam.cues.resampling_checks import EXACT_TAPS, _neighbour_normal_equations
+
+    gt = np.random.default_rng(5).normal(100.0, 40.0, size=(37, 23))  # 37 columns of 23 rows
+    offsets = np.array([o for o in range(-EXACT_TAPS, EXACT_TAPS + 1) if o != 0])
+    cols = np.arange(EXACT_TAPS, 37 - EXACT_TAPS)
+    gram, moment = _neighbour_normal_equations(gt, cols, offsets)
+    for i, x in enumerate(cols):
+        design = np.column_stack([gt[x + o] for o in offsets] + [np.ones(23)])
+        np.testing.assert_allclose(gram[i], design.T @ design, rtol=1e-12)
+        np.testing.assert_allclose(moment[i], design.T @ gt[x], rtol=1e-12)
+
+
 def test_a_shrink_read_as_an_enlargement_is_not_counted():
     """A shrink by 3/5 repeats its kernel's phases every 3 pixels, the pattern of an enlargement
     by 1.5, but no column is an exact mix of the others."""

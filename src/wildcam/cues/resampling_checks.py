@@ -79,7 +79,7 @@ EXACT_PHASE_BINS = 8
 EXACT_FLOOR = 0.2
 #: rows (columns) :func:`column_exactness` fits on, evenly spaced
 _EXACT_LINES = 400
-#: columns :func:`column_exactness` fits at a time (about 20 MB of float64 each)
+#: columns whose residuals :func:`column_exactness` forms at a time (two arrays of 512 x 400 float64)
 _EXACT_CHUNK = 512
 #: a detected axis whose :func:`column_exactness` is above this is not counted (a shrink's pattern).
 #: Chosen in session 18 on the paper's edits and on shrinks of the photos of ``shared/data`` at 640
@@ -213,44 +213,60 @@ def column_exactness(lines: np.ndarray, reading: float) -> float:
     g = np.asarray(lines, dtype=np.float64)
     g = g[:: max(1, math.ceil(g.shape[0] / _EXACT_LINES))]
     rows, n = g.shape
-    offsets = [o for o in range(-EXACT_TAPS, EXACT_TAPS + 1) if o != 0]
+    offsets = np.array([o for o in range(-EXACT_TAPS, EXACT_TAPS + 1) if o != 0])
     cols = np.arange(EXACT_TAPS, n - EXACT_TAPS)
     if len(cols) < 4 * EXACT_PHASE_BINS or rows < 4 * len(offsets):
         return math.nan
     gt = np.ascontiguousarray(g.T)  # (n, rows): one line per column
-
-    def chunk(part: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(design (m, rows, k), target (m, rows, 1))`` of the columns ``part``."""
-        design = np.stack([gt[part + o] for o in offsets] + [np.ones((len(part), rows))], axis=2)
-        return design, gt[part][..., None]
-
-    parts = np.array_split(cols, math.ceil(len(cols) / _EXACT_CHUNK))  # bounded memory on wide photos
-    grams, moments = [], []
-    for part in parts:
-        design, target = chunk(part)
-        grams.append(np.matmul(design.transpose(0, 2, 1), design))
-        moments.append(np.matmul(design.transpose(0, 2, 1), target))
-    gram, moment = np.concatenate(grams), np.concatenate(moments)
+    gram, moment = _neighbour_normal_equations(gt, cols, offsets)
     ridge = (1e-9 * np.trace(gram.sum(axis=0)) + 1e-6) * np.eye(len(offsets) + 1)
-    own = np.linalg.solve(gram + ridge, moment)[..., 0]  # (m, k)
-    shared = np.linalg.solve(gram.sum(axis=0) + ridge, moment.sum(axis=0))[:, 0]  # (k,)
-    own_error, shared_error, start = np.empty(len(cols)), np.empty(len(cols)), 0
-    for part in parts:  # the residuals as sums over the neighbours: no second design matrix
-        stop = start + len(part)
+    own = np.linalg.solve(gram + ridge, moment[..., None])[..., 0]  # (m, k)
+    shared = np.linalg.solve(gram.sum(axis=0) + ridge, moment.sum(axis=0))  # (k,)
+    own_error, shared_error = np.empty(len(cols)), np.empty(len(cols))
+    for start in range(0, len(cols), _EXACT_CHUNK):  # bounded memory on wide photos
+        stop = min(start + _EXACT_CHUNK, len(cols))
+        first, last = int(cols[start]), int(cols[stop - 1]) + 1  # the chunk's columns, a range of them
         coef = own[start:stop]
-        own_residual, shared_residual = gt[part] - coef[:, -1:], gt[part] - shared[-1]
+        own_residual, shared_residual = gt[first:last] - coef[:, -1:], gt[first:last] - shared[-1]
         for k, o in enumerate(offsets):
-            neighbour = gt[part + o]
+            neighbour = gt[first + o : last + o]
             own_residual -= coef[:, k : k + 1] * neighbour
             shared_residual -= shared[k] * neighbour
         own_error[start:stop] = np.median(np.abs(own_residual), axis=1)
         shared_error[start:stop] = np.median(np.abs(shared_residual), axis=1)
-        start = stop
     ratio = np.log10((own_error + EXACT_FLOOR) / (shared_error + EXACT_FLOOR))
     frequency = 1.0 - 1.0 / reading
     phase = np.floor(np.mod(cols * frequency, 1.0) * EXACT_PHASE_BINS).astype(int)
     means = [float(ratio[phase == b].mean()) for b in range(EXACT_PHASE_BINS) if (phase == b).sum() >= 4]
     return min(means) if means else math.nan
+
+
+def _neighbour_normal_equations(gt: np.ndarray, cols: np.ndarray,
+                                offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(gram (m, k, k), moment (m, k))`` of the least-squares fits of :func:`column_exactness`:
+    column ``x = cols[i]`` of ``gt`` (``(n, rows)``, one line per column) from its neighbours
+    ``x + offsets`` and a constant (the last of the ``k = len(offsets) + 1`` regressors).
+
+    Every entry is a sum over the rows of two columns' product, and depends only on the first
+    column and their distance: with ``lag[d, j] = sum_r gt[j, r] gt[j + d, r]`` (zero past the
+    end), ``gram[i, a, b] = lag[|o_a - o_b|, x + min(o_a, o_b)]``. The ``2 EXACT_TAPS + 1`` lags
+    cost ``O(n rows)`` each, where the design matrices they replace cost ``O(m rows k^2)``."""
+    n, rows = gt.shape
+    span = 2 * EXACT_TAPS + 1
+    lag = np.zeros((span, n))
+    for d in range(span):
+        lag[d, : n - d] = np.einsum("jr,jr->j", gt[: n - d], gt[d:])
+    column_sum = gt.sum(axis=1)
+    a, b = offsets[:, None], offsets[None, :]
+    k = len(offsets) + 1
+    gram = np.empty((len(cols), k, k))
+    gram[:, :-1, :-1] = lag[np.abs(a - b)[None], cols[:, None, None] + np.minimum(a, b)[None]]
+    gram[:, :-1, -1] = gram[:, -1, :-1] = column_sum[cols[:, None] + offsets[None]]
+    gram[:, -1, -1] = rows
+    moment = np.empty((len(cols), k))
+    moment[:, :-1] = lag[np.abs(offsets)[None], cols[:, None] + np.minimum(offsets, 0)[None]]
+    moment[:, -1] = column_sum[cols]
+    return gram, moment
 
 
 def integer_period(reading: float, length: int, max_period: int = INTEGER_PERIOD_MAX) -> tuple[int, int] | None:
