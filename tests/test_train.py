@@ -337,21 +337,44 @@ def _write_panorama(path, width):
 
 
 def _view_fovs(stream, n=3000, long_side=320):
+    """``[(panorama index, FoV across the long side in degrees)]`` of ``n`` views at 4:3."""
     import math
-    from dataclasses import replace as dc_replace
-
-    from wildcam.data.panorama_views import sample_view_params
 
     rng = np.random.default_rng(5)
     out = []
     for _ in range(n):
-        min_side = stream._min_view_long_side(long_side)
-        config = dc_replace(stream.view_config, long_side=long_side, min_long_side=min_side)
-        k, focal = stream._panorama_for(rng, config)
-        spec = sample_view_params(rng, int(stream.panorama_widths()[k]), config, focal=focal)
+        k, spec = stream.view_spec(rng, long_side, 4 / 3)
         fov = math.degrees(2 * math.atan(0.5 * max(spec.intr.width, spec.intr.height) / spec.intr.fx))
         out.append((k, fov))
     return out
+
+
+def test_view_fovs_say_what_the_panoramas_resolutions_allow(tmp_path):
+    """A 1024-px panorama under ``max_view_upsampling`` 1.15 cannot give a 224-320 px view under
+    60 degrees; a 4096-px one can (what ``scripts/pack_device_data.py`` checks of a pack)."""
+    from wildcam.train import TrainingStream
+
+    coarse, fine = _write_panorama(tmp_path / "coarse.png", 1024), _write_panorama(tmp_path / "fine.png", 4096)
+    cfg = TrainConfig(max_view_upsampling=1.15)
+    coarse_fovs = TrainingStream(cfg, [coarse], []).view_fovs(400)
+    fine_fovs = TrainingStream(cfg, [fine], []).view_fovs(400)
+    assert coarse_fovs.min() > 60.0
+    assert np.mean(fine_fovs < 50.0) > 0.05
+    np.testing.assert_array_equal(TrainingStream(cfg, [fine], []).view_fovs(400), fine_fovs)  # seeded
+
+
+def test_a_rendered_view_is_the_one_view_spec_draws(tmp_path):
+    """``_view`` renders what ``view_spec`` draws from the same generator (then flips it at random,
+    which keeps the focal and the size)."""
+    from wildcam.train import TrainingStream
+
+    stream = TrainingStream(TrainConfig(max_view_upsampling=1.15), [_write_panorama(tmp_path / "p.png", 2048)], [])
+    for seed in range(5):
+        _, spec = stream.view_spec(np.random.default_rng(seed), 256, 1.5)
+        image, intr = stream._view(np.random.default_rng(seed), 256, 1.5)
+        assert image.shape[:2] == (spec.intr.height, spec.intr.width)
+        assert (intr.fx, intr.fy, intr.cy) == (spec.intr.fx, spec.intr.fy, spec.intr.cy)
+        assert intr.cx in (spec.intr.cx, spec.intr.width - 1 - spec.intr.cx)
 
 
 def test_matching_panoramas_to_the_focal_keeps_narrow_views(tmp_path):

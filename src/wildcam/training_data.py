@@ -33,7 +33,7 @@ from .data.augment import (
 )
 from .data.datasets import ImageRecord, load_image
 from .data.panorama import Equirect, decoded_size, load_equirect, render_view
-from .data.panorama_views import ViewConfig, draw_focal_per_side, min_panorama_width, sample_view_params
+from .data.panorama_views import ViewConfig, ViewSpec, draw_focal_per_side, min_panorama_width, sample_view_params
 from .incidence import incidence_field
 from .model.preprocess import image_layout, output_grid_intrinsics, output_size, prepare_image, valid_output_size
 
@@ -143,7 +143,10 @@ class TrainingStream:
             return min(self.view_config.min_long_side, long_side)
         return max(16, min(long_side, math.ceil(long_side / self.cfg.max_view_upsampling)))
 
-    def _view(self, rng: np.random.Generator, long_side: int, aspect: float) -> tuple[np.ndarray, Intrinsics]:
+    def view_spec(self, rng: np.random.Generator, long_side: int, aspect: float) -> tuple[int, ViewSpec]:
+        """``(panorama index, view)`` of the next rendered view of a batch of ``long_side`` and
+        ``aspect``, drawn from ``rng`` without decoding a panorama (its width comes from the file's
+        header, as :meth:`panorama` would decode it)."""
         config = replace(
             self.view_config,
             long_side=long_side,
@@ -153,8 +156,23 @@ class TrainingStream:
             min_long_side=self._min_view_long_side(long_side),
         )
         k, focal = self._panorama_for(rng, config)
+        return k, sample_view_params(rng, int(self.panorama_widths()[k]), config, focal=focal)
+
+    def view_fovs(self, draws: int, seed: int = 0) -> np.ndarray:
+        """``(draws,)`` fields of view (degrees across the long side) of rendered views drawn as the
+        batches draw them (a long side and an aspect, then a view), at ``seed``: what the
+        panoramas' resolutions let the training see, without rendering."""
+        rng = np.random.default_rng([seed, 7])
+        fovs = np.empty(draws)
+        for i in range(draws):
+            long_side = int(rng.choice(self.cfg.long_sides))
+            intr = self.view_spec(rng, long_side, self._aspect(rng))[1].intr
+            fovs[i] = math.degrees(2.0 * math.atan(0.5 * max(intr.width, intr.height) / max(intr.fx, intr.fy)))
+        return fovs
+
+    def _view(self, rng: np.random.Generator, long_side: int, aspect: float) -> tuple[np.ndarray, Intrinsics]:
+        k, spec = self.view_spec(rng, long_side, aspect)
         pano = self.panorama(k)
-        spec = sample_view_params(rng, pano.width, config, focal=focal)
         image = render_view(pano, spec.intr, spec.R)
         if self.cfg.soften_wide_views > 0:
             intr = spec.intr
