@@ -3,14 +3,22 @@
 The device tool sends the checkout and nothing beside it (``../shared`` stays behind) and
 carries at most 64 MiB in all, while ``shared/data`` holds 174 MB. This writes a smaller copy:
 
-* every panorama, re-encoded as JPEG at ``--pano-width`` (2:1; the training caps the width it
-  renders from at ``pano_max_width`` anyway, and never upsamples a view by more than its
-  ``max_view_upsampling``, so a smaller panorama gives fewer narrow views, not blurrier ones);
-* the calibrated photos of the training folders (``--train``) and up to ``--per-folder`` photos
-  of every other folder (for the run's validation), each shrunk to at most ``--max-side``
-  (cube faces: ``--cube-side``) with K updated by the geometry core's resize rule
-  (:func:`wildcam.camera.resize_transform`, separate x / y scales after rounding), their
-  manifests rewritten with the same fields.
+* every panorama, re-encoded as JPEG, shrunk to at most ``--pano-width`` (2:1). The training
+  never upsamples a view by more than its ``max_view_upsampling``, so a smaller panorama gives
+  fewer narrow views, not blurrier ones. Until session 42 every panorama was packed at 1536 px,
+  and the burst config's views then had 0.0 % under 40 degrees and 1.5 % under 50 (the full
+  panoramas: 6.5 % and 13.0 %; real photos are mostly 40-70 degrees): a run would have drifted
+  to wide views. At 3072 (the 28 finest, of 4000-4096 px, shrunk; the rest as they are) the
+  shares are 5.0 % and 11.7 %. The script prints both and fails when the pack's share under 50
+  degrees falls below 0.8 of the full one's;
+* the calibrated photos of the training folders (``--train``), each shrunk to at most
+  ``--max-side`` (cube faces: ``--cube-side``), and up to ``--per-folder`` photos of every
+  other folder (the run's validation and the throughput measurement) at most ``--other-side``,
+  with K updated by the geometry core's resize rule (:func:`wildcam.camera.resize_transform`,
+  separate x / y scales after rounding), their manifests rewritten with the same fields.
+
+The pack must fit beside the tracked tree in the 64 MiB a call carries: by default the budget is
+that, less the tree's size and 2 MiB (``--budget-mb`` sets it).
 
 Run here (``.device_data`` is ignored through ``.git/info/exclude``), then name it in the device
 call's ``carry``; ``configs/lite0_gpu_burst.json`` reads it::
@@ -22,7 +30,9 @@ call's ``carry``; ``configs/lite0_gpu_burst.json`` reads it::
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import subprocess
 import sys
 from pathlib import Path
 
@@ -30,6 +40,8 @@ import numpy as np
 from PIL import Image, ImageOps
 
 from wildcam.camera import Intrinsics, resize_transform
+from wildcam.training_config import load_config
+from wildcam.training_data import TrainingStream
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared" / "data"
@@ -94,28 +106,57 @@ def folder_size(path: Path) -> int:
     return sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
 
 
+def tracked_tree_size(repo: Path) -> int:
+    """Bytes of the files git tracks in ``repo`` (what travels to the device beside the pack)."""
+    listed = subprocess.run(["git", "-C", str(repo), "ls-files", "-z"], check=True, capture_output=True).stdout
+    return sum((repo / name).stat().st_size for name in listed.decode().split("\0") if name and (repo / name).is_file())
+
+
+def narrow_view_shares(panorama_root: Path, draws: int = 4000) -> tuple[float, float]:
+    """``(share under 40 degrees, share under 50)`` of the rendered views that the burst config
+    (``configs/lite0_gpu_burst.json``) draws from the panoramas of ``panorama_root``: what their
+    resolutions let the run see (:meth:`wildcam.training_data.TrainingStream.view_fovs`)."""
+    cfg = dataclasses.replace(load_config(REPO / "configs" / "lite0_gpu_burst.json"),
+                              panorama_root=str(panorama_root), device="cpu")
+    manifest = json.loads((panorama_root / "manifest.json").read_text())
+    panoramas = [panorama_root / name for name in sorted(manifest["images"])]
+    fovs = TrainingStream(cfg, panoramas, []).view_fovs(draws)
+    return float(np.mean(fovs < 40.0)), float(np.mean(fovs < 50.0))
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=REPO / ".device_data")
     parser.add_argument("--shared", type=Path, default=SHARED)
-    parser.add_argument("--pano-width", type=int, default=1536)
-    parser.add_argument("--max-side", type=int, default=1024)
+    parser.add_argument("--pano-width", type=int, default=3072)
+    parser.add_argument("--max-side", type=int, default=1024, help="long side of the training folders' photos")
+    parser.add_argument("--other-side", type=int, default=800,
+                        help="long side of the other folders' photos (validation at 320, throughput at 640x480)")
     parser.add_argument("--cube-side", type=int, default=512)
     parser.add_argument("--per-folder", type=int, default=12, help="photos of each folder not trained on")
     parser.add_argument("--train", nargs="*", default=list(TRAIN_FOLDERS))
-    parser.add_argument("--quality", type=int, default=88)
-    parser.add_argument("--budget-mb", type=float, default=50.0, help="fail when the pack is larger")
+    parser.add_argument("--quality", type=int, default=80)
+    parser.add_argument("--budget-mb", type=float,
+                        help="fail when the pack is larger (MiB; default: 64 less the tracked tree and 2)")
     args = parser.parse_args()
     n_pano = pack_panoramas(args.shared / "panoramas", args.out / "panoramas", args.pano_width, args.quality)
     counts = {}
     for folder in sorted(p for p in (args.shared / "calibrated").iterdir() if (p / "manifest.json").is_file()):
-        side = args.cube_side if folder.name == "cubefaces" else args.max_side
-        limit = None if folder.name in args.train else args.per_folder
+        trained = folder.name in args.train
+        side = args.cube_side if folder.name == "cubefaces" else args.max_side if trained else args.other_side
+        limit = None if trained else args.per_folder
         counts[folder.name] = pack_folder(folder, args.out / "calibrated" / folder.name, side, limit, args.quality)
     size_mb = folder_size(args.out) / 2**20
-    print(f"{n_pano} panoramas, photos per folder {counts}; {size_mb:.1f} MiB in {args.out}")
-    if size_mb > args.budget_mb:
-        print(f"over the {args.budget_mb} MiB budget: lower --pano-width, --max-side or --per-folder", file=sys.stderr)
+    budget = args.budget_mb if args.budget_mb is not None else 64.0 - tracked_tree_size(REPO) / 2**20 - 2.0
+    print(f"{n_pano} panoramas, photos per folder {counts}; {size_mb:.1f} MiB in {args.out} (budget {budget:.1f})")
+    full, packed = narrow_view_shares(args.shared / "panoramas"), narrow_view_shares(args.out / "panoramas")
+    print(f"burst views under 40 / 50 degrees: {packed[0]:.3f} / {packed[1]:.3f} "
+          f"(the full panoramas: {full[0]:.3f} / {full[1]:.3f})")
+    if size_mb > budget:
+        print(f"over the {budget:.1f} MiB budget: lower --pano-width, --quality or --per-folder", file=sys.stderr)
+        return 1
+    if packed[1] < 0.8 * full[1]:
+        print("the pack loses the narrow views: raise --pano-width", file=sys.stderr)
         return 1
     return 0
 
