@@ -1,6 +1,6 @@
 """Throughput of calibrating many photos: one at a time against :func:`wildcam.pipeline.calibrate_many`.
 
-Run: ``python benchmarks/bench_throughput.py [--photos 48] [--workers 2] [--batch-size 8] [--device cpu]``.
+Run: ``python benchmarks/bench_throughput.py [--photos 48] [--workers 2] [--batch-size 8] [--repeat 1] [--device cpu]``.
 
 The photos are real ones from ``../shared/data/calibrated`` (a few per folder), brought to
 640x480 (scaled to cover, centre-cropped) and saved as JPEG (quality 95) in a temporary folder,
@@ -10,9 +10,11 @@ default) and the field alone it times, in one run on one machine:
 * ``one by one``: :meth:`Calibrator.calibrate` per file, in this process (``wildcam calibrate``'s
   default, ``--workers 0 --batch-size 1``);
 * ``pipeline``: ``calibrate_many`` with ``--workers`` worker processes and network batches of
-  ``--batch-size`` (``wildcam calibrate --workers W --batch-size B``), worker start-up
-  included; the start-up alone (one photo through a fresh pool) is printed too, since a long
-  job pays it once.
+  ``--batch-size`` (``wildcam calibrate --workers W --batch-size B``) over the photos
+  ``--repeat`` times in turn, worker start-up included; the start-up alone (one photo through a
+  fresh pool) is printed too, and ``steady`` is the pipeline's rate with it taken off, since a
+  long job pays it once. A few dozen photos are too few for a GPU host: 74 photos at 200 per
+  second take 0.4 s, against seconds of start-up, so the device script repeats them.
 
 and prints photos per second, their ratio, and the largest relative difference of fx between
 the two (network batches change float rounding, so K may differ in the last digits). With
@@ -218,6 +220,8 @@ def main() -> None:
     parser.add_argument("--methods", default="fused,field")
     parser.add_argument("--stages", action="store_true",
                         help="print where one photo's CPU time goes (one thread) instead")
+    parser.add_argument("--repeat", type=int, default=1,
+                        help="the pipeline calibrates the photos this many times in turn (one by one: once)")
     parser.add_argument("--no-enlarge", action="store_true",
                         help="leave out the photos that would be enlarged to 640x480 (their copies read as edited)")
     args = parser.parse_args()
@@ -235,17 +239,22 @@ def main() -> None:
             print(f"{header}\n")
             print_stages(calibrator, paths, args.methods.split(","))
             return
+        repeat = max(1, args.repeat)
         print(f"{header}; {args.threads} threads here; pipeline: {args.workers} workers, "
-              f"batches of {args.batch_size}\n")
-        print(f"pipeline start-up (one photo, fresh workers): {start_up(calibrator, paths[0], args.workers):.1f} s\n")
-        print(f"{'method':8s} {'one by one':>12s} {'pipeline':>12s} {'ratio':>7s} {'max |dfx|/fx':>13s}")
+              f"batches of {args.batch_size}, the photos {repeat} times ({repeat * len(paths)} calibrations)\n")
+        overhead = start_up(calibrator, paths[0], args.workers)
+        print(f"pipeline start-up (one photo, fresh workers): {overhead:.1f} s\n")
+        columns = ("one by one", "pipeline", "steady")
+        print(f"{'method':8s} " + " ".join(f"{c:>12s}" for c in columns) + f" {'ratio':>7s} {'max |dfx|/fx':>13s}")
         for method in args.methods.split(","):
             calibrator.calibrate(paths[0], method=method)  # warm-up: first-call allocations
             seconds_one, fx_one = one_by_one(calibrator, paths, method)
-            seconds_pipe, fx_pipe = pipelined(calibrator, paths, method, args.workers, args.batch_size)
-            rate_one, rate_pipe = len(paths) / seconds_one, len(paths) / seconds_pipe
-            diff = max(abs(a - b) / a for a, b in zip(fx_one, fx_pipe, strict=True))
-            print(f"{method:8s} {rate_one:8.1f} p/s {rate_pipe:8.1f} p/s {rate_pipe / rate_one:6.2f}x {diff:13.2e}")
+            seconds_pipe, fx_pipe = pipelined(calibrator, paths * repeat, method, args.workers, args.batch_size)
+            rate_one, rate_pipe = len(paths) / seconds_one, repeat * len(paths) / seconds_pipe
+            steady = repeat * len(paths) / max(seconds_pipe - overhead, 1e-9)
+            diff = max(abs(a - b) / a for a, b in zip(fx_one * repeat, fx_pipe, strict=True))
+            rates = " ".join(f"{rate:8.1f} p/s" for rate in (rate_one, rate_pipe, steady))
+            print(f"{method:8s} {rates} {rate_pipe / rate_one:6.2f}x {diff:13.2e}")
 
 
 if __name__ == "__main__":

@@ -21,7 +21,7 @@ python3 -c "import torch, cv2, PIL, wildcam; print(torch.__version__, torch.cuda
 test -f .device_data/panoramas/manifest.json || { echo "no .device_data: run scripts/pack_device_data.py and carry it" >&2; exit 2; }
 for photos in "" --no-enlarge; do  # the mix (some copies read as edited), then genuine photos only
   timeout 80 python3 benchmarks/bench_throughput.py --root .device_data/calibrated --workers 15 $photos \
-    --batch-size 64 --photos 96 --threads 1 --device "$DEVICE" 2>&1 | tee -a "$OUT/bench_throughput_cuda.txt" \
+    --batch-size 64 --photos 96 --repeat 8 --threads 1 --device "$DEVICE" 2>&1 | tee -a "$OUT/bench_throughput_cuda.txt" \
     || echo "throughput run failed"
 done
 python3 -m wildcam.cli train --config configs/lite0_gpu_burst.json \
