@@ -32,6 +32,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -139,6 +140,8 @@ def main() -> int:
     parser.add_argument("--budget-mb", type=float,
                         help="fail when the pack is larger (MiB; default: 64 less the tracked tree and 2)")
     args = parser.parse_args()
+    for part in ("panoramas", "calibrated"):  # an earlier pack's files would travel too
+        shutil.rmtree(args.out / part, ignore_errors=True)
     n_pano = pack_panoramas(args.shared / "panoramas", args.out / "panoramas", args.pano_width, args.quality)
     counts = {}
     for folder in sorted(p for p in (args.shared / "calibrated").iterdir() if (p / "manifest.json").is_file()):
