@@ -41,6 +41,7 @@ import numpy as np
 from PIL import Image, ImageOps
 
 from wildcam.camera import Intrinsics, resize_transform
+from wildcam.data.panorama_views import panorama_paths
 from wildcam.training_config import load_config
 from wildcam.training_data import TrainingStream
 
@@ -119,9 +120,7 @@ def narrow_view_shares(panorama_root: Path, draws: int = 4000) -> tuple[float, f
     resolutions let the run see (:meth:`wildcam.training_data.TrainingStream.view_fovs`)."""
     cfg = dataclasses.replace(load_config(REPO / "configs" / "lite0_gpu_burst.json"),
                               panorama_root=str(panorama_root), device="cpu")
-    manifest = json.loads((panorama_root / "manifest.json").read_text())
-    panoramas = [panorama_root / name for name in sorted(manifest["images"])]
-    fovs = TrainingStream(cfg, panoramas, []).view_fovs(draws)
+    fovs = TrainingStream(cfg, panorama_paths(panorama_root), []).view_fovs(draws)
     return float(np.mean(fovs < 40.0)), float(np.mean(fovs < 50.0))
 
 

@@ -81,6 +81,12 @@ def photos_by_source(records: list[ImageRecord]) -> list[list[int]]:
     return [groups[name] for name in sorted(groups)]
 
 
+def _long_side_fov(intr: Intrinsics) -> float:
+    """A rendered view's field of view across its long side, degrees, at its larger focal
+    (the view's nominal one: a centred principal point, as the training's FoV ranges mean it)."""
+    return math.degrees(2.0 * math.atan(0.5 * max(intr.width, intr.height) / max(intr.fx, intr.fy)))
+
+
 class TrainingStream:
     """Deterministic batches: batch ``step`` depends only on ``(seed, step)``."""
 
@@ -166,8 +172,7 @@ class TrainingStream:
         fovs = np.empty(draws)
         for i in range(draws):
             long_side = int(rng.choice(self.cfg.long_sides))
-            intr = self.view_spec(rng, long_side, self._aspect(rng))[1].intr
-            fovs[i] = math.degrees(2.0 * math.atan(0.5 * max(intr.width, intr.height) / max(intr.fx, intr.fy)))
+            fovs[i] = _long_side_fov(self.view_spec(rng, long_side, self._aspect(rng))[1].intr)
         return fovs
 
     def _view(self, rng: np.random.Generator, long_side: int, aspect: float) -> tuple[np.ndarray, Intrinsics]:
@@ -175,8 +180,7 @@ class TrainingStream:
         pano = self.panorama(k)
         image = render_view(pano, spec.intr, spec.R)
         if self.cfg.soften_wide_views > 0:
-            intr = spec.intr
-            fov = math.degrees(2.0 * math.atan(0.5 * max(intr.width, intr.height) / max(intr.fx, intr.fy)))
+            fov = _long_side_fov(spec.intr)
             if rng.random() < self.cfg.soften_wide_views * min(1.0, max(0.0, (fov - 40.0) / 50.0)):
                 image = soften(image, float(rng.uniform(*self.cfg.soften_range)))
         image, intr, _ = random_hflip(image, spec.intr, rng)
