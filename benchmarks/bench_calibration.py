@@ -301,7 +301,7 @@ def placed(rec: dict, k: Intrinsics, field_centre: tuple[float, float] | None,
     if key not in _PLACED:
         _PLACED[key] = crop_principal_point(
             k, rec["crop_lines"], rec["to_photo"], field_centre=field_centre, focal_sigma=focal_sigma,
-            chromatic=rec.get("chromatic"),
+            chromatic=rec.get("chromatic"), offsets=(rec["trace"].x.offsets, rec["trace"].y.offsets),
         )
     return _PLACED[key]
 
@@ -502,8 +502,8 @@ def main() -> None:
 
     weights_file = Path(args.weights) if args.weights else DEFAULT_WEIGHTS
     key = {"weights_sha256": sha256_of(weights_file), "max_per_source": args.max_per_source, "seed": args.seed,
-           "records": "exif, frame check, simple from full, trace v12 (threshold 12.8, EXIF frame rule, exactness, "
-                      "uniform), crop lines, chromatic centre of every photo, "
+           "records": "exif, frame check, simple from full, trace v13 (threshold 12.8, EXIF frame rule, exactness, "
+                      "uniform, crop phase), crop lines, chromatic centre of every photo, "
                       "own-frame EXIF of copies, turned field, vanishing-point segments",
            **({"long_side": args.long_side} if args.long_side else {}),
            **({"field_offset": cal.field_offset.to_card(), "field_offset_on": "4-DoF"}

@@ -251,11 +251,11 @@ def test_detect_resampling_promotes_a_clear_second_axis(monkeypatch):
     monkeypatch.setattr(resampling, "axis_lines", lambda grey, axis: axis)  # the "lines" name their axis
     monkeypatch.setattr(resampling, "_signal_trace", lambda axis, signal, min_strength, edges, spectra: traces[axis])
     trace = resampling.detect_resampling(np.zeros((100, 100), np.uint8), dealias=False, exact=False,
-                                         whole_photo=False)
+                                         whole_photo=False, crop_phase=False)
     assert trace.y.detected and trace.scale == (1.5, 1.2)
     traces[0] = resampling.AxisTrace(1.2, 9.0, False, 6.0)  # a runner-up too close: noise
     assert resampling.detect_resampling(np.zeros((100, 100), np.uint8), dealias=False, exact=False,
-                                        whole_photo=False).scale == (1.5, 1.0)
+                                        whole_photo=False, crop_phase=False).scale == (1.5, 1.0)
 
 
 def test_a_uniform_enlargement_is_undone_for_the_simple_camera_too():

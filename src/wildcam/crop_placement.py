@@ -17,6 +17,7 @@ import numpy as np
 from .calibration import Calibration
 from .camera import Intrinsics
 from .cues.chromatic import ChromaticCentre
+from .cues.crop_phase import CropOffsets
 from .cues.crop_position import (
     CropLines,
     LocatedPrincipalPoint,
@@ -76,7 +77,8 @@ def chromatic_merged(intrinsics: Intrinsics, chromatic: ChromaticCentre, sigma: 
 
 
 def placed_principal_point(result: Calibration, lines: CropLines, to_photo: np.ndarray, *,
-                           chromatic: ChromaticCentre | None = None) -> Calibration:
+                           chromatic: ChromaticCentre | None = None,
+                           offsets: tuple[CropOffsets | None, CropOffsets | None] = (None, None)) -> Calibration:
     """``result`` (a photo's calibration through its copy shrunk back on both axes, mapped back)
     with its principal point placed by :func:`crop_principal_point` from the photo's ``lines``
     (:func:`~wildcam.cues.crop_position.crop_lines`, kept as ``crop_lines``), the field's 4-DoF
@@ -87,7 +89,7 @@ def placed_principal_point(result: Calibration, lines: CropLines, to_photo: np.n
     result = dataclasses.replace(result, crop_lines=lines, chromatic=chromatic)
     field_centre = result.field_principal_point
     intrinsics, note = crop_principal_point(result.intrinsics, lines, to_photo, field_centre=field_centre,
-                                            focal_sigma=result.focal_sigma, chromatic=chromatic)
+                                            focal_sigma=result.focal_sigma, chromatic=chromatic, offsets=offsets)
     evidence = {**(result.evidence or {}), "principal_point": note}
     return dataclasses.replace(result, intrinsics=intrinsics, evidence=evidence)
 
@@ -96,6 +98,7 @@ def crop_principal_point(
     intrinsics: Intrinsics, lines: CropLines, to_photo: np.ndarray, *,
     field_centre: tuple[float, float] | None = None, focal_sigma: float | None = None,
     chromatic: ChromaticCentre | None = None,
+    offsets: tuple[CropOffsets | None, CropOffsets | None] = (None, None),
 ) -> tuple[Intrinsics, dict[str, Any]]:
     """``(K, note)``: ``intrinsics`` of a photo enlarged on both axes (``to_photo``: its
     shrunk-back copy's pixels to its own) with the principal point placed by the photo's
@@ -129,8 +132,9 @@ def crop_principal_point(
     located = locate_principal_point(lines, focal, focal_sigma)
     measured = with_field_centre(located, field_centre, k.size, chromatic)
     centre = ((k.width - 1) / 2.0, (k.height - 1) / 2.0)
-    (cx, cy), (interval_x, interval_y) = place_principal_point(measured, (sx, sy), k.size, k.size, centre)
+    (cx, cy), (interval_x, interval_y) = place_principal_point(measured, (sx, sy), k.size, k.size, centre, offsets)
     note: dict[str, Any] = {"vanishing_points": located is not None, "field": field_centre is not None,
+                            "crop_phase": [o is not None for o in offsets],
                             "chromatic": None if chromatic is None else chromatic.as_dict(),
                             "interval_x": list(interval_x), "interval_y": list(interval_y)}
     if measured is None:

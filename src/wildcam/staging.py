@@ -243,7 +243,8 @@ def finish_photo(
             copy = dataclasses.replace(copy, full=copy_4dof(settings, field, cell_to_pixel, work.work_size, seed))
         result = mapped_calibration(copy, work.to_photo, work.size, camera)  # "full" unless camera is "simple"
         if placed:
-            result = placed_principal_point(result, work.crop_lines, work.to_photo, chromatic=work.chromatic)
+            result = placed_principal_point(result, work.crop_lines, work.to_photo, chromatic=work.chromatic,
+                                            offsets=(work.trace.x.offsets, work.trace.y.offsets))
             if method == "fused":
                 copy_vps = vanishing_points() if callable(vanishing_points) else vanishing_points
                 result = refocused_at_placed_centre(

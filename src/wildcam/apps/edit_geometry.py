@@ -258,7 +258,8 @@ def with_known_enlargement(estimate: Intrinsics, original: Intrinsics, trace: Re
         return estimate
     w, h = estimate.size
     sx, sy = known_enlargement_factors(trace, estimate.size, original.size)
-    (cx, cy), _ = place_principal_point(principal_point, (sx, sy), (w, h), original.size, (original.cx, original.cy))
+    (cx, cy), _ = place_principal_point(principal_point, (sx, sy), (w, h), original.size, (original.cx, original.cy),
+                                        (trace.x.offsets, trace.y.offsets))
     return Intrinsics(sx * original.fx, sy * original.fy, cx, cy, w, h)
 
 

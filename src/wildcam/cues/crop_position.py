@@ -26,6 +26,13 @@ measurement, and the photo's lateral chromatic aberration, which is centred on t
 optical axis and moves with the crop (:mod:`wildcam.cues.chromatic`), a third where it shows
 (:func:`with_field_centre`).
 
+The enlargement's own interpolation says more still: its phase along each axis
+(:mod:`wildcam.cues.crop_phase`, :attr:`~wildcam.cues.resampling.AxisTrace.offsets`) gives a
+likelihood of every integer offset, sharp but with aliases spread over the interval (offsets
+whose phases coincide or nearly do). :func:`place_principal_point` then places the axis among
+the principal points those offsets give (:func:`place_at_points`), weighted by that likelihood
+and by the measurement above, which picks between the aliases.
+
 Measured on the paper's edits (``bench_calibration.py`` sampling, 30 photos per benchmark folder, the
 122 traced on both axes), as the worse axis's error in half the side, mean over folders: the
 interval's middle 0.361; the located point clipped to the interval 0.311 at the true focal,
@@ -42,6 +49,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .chromatic import ChromaticCentre
+from .crop_phase import CropOffsets
 from .lines import detect_line_segments
 from .resampling import ResamplingTrace, undone_geometry
 from .vanishing import VanishingPointResult, estimate_from_segments
@@ -58,6 +66,7 @@ __all__ = [
     "crop_segments",
     "crop_vanishing_points",
     "locate_principal_point",
+    "place_at_points",
     "place_in_interval",
     "place_principal_point",
     "with_field_centre",
@@ -233,11 +242,15 @@ def place_principal_point(
     size: tuple[int, int],
     original_size: tuple[int, int],
     original_centre: tuple[float, float],
+    offsets: tuple[CropOffsets | None, CropOffsets | None] = (None, None),
 ) -> tuple[tuple[float, float], tuple[tuple[float, float], tuple[float, float]]]:
     """``((cx, cy), (interval_x, interval_y))``: per axis, :func:`crop_interval` of a photo of
     ``size`` cut from an original of ``original_size`` (principal point ``original_centre``)
     enlarged by ``scale``, and :func:`place_in_interval` of ``measured`` in it (the middle
-    without a measurement). All ``(x, y)``, pixels.
+    without a measurement). All ``(x, y)``, pixels. An axis with ``offsets`` (its interpolation
+    phase's likelihood of each crop offset, :attr:`~wildcam.cues.resampling.AxisTrace.offsets`,
+    for an original of ``original_size``) is placed among the principal points those offsets give
+    instead (:func:`place_at_points`).
 
     >>> place_principal_point(None, (1.5, 1.0), (640, 480), (640, 480), (319.5, 239.5))
     ((319.5, 239.5), ((159.5, 479.5), (239.5, 239.5)))
@@ -247,8 +260,36 @@ def place_principal_point(
         crop_interval(s, side, side0, c0) for s, side, side0, c0 in zip(scale, size, original_size, original_centre,
                                                                         strict=True)
     )
-    cx, cy = (place_in_interval(low, high, *axis_at) for (low, high), axis_at in zip(intervals, at, strict=True))
+    cx, cy = (
+        place_in_interval(low, high, *axis_at) if not _fits(phase, side0) else
+        place_at_points(phase.principal_points(c0), phase.log_likelihood, *axis_at)
+        for (low, high), axis_at, phase, side0, c0 in zip(intervals, at, offsets, original_size, original_centre,
+                                                          strict=True)
+    )
     return (cx, cy), (intervals[0], intervals[1])
+
+
+def _fits(offsets: CropOffsets | None, original_side: int) -> bool:
+    """Whether ``offsets`` were read for an original of ``original_side`` pixels."""
+    return offsets is not None and offsets.original_side == original_side
+
+
+def place_at_points(points: np.ndarray, log_prior: np.ndarray, at: float | None = None,
+                    sigma: float | None = None) -> float:
+    """The posterior mean of a point that is one of ``points`` (pixels), with log prior
+    probabilities ``log_prior`` (unnormalised), given a normal measurement ``at +- sigma``
+    (none: the prior's mean).
+
+    >>> place_at_points(np.array([0.0, 10.0, 20.0]), np.zeros(3))
+    10.0
+    >>> place_at_points(np.array([0.0, 10.0, 20.0]), np.zeros(3), 19.0, 1.0)
+    20.0
+    """
+    log_weight = np.asarray(log_prior, dtype=np.float64).copy()
+    if at is not None and sigma is not None and math.isfinite(at) and math.isfinite(sigma) and sigma > 0:
+        log_weight -= 0.5 * ((points - at) / sigma) ** 2
+    weight = np.exp(log_weight - log_weight.max())
+    return float(np.sum(weight * points) / np.sum(weight))
 
 
 def place_in_interval(low: float, high: float, at: float | None = None, sigma: float | None = None) -> float:

@@ -129,6 +129,7 @@ import cv2
 import numpy as np
 
 from ..camera import resize_transform
+from .crop_phase import CropOffsets, crop_offsets
 from .lines import to_grey
 from .resampling_checks import (
     ALIAS_MAX_SCORE,
@@ -235,7 +236,10 @@ class AxisTrace:
     (the column mean of ``|d1|`` after a slight blur) over ``strength``: above
     :data:`CONTENT_RATIO` the peak is the content's own period (text lines, tiles), not an
     enlargement's, and does not count (0 when it was not needed); ``aliased``: ``factor`` is
-    over 2, the alias ``r / (r - 1)`` of the peak's reading ``r`` (see :func:`band_limit_score`).
+    over 2, the alias ``r / (r - 1)`` of the peak's reading ``r`` (see :func:`band_limit_score`);
+    ``offsets``: the likelihood of each crop offset the axis's interpolation phase gives
+    (:func:`~wildcam.cues.crop_phase.crop_offsets`), for a detected axis read within 2 of a
+    trace :func:`detect_resampling` kept; None otherwise.
     """
 
     factor: float
@@ -246,6 +250,7 @@ class AxisTrace:
     content: float = 0.0
     aliased: bool = False
     exactness: float = math.nan
+    offsets: CropOffsets | None = dataclasses.field(default=None, compare=False, repr=False)
 
     def same_factor(self, other: AxisTrace) -> bool:
         """Whether ``other`` reads the same factor (``|log ratio| <= UNIFORM_TOLERANCE``)."""
@@ -445,7 +450,7 @@ def _signal_spectrum(
 
 def detect_resampling(
     image: np.ndarray, min_strength: float = DEFAULT_MIN_STRENGTH, *, dealias: bool = True, exact: bool = True,
-    whole_photo: bool = True,
+    whole_photo: bool = True, crop_phase: bool = True,
 ) -> ResamplingTrace:
     """Per-axis enlargement of an ``(H, W)`` / ``(H, W, 3)`` image (uint8, or float in [0, 1]).
     ``dealias``: read an axis as enlarged by more than 2 where its band limit says so (see
@@ -455,7 +460,8 @@ def detect_resampling(
     ``whole_photo``: set the trace aside when its pattern is centred on the photo's first row and
     column (:func:`resampled_as_a_whole`): the whole photo was resampled, not cropped from an
     enlargement. An image of two grey levels is read by the repeat signal alone
-    (:data:`INTERPOLATING_SIGNALS`).
+    (:data:`INTERPOLATING_SIGNALS`). ``crop_phase``: give each detected axis of a kept trace the
+    likelihood of its crop offsets (:attr:`AxisTrace.offsets`).
 
     >>> import numpy as np, cv2
     >>> rng = np.random.default_rng(0)
@@ -486,7 +492,17 @@ def detect_resampling(
     trace = ResamplingTrace(x=x, y=y)
     if whole_photo and resampled_as_a_whole(trace, lines):
         return trace.set_aside(WHOLE_PHOTO_REASON)
+    if crop_phase:
+        trace = ResamplingTrace(x=_with_offsets(x, lines[1]), y=_with_offsets(y, lines[0]))
     return trace
+
+
+def _with_offsets(trace: AxisTrace, lines: np.ndarray) -> AxisTrace:
+    """``trace`` with :attr:`AxisTrace.offsets` when it is detected and read within 2 (an alias
+    reads a whole photo upscaled, not a crop; see :attr:`ResamplingTrace.beyond_2x`)."""
+    if not trace.detected or trace.aliased:
+        return trace
+    return dataclasses.replace(trace, offsets=crop_offsets(lines, trace.factor))
 
 
 #: why :func:`detect_resampling` sets aside a trace that :func:`resampled_as_a_whole` finds
