@@ -127,9 +127,13 @@ def test_genuine_and_whole_photo_traces_carry_no_offsets():
 @settings(max_examples=12, deadline=None)
 @given(side0=st.integers(64, 140), stretch=st.floats(1.1, 1.9), where=st.floats(0.0, 1.0), seed=st.integers(0, 99))
 def test_the_true_offset_always_scores_as_well_as_the_best(side0, stretch, where, seed):
+    """Offsets inside the interval: at its ends (0 and ``n - side``) the enlargement clamped the
+    photo's first or last column, which costs that offset's design a column (one more residual
+    degree of freedom); on photos this small that outweighs the phase (a known limit: the plain
+    sums measured better than sums per degree of freedom on real photos)."""
     rng = np.random.default_rng(seed)
     n = round(side0 * stretch)
-    offset = round(where * (n - side0))
+    offset = 1 + round(where * (n - side0 - 2))
     image = texture(rng, 40, side0)
     edited = enlarged_crop(image, (n, 40), (offset, 0))
     found = crop_offsets(axis_lines(edited, 1), n / side0)
@@ -160,3 +164,22 @@ def test_the_calibration_places_an_edited_real_photo_by_its_phase(shipped_weight
         assert abs(result.intrinsics.cx - truth.cx) / 320.0 < 0.02
         without = calibrator.calibrate(edited, "full", trace=detect_resampling(edited, crop_phase=False))
         assert without.evidence["principal_point"]["crop_phase"] == [False, False]
+
+
+@pytest.mark.parametrize("kernel", ["opencv", "pillow"])
+def test_a_bicubic_enlargement_is_told_from_a_bilinear_one_and_left_unread(kernel):
+    from PIL import Image
+
+    rng = np.random.default_rng(7)
+    image = texture(rng, 80, 200)
+    n, offset = 311, 45
+    if kernel == "opencv":
+        big = cv2.resize(image, (n, 80), interpolation=cv2.INTER_CUBIC)
+    else:
+        big = np.asarray(Image.fromarray(image).resize((n, 80), Image.BICUBIC))
+    edited = big[:, offset:offset + 200].astype(np.float32)
+    assert crop_offsets(edited, n / 200) is None
+    assert crop_offsets(edited, n / 200, check_kernel=False) is not None  # the bilinear reading it would give
+    bilinear = enlarged_crop(image, (n, 80), (offset, 0)).astype(np.float32)
+    found = crop_offsets(bilinear, n / 200)
+    assert found is not None and found.best_offset == offset

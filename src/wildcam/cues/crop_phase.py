@@ -20,7 +20,8 @@ alike. The answer is therefore a likelihood over the offsets, for the crop's pla
 combine with the scene's evidence (:func:`wildcam.cues.crop_position.place_principal_point`),
 not a single offset.
 
-Only the bilinear kernel is modelled; other kernels, a shrink or a re-save make the scores
+The bilinear kernel's phase is read; a photo that a bicubic kernel explains better gets no
+answer (:func:`fits_bicubic_better`). Other kernels, a shrink or a re-save make the scores
 flatter (:attr:`CropOffsets.log_likelihood` is tempered by how far the best fit stands out,
 :data:`EFFECTIVE_SAMPLES`), so the placement then leans on its other cues.
 """
@@ -28,18 +29,24 @@ flatter (:attr:`CropOffsets.log_likelihood` is tempered by how far the best fit 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 __all__ = [
     "EFFECTIVE_SAMPLES",
+    "GATE_CANDIDATES",
+    "GATE_WINDOW",
     "MAX_SAMPLES",
     "MAX_WINDOW",
+    "KERNELS",
     "SIZE_SEARCH",
+    "SURE_RATIO",
     "WINDOW",
     "CropOffsets",
     "crop_offsets",
+    "fits_bicubic_better",
     "offset_residuals",
     "window_for",
 ]
@@ -48,13 +55,19 @@ __all__ = [
 #: window of ``L`` enlarged columns spans about ``L / s + 2`` original ones, so it leaves a
 #: residual only when that is fewer than ``L``: :func:`window_for` widens it for small factors
 WINDOW = 16
-#: the widest window :func:`window_for` gives (enlargements under about 1.07)
+#: the widest window :func:`window_for` gives (enlargements under about 1.07 get it though they
+#: need more; their crop has little room to move). The cost grows with its cube, but 48 lost
+#: 0.3 of the true offset's mean log posterior on quality-90 edits (the fit of :data:`EFFECTIVE_SAMPLES`)
 MAX_WINDOW = 64
 #: at most this many lines (rows for the x axis) are fitted, evenly spaced
 MAX_SAMPLES = 256
 #: enlarged sizes ``round(factor * side0) +- SIZE_SEARCH`` are tried (the trace's factor gives the
-#: size exactly on 90 % of the paper's edits' axes, within one pixel on 95 %)
+#: size exactly on 90 % of the paper's edits' axes, within one pixel on 95 %), unless the trace's
+#: own size's best offset stands out with a :attr:`CropOffsets.residual_ratio` over
+#: ``SURE_RATIO`` (a size a pixel off reads at most about 4 on the paper's edits of the
+#: folders no benchmark uses)
 SIZE_SEARCH = 1
+SURE_RATIO = 5.0
 #: the log-likelihood of an offset is ``-N / 2`` times its residual's excess over the best
 #: offset's, relative to the best's: a Gaussian model of the residual with the best fit's
 #: variance, tempered, since 8-bit rounding and a JPEG re-save are neither independent nor
@@ -65,6 +78,10 @@ SIZE_SEARCH = 1
 #: of the true offset is -0.94 / -2.44 (unsaved / quality 90), against -1.53 / -2.63 for the best
 #: constant ``N`` (300) and about -5.5 for a uniform guess
 EFFECTIVE_SAMPLES = 1000.0
+#: :func:`fits_bicubic_better` compares the kernels at the bilinear fit's ``GATE_CANDIDATES`` best
+#: offsets, on a window of at most ``GATE_WINDOW`` columns (:data:`MAX_WINDOW`: enlargements over about 1.1)
+GATE_CANDIDATES = 8
+GATE_WINDOW = 64
 #: ridge on the design's normal equations (weights are at most 1): keeps a window whose phases
 #: use one source column fewer than the widest regular
 _RIDGE = 1e-6
@@ -104,56 +121,116 @@ class CropOffsets:
         return int(self.offsets[int(np.argmax(self.log_likelihood))])
 
 
-def _residual_projectors(window: int, original_side: int, enlarged_side: int, starts: np.ndarray) -> np.ndarray:
-    """``(T, window, window)``: ``I - D (D^T D)^-1 D^T`` for the bilinear design ``D`` of
-    ``window`` consecutive enlarged-frame columns ``starts[t] ..`` of an enlargement
-    ``original_side -> enlarged_side``; beyond the original's first and last column the
-    nearest is repeated, as OpenCV does."""
+def _cubic(a: float) -> Callable[[np.ndarray], np.ndarray]:
+    """The cubic convolution kernel with parameter ``a`` (Keys 1981), support 2."""
+    def weight(x: np.ndarray) -> np.ndarray:
+        x = np.abs(x)
+        near = ((a + 2.0) * x - (a + 3.0)) * x * x + 1.0
+        far = ((a * x - 5.0 * a) * x + 8.0 * a) * x - 4.0 * a
+        return np.where(x <= 1.0, near, np.where(x < 2.0, far, 0.0))
+    return weight
+
+
+def _triangle(x: np.ndarray) -> np.ndarray:
+    return np.maximum(0.0, 1.0 - np.abs(x))
+
+
+#: the enlargement kernels :func:`offset_residuals` models: ``name -> (support, weight function)``.
+#: Bilinear (OpenCV's and Pillow's for enlarging, and the paper's edit) is the one whose phase is
+#: read; the two bicubics (OpenCV's ``a = -0.75``, Pillow's and most editors' ``a = -0.5``) tell
+#: a bicubic enlargement, whose phase the bilinear model would misread, from a bilinear one
+KERNELS: dict[str, tuple[int, Callable[[np.ndarray], np.ndarray]]] = {
+    "bilinear": (1, _triangle),
+    "bicubic": (2, _cubic(-0.75)),
+    "bicubic_a05": (2, _cubic(-0.5)),
+}
+
+
+def _residual_projectors(window: int, original_side: int, enlarged_side: int, starts: np.ndarray,
+                         kernel: str = "bilinear") -> tuple[np.ndarray, np.ndarray]:
+    """``(projectors, dof)``: ``(T, window, window)`` ``I - D (D^T D)^-1 D^T`` for the design ``D``
+    of ``window`` consecutive enlarged-frame columns ``starts[t] ..`` of an enlargement
+    ``original_side -> enlarged_side`` with ``kernel`` (:data:`KERNELS`), and ``(T,)`` the
+    residual's degrees of freedom per line (``window`` less the original's columns ``D`` uses).
+    Taps beyond the original's first and last column fall on it (bilinear: the position is
+    clamped), as OpenCV does."""
+    support, weight_of = KERNELS[kernel]
     u = (starts[:, None] + np.arange(window)[None, :] + 0.5) * (original_side / enlarged_side) - 0.5
-    u = np.clip(u, 0.0, original_side - 1.0)
-    u = u - np.floor(u[:, :1])
-    first = np.floor(u).astype(np.int64)
-    weight = u - first
-    width = int(first.max()) + 2
+    if support == 1:
+        u = np.clip(u, 0.0, original_side - 1.0)
+    index = np.floor(u)[..., None] + np.arange(-support + 1, support + 1)  # (T, window, taps)
+    weights = weight_of(u[..., None] - index)
+    index = np.clip(index, 0, original_side - 1).astype(np.int64)
+    index -= index.min(axis=(1, 2), keepdims=True)
+    width = int(index.max()) + 1
     design = np.zeros((len(starts), window, width))
     t, i = np.meshgrid(np.arange(len(starts)), np.arange(window), indexing="ij")
-    design[t, i, first] = 1.0 - weight
-    design[t, i, first + 1] = weight
-    normal = np.einsum("tlm,tln->tmn", design, design) + _RIDGE * np.eye(width)
-    projector = design @ np.linalg.solve(normal, np.transpose(design, (0, 2, 1)))
-    return np.eye(window)[None] - projector
+    for tap in range(index.shape[2]):  # one entry per row and tap: taps that meet (at a border) add up
+        design[t, i, index[..., tap]] += weights[..., tap]
+    transposed = np.transpose(design, (0, 2, 1))
+    normal = transposed @ design + _RIDGE * np.eye(width)
+    projector = design @ np.linalg.solve(normal, transposed)
+    columns = (np.abs(design) > 1e-9).any(axis=1).sum(axis=1)
+    return np.eye(window)[None] - projector, window - columns
 
 
-def window_for(original_side: int, enlarged_side: int) -> int:
+def window_for(original_side: int, enlarged_side: int, kernel: str = "bilinear") -> int:
     """The window :func:`crop_offsets` fits an enlargement ``original_side -> enlarged_side`` on:
-    wide enough that the original's columns under it number at most ``L - 2``, within
-    :data:`WINDOW` .. :data:`MAX_WINDOW`.
+    wide enough that the original's columns under it (``L / s`` and the kernel's support on both
+    sides) number at most ``L - 2``, within :data:`WINDOW` .. :data:`MAX_WINDOW`.
 
-    >>> window_for(640, 960), window_for(640, 704), window_for(640, 650)
-    (16, 44, 64)
+    >>> window_for(640, 960), window_for(640, 704), window_for(640, 650), window_for(640, 800, "bicubic")
+    (16, 44, 64, 31)
     """
     spare = 1.0 - original_side / enlarged_side
-    return MAX_WINDOW if spare <= 0 else int(min(MAX_WINDOW, max(WINDOW, math.ceil(4.0 / spare))))
+    need = 2.0 * KERNELS[kernel][0] + 2.0
+    return MAX_WINDOW if spare <= 0 else int(min(MAX_WINDOW, max(WINDOW, math.ceil(need / spare))))
 
 
 def offset_residuals(signal: np.ndarray, enlarged_side: int, original_side: int,
-                     window: int = WINDOW) -> np.ndarray:
-    """``(n - side + 1,)``: for each crop offset ``o``, the squared residual of ``signal``
-    (``(side, samples)``: the photo's columns as rows) in the span of the bilinear enlargement
-    ``original_side -> enlarged_side`` cropped at ``o``, summed over windows of ``window`` columns."""
+                     window: int = WINDOW, kernel: str = "bilinear", *,
+                     offsets: np.ndarray | None = None, per_dof: bool = False) -> np.ndarray:
+    """For each crop offset ``o`` (``offsets``; default: every one, ``0 .. n - side``), the
+    squared residual of ``signal`` (``(side, samples)``: the photo's columns as rows) in the span
+    of the enlargement ``original_side -> enlarged_side`` with ``kernel`` cropped at ``o``,
+    summed over windows of ``window`` columns; with ``per_dof``, divided by its degrees of
+    freedom (what compares kernels, whose designs use different numbers of the original's
+    columns; within the bilinear kernel the plain sums measured better, see
+    :data:`EFFECTIVE_SAMPLES`)."""
     side = signal.shape[0]
     starts = np.arange(0, side - window + 1, window)
     blocks = np.stack([signal[s:s + window] for s in starts])  # (J, window, samples)
     grams = blocks @ np.transpose(blocks, (0, 2, 1))  # (J, window, window)
-    phases = np.arange(0, enlarged_side - window + 1)
-    projectors = _residual_projectors(window, original_side, enlarged_side, phases.astype(np.float64))
-    scores = projectors.reshape(len(phases), -1) @ grams.reshape(len(starts), -1).T  # (T, J)
-    offsets = np.arange(0, enlarged_side - side + 1)
-    return scores[offsets[:, None] + starts[None, :], np.arange(len(starts))[None, :]].sum(axis=1)
+    chosen = np.arange(0, enlarged_side - side + 1) if offsets is None else np.asarray(offsets, dtype=np.int64)
+    at = chosen[:, None] + starts[None, :]
+    phases, where = np.unique(at, return_inverse=True)  # only the enlarged-frame phases used
+    projectors, dof = _residual_projectors(window, original_side, enlarged_side, phases.astype(np.float64), kernel)
+    scores = projectors.reshape(len(phases), -1) @ grams.reshape(len(starts), -1).T  # (P, J)
+    where = where.reshape(at.shape)
+    total = scores[where, np.arange(len(starts))[None, :]].sum(axis=1)
+    return total / np.maximum(dof[where].sum(axis=1) * signal.shape[1], 1) if per_dof else total
+
+
+def fits_bicubic_better(signal: np.ndarray, enlarged_side: int, original_side: int,
+                        candidates: np.ndarray) -> bool:
+    """Whether a bicubic enlargement (either of :data:`KERNELS`' bicubics) explains ``signal``
+    (as for :func:`offset_residuals`) better than the bilinear one at the crop offsets
+    ``candidates`` (the bilinear fit's best), by the least residual per degree of freedom on one
+    window (False where the bicubic needs a window over :data:`GATE_WINDOW`). On an unsaved
+    bilinear edit of a 640-px photo the bilinear model leaves 0.12 grey levels squared and the
+    bicubics 0.2-0.65."""
+    window = window_for(original_side, enlarged_side, "bicubic")
+    if window > GATE_WINDOW or signal.shape[0] < 2 * window:
+        return False
+    least = {name: float(offset_residuals(signal, enlarged_side, original_side, window, name, offsets=candidates,
+                                          per_dof=True).min())
+             for name in KERNELS}
+    return min(least["bicubic"], least["bicubic_a05"]) < least["bilinear"]
 
 
 def crop_offsets(lines: np.ndarray, factor: float, original_side: int | None = None, *,
-                 size_search: int = SIZE_SEARCH, max_samples: int = MAX_SAMPLES) -> CropOffsets | None:
+                 size_search: int = SIZE_SEARCH, max_samples: int = MAX_SAMPLES,
+                 check_kernel: bool = True) -> CropOffsets | None:
     """The likelihood of every crop offset along one axis of an enlarged-and-cropped photo.
 
     Args:
@@ -161,13 +238,19 @@ def crop_offsets(lines: np.ndarray, factor: float, original_side: int | None = N
             :func:`~wildcam.cues.resampling_signals.axis_lines`).
         factor: the axis's enlargement as the resampling trace reads it.
         original_side: the genuine frame's side (default: the photo's, the paper's edit).
-        size_search: sizes ``round(factor * original_side) +- size_search`` are tried.
+        size_search: sizes ``round(factor * original_side) +- size_search`` are tried too, unless
+            the trace's own size fits with a ratio over :data:`SURE_RATIO`.
         max_samples: at most this many lines are fitted.
+        check_kernel: answer None where a bicubic enlargement fits the best size better than
+            the bilinear one (:func:`fits_bicubic_better`): its phases are not the bilinear
+            model's, which would read them with confidence and wrongly (on OpenCV's bicubic
+            edits of photos no benchmark uses, the mean log posterior of the true offset was
+            -16, against about -5.5 for a uniform guess).
 
     Returns:
-        None when the crop has no room (``n <= side``), the photo is narrower than two windows or
-        its lines are flat (every offset fits alike); else the :class:`CropOffsets` of the
-        best-fitting size.
+        None when the crop has no room (``n <= side``), the photo is narrower than two windows,
+        its lines are flat (every offset fits alike) or (``check_kernel``) a bicubic kernel fits
+        better; else the :class:`CropOffsets` of the best-fitting size.
     """
     rows, side = lines.shape
     side0 = side if original_side is None else int(original_side)
@@ -177,16 +260,20 @@ def crop_offsets(lines: np.ndarray, factor: float, original_side: int | None = N
     signal = signal - signal.mean()
     centre = round(factor * side0)
     best: tuple[float, int, np.ndarray] | None = None
-    for n in range(centre - size_search, centre + size_search + 1):
+    for n in (centre, *range(centre - size_search, centre), *range(centre + 1, centre + size_search + 1)):
         window = window_for(side0, n)
         if n <= side or side < 2 * window:
             continue
         residual = offset_residuals(signal, n, side0, window)
         if best is None or residual.min() < best[0]:
             best = (float(residual.min()), n, residual)
+        if n == centre and np.median(residual) > SURE_RATIO * max(best[0], 1e-12):
+            break  # the trace's size fits with a clear best offset: no need to look beside it
     if best is None:
         return None
     least, n, residual = best
+    if check_kernel and fits_bicubic_better(signal, n, side0, np.argsort(residual)[:GATE_CANDIDATES]):
+        return None
     spread = float(np.median(residual)) - least
     if not spread > 1e-9 * (1.0 + least):  # a flat photo, or one offset only: no phase to read
         return None

@@ -493,16 +493,19 @@ def detect_resampling(
     if whole_photo and resampled_as_a_whole(trace, lines):
         return trace.set_aside(WHOLE_PHOTO_REASON)
     if crop_phase:
-        trace = ResamplingTrace(x=_with_offsets(x, lines[1]), y=_with_offsets(y, lines[0]))
+        x = _with_offsets(x, lines[1])
+        trace = ResamplingTrace(x=x, y=_with_offsets(y, lines[0], check_kernel=x.offsets is None))
     return trace
 
 
-def _with_offsets(trace: AxisTrace, lines: np.ndarray) -> AxisTrace:
+def _with_offsets(trace: AxisTrace, lines: np.ndarray, check_kernel: bool = True) -> AxisTrace:
     """``trace`` with :attr:`AxisTrace.offsets` when it is detected and read within 2 (an alias
-    reads a whole photo upscaled, not a crop; see :attr:`ResamplingTrace.beyond_2x`)."""
+    reads a whole photo upscaled, not a crop; see :attr:`ResamplingTrace.beyond_2x`). One tool
+    enlarged both axes, so the second axis skips the kernel check (``check_kernel``) the first
+    one passed."""
     if not trace.detected or trace.aliased:
         return trace
-    return dataclasses.replace(trace, offsets=crop_offsets(lines, trace.factor))
+    return dataclasses.replace(trace, offsets=crop_offsets(lines, trace.factor, check_kernel=check_kernel))
 
 
 #: why :func:`detect_resampling` sets aside a trace that :func:`resampled_as_a_whole` finds
