@@ -64,8 +64,8 @@ MAX_SAMPLES = 256
 #: enlarged sizes ``round(factor * side0) +- SIZE_SEARCH`` are tried (the trace's factor gives the
 #: size exactly on 90 % of the paper's edits' axes, within one pixel on 95 %), unless the trace's
 #: own size's best offset stands out with a :attr:`CropOffsets.residual_ratio` over
-#: ``SURE_RATIO`` (a size a pixel off reads at most about 4 on the paper's edits of the
-#: folders no benchmark uses)
+#: ``SURE_RATIO`` (wrong sizes measured ratios up to 4.3 on the paper's edits of the folders no
+#: benchmark uses; right ones a median of 7 unsaved, 2 after a quality-90 re-save)
 SIZE_SEARCH = 1
 SURE_RATIO = 5.0
 #: the log-likelihood of an offset is ``-N / 2`` times its residual's excess over the best
@@ -76,12 +76,16 @@ SURE_RATIO = 5.0
 #: benchmark uses (``tum_fr2_desk``, ``chessboard_opencv``, ``phone_fox``, ``cubefaces``; 10
 #: photos each, the paper's edit, unsaved and saved at JPEG quality 90): the mean log posterior
 #: of the true offset is -0.94 / -2.44 (unsaved / quality 90), against -1.53 / -2.63 for the best
-#: constant ``N`` (300) and about -5.5 for a uniform guess
+#: constant ``N`` (300) and about -5.5 for a uniform guess. Edits enlarged with OpenCV's bicubic
+#: or Lanczos kernel: 17 of 72 and 21 of 68 axes pass :func:`fits_bicubic_better`, at -1.68 and
+#: -5.33 (without that check all answer, at -5.5 and -4.9: no better than the uniform guess)
 EFFECTIVE_SAMPLES = 1000.0
 #: :func:`fits_bicubic_better` compares the kernels at the bilinear fit's ``GATE_CANDIDATES`` best
 #: offsets, on a window of at most ``GATE_WINDOW`` columns (:data:`MAX_WINDOW`: enlargements over about 1.1)
 GATE_CANDIDATES = 8
 GATE_WINDOW = 64
+#: enlarged-frame phases whose projectors are built at once (memory: ``3 x 256 x 64^2 x 8`` bytes)
+_PHASE_CHUNK = 256
 #: ridge on the design's normal equations (weights are at most 1): keeps a window whose phases
 #: use one source column fewer than the widest regular
 _RIDGE = 1e-6
@@ -204,8 +208,13 @@ def offset_residuals(signal: np.ndarray, enlarged_side: int, original_side: int,
     chosen = np.arange(0, enlarged_side - side + 1) if offsets is None else np.asarray(offsets, dtype=np.int64)
     at = chosen[:, None] + starts[None, :]
     phases, where = np.unique(at, return_inverse=True)  # only the enlarged-frame phases used
-    projectors, dof = _residual_projectors(window, original_side, enlarged_side, phases.astype(np.float64), kernel)
-    scores = projectors.reshape(len(phases), -1) @ grams.reshape(len(starts), -1).T  # (P, J)
+    scores, dof = np.empty((len(phases), len(starts))), np.empty(len(phases))
+    flat_grams = grams.reshape(len(starts), -1).T
+    for first in range(0, len(phases), _PHASE_CHUNK):  # in chunks: a 4000-px side at 64 columns is 1 GB at once
+        chunk = slice(first, first + _PHASE_CHUNK)
+        projectors, dof[chunk] = _residual_projectors(window, original_side, enlarged_side,
+                                                      phases[chunk].astype(np.float64), kernel)
+        scores[chunk] = projectors.reshape(len(projectors), -1) @ flat_grams  # (P, J)
     where = where.reshape(at.shape)
     total = scores[where, np.arange(len(starts))[None, :]].sum(axis=1)
     return total / np.maximum(dof[where].sum(axis=1) * signal.shape[1], 1) if per_dof else total
@@ -243,9 +252,8 @@ def crop_offsets(lines: np.ndarray, factor: float, original_side: int | None = N
         max_samples: at most this many lines are fitted.
         check_kernel: answer None where a bicubic enlargement fits the best size better than
             the bilinear one (:func:`fits_bicubic_better`): its phases are not the bilinear
-            model's, which would read them with confidence and wrongly (on OpenCV's bicubic
-            edits of photos no benchmark uses, the mean log posterior of the true offset was
-            -16, against about -5.5 for a uniform guess).
+            model's, which reads them no better than a uniform guess, some with confidence and
+            wrongly (:data:`EFFECTIVE_SAMPLES`).
 
     Returns:
         None when the crop has no room (``n <= side``), the photo is narrower than two windows,
