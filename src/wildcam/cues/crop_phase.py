@@ -82,10 +82,9 @@ SURE_RATIO = 5.0
 EFFECTIVE_SAMPLES = 1000.0
 #: :func:`fits_bicubic_better` compares the kernels at the bilinear fit's ``GATE_CANDIDATES`` best
 #: offsets, on a window of at most ``GATE_WINDOW`` columns. It equals :data:`MAX_WINDOW`, which
-#: :func:`window_for` never exceeds: under about 1.1 a bicubic design fills that window (few or no
-#: residual degrees of freedom), reads as fitting better, and the axis goes unread. Returning
-#: that verdict explicitly there instead measured slightly worse (restore Case 1 at 10 per folder
-#: 0.854 -> 0.851), so it stays as measured
+#: :func:`window_for` never exceeds: under about 1.1 a bicubic design nearly fills that window
+#: (few residual degrees of freedom), so the comparison there is coarse. Leaving those axes
+#: unread instead measured slightly worse (restore Case 1 at 10 per folder 0.854 -> 0.851)
 GATE_CANDIDATES = 8
 GATE_WINDOW = 64
 #: enlarged-frame phases whose projectors are built at once (memory: ``3 x 256 x 64^2 x 8`` bytes)
