@@ -301,7 +301,7 @@ def placed(rec: dict, k: Intrinsics, field_centre: tuple[float, float] | None,
     if key not in _PLACED:
         _PLACED[key] = crop_principal_point(
             k, rec["crop_lines"], rec["to_photo"], field_centre=field_centre, focal_sigma=focal_sigma,
-            chromatic=rec.get("chromatic"), offsets=(rec["trace"].x.offsets, rec["trace"].y.offsets),
+            chromatic=rec.get("chromatic"), offsets=rec["trace"].offsets,
         )
     return _PLACED[key]
 

@@ -143,7 +143,8 @@ def stage_photo(
                                    trace=trace, use_exif=use_exif, seed=seed, trim_borders=False)
         return dataclasses.replace(work, bars=bars, framed_size=framed_size), pixels
     look = undo_resampling and method == "fused"
-    found = (trace if trace is not None else detect_resampling(item.pixels)) if look else None
+    phase = camera != "simple"  # a simple camera's crop is never placed (no crop lines): no phase
+    found = (trace if trace is not None else detect_resampling(item.pixels, crop_phase=phase)) if look else None
     if found is not None:
         found = trace_for_calibration(item, found, use_exif=use_exif)
     if found is not None and undoes_enlargement(found, camera):
@@ -244,7 +245,7 @@ def finish_photo(
         result = mapped_calibration(copy, work.to_photo, work.size, camera)  # "full" unless camera is "simple"
         if placed:
             result = placed_principal_point(result, work.crop_lines, work.to_photo, chromatic=work.chromatic,
-                                            offsets=(work.trace.x.offsets, work.trace.y.offsets))
+                                            offsets=work.trace.offsets)
             if method == "fused":
                 copy_vps = vanishing_points() if callable(vanishing_points) else vanishing_points
                 result = refocused_at_placed_centre(

@@ -259,7 +259,7 @@ def with_known_enlargement(estimate: Intrinsics, original: Intrinsics, trace: Re
     w, h = estimate.size
     sx, sy = known_enlargement_factors(trace, estimate.size, original.size)
     (cx, cy), _ = place_principal_point(principal_point, (sx, sy), (w, h), original.size, (original.cx, original.cy),
-                                        (trace.x.offsets, trace.y.offsets))
+                                        trace.offsets)
     return Intrinsics(sx * original.fx, sy * original.fy, cx, cy, w, h)
 
 

@@ -37,7 +37,6 @@ import numpy as np
 __all__ = [
     "EFFECTIVE_SAMPLES",
     "GATE_CANDIDATES",
-    "GATE_WINDOW",
     "MAX_SAMPLES",
     "MAX_WINDOW",
     "KERNELS",
@@ -81,12 +80,11 @@ SURE_RATIO = 5.0
 #: -5.33 (without that check all answer, at -5.5 and -4.9: no better than the uniform guess)
 EFFECTIVE_SAMPLES = 1000.0
 #: :func:`fits_bicubic_better` compares the kernels at the bilinear fit's ``GATE_CANDIDATES`` best
-#: offsets, on a window of at most ``GATE_WINDOW`` columns. It equals :data:`MAX_WINDOW`, which
-#: :func:`window_for` never exceeds: under about 1.1 a bicubic design nearly fills that window
-#: (few residual degrees of freedom), so the comparison there is coarse. Leaving those axes
-#: unread instead measured slightly worse (restore Case 1 at 10 per folder 0.854 -> 0.851)
+#: offsets, on the bicubic's :func:`window_for`. That stops at :data:`MAX_WINDOW`: under about 1.1
+#: a bicubic design nearly fills it (few residual degrees of freedom), so the comparison there is
+#: coarse. Leaving those axes unread instead measured slightly worse (restore Case 1 at 10 per
+#: folder 0.854 -> 0.851)
 GATE_CANDIDATES = 8
-GATE_WINDOW = 64
 #: enlarged-frame phases whose projectors are built at once (memory: ``3 x 256 x 64^2 x 8`` bytes)
 _PHASE_CHUNK = 256
 #: ridge on the design's normal equations (weights are at most 1): keeps a window whose phases
@@ -101,17 +99,20 @@ class CropOffsets:
     Attributes:
         enlarged_side: ``n``, the enlarged frame's side in pixels that fits best.
         original_side: ``side0``, the genuine frame's side the factor refers to.
-        offsets: ``(K,)`` int, every offset ``0 .. n - side`` the crop allows, in the enlarged
-            frame's pixels.
-        log_likelihood: ``(K,)`` tempered log-likelihood of each offset, 0 at the best.
+        log_likelihood: ``(K,)`` tempered log-likelihood of each offset the crop allows,
+            ``0 .. n - side`` (:attr:`offsets`), 0 at the best.
         residual_ratio: the median offset's residual over the best's (1: the phase says nothing).
     """
 
     enlarged_side: int
     original_side: int
-    offsets: np.ndarray
     log_likelihood: np.ndarray
     residual_ratio: float
+
+    @property
+    def offsets(self) -> np.ndarray:
+        """``(K,)`` int: the offsets ``0 .. n - side`` the crop allows, in the enlarged frame's pixels."""
+        return np.arange(len(self.log_likelihood))
 
     @property
     def scale(self) -> float:
@@ -228,11 +229,11 @@ def fits_bicubic_better(signal: np.ndarray, enlarged_side: int, original_side: i
     """Whether a bicubic enlargement (either of :data:`KERNELS`' bicubics) explains ``signal``
     (as for :func:`offset_residuals`) better than the bilinear one at the crop offsets
     ``candidates`` (the bilinear fit's best), by the least residual per degree of freedom on one
-    window (False where the bicubic needs a window over :data:`GATE_WINDOW`). On an unsaved
+    window (False for a photo narrower than two of them). On an unsaved
     bilinear edit of a 640-px photo the bilinear model leaves 0.12 grey levels squared and the
     bicubics 0.2-0.65."""
     window = window_for(original_side, enlarged_side, "bicubic")
-    if window > GATE_WINDOW or signal.shape[0] < 2 * window:
+    if signal.shape[0] < 2 * window:
         return False
     least = {name: float(offset_residuals(signal, enlarged_side, original_side, window, name, offsets=candidates,
                                           per_dof=True).min())
@@ -291,4 +292,4 @@ def crop_offsets(lines: np.ndarray, factor: float, original_side: int | None = N
     least = max(least, 1e-9 * spread)
     ratio = float(np.median(residual) / least)
     log_likelihood = -0.5 * EFFECTIVE_SAMPLES * (ratio - 1.0) * (residual - residual.min()) / least
-    return CropOffsets(n, side0, np.arange(len(residual)), log_likelihood, ratio)
+    return CropOffsets(n, side0, log_likelihood, ratio)

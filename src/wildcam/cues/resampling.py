@@ -308,6 +308,11 @@ class ResamplingTrace:
         return self.x.detected and self.y.detected and self.x.same_factor(self.y)
 
     @property
+    def offsets(self) -> tuple[CropOffsets | None, CropOffsets | None]:
+        """``(x, y)``: each axis's :attr:`AxisTrace.offsets`, the likelihood of its crop offsets."""
+        return self.x.offsets, self.y.offsets
+
+    @property
     def scale(self) -> tuple[float, float]:
         """``(sx, sy)``: the enlargement per axis, 1 where none was detected."""
         return (self.x.factor if self.x.detected else 1.0, self.y.factor if self.y.detected else 1.0)
