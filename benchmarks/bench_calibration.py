@@ -24,9 +24,11 @@ EXIF focal when it has one (``--method vp``, the ``vp`` row, does not): of the f
 ``exif_consumer`` keeps EXIF, and its ground truth *is* its EXIF focal, so its fused rows show
 what EXIF gives when the fusion keeps it (photos whose EXIF was stripped get the other cues).
 Edited photos carry no EXIF; ``--edit-interpolation`` picks the kernel of their enlargement
-(OpenCV; bilinear by default). As the calibrator does, a photo whose crop is placed uses its
-chromatic centre there, and ``f-full`` merges it into the principal point of a 4-DoF answer
-whose crop was not placed (``--camera full`` measures every photo's).
+(OpenCV; bilinear by default), ``--edit-convention`` where a bilinear one samples the original
+(:data:`wildcam.camera.RESIZE_CONVENTIONS`; OpenCV's ``half_pixel`` by default). As the
+calibrator does, a photo whose crop is placed uses its chromatic centre there, and ``f-full``
+merges it into the principal point of a 4-DoF answer whose crop was not placed (``--camera
+full`` measures every photo's).
 """
 
 from __future__ import annotations
@@ -48,7 +50,7 @@ import numpy as np
 import torch
 
 from wildcam.calibrator import Calibrator, field_answers_alone, fuse_intrinsics, trace_for_calibration
-from wildcam.camera import Intrinsics
+from wildcam.camera import RESIZE_CONVENTIONS, Intrinsics
 from wildcam.camera_choice import choose_camera_model, quarter_turned_choice, simple_camera_of
 from wildcam.crop_placement import chromatic_merged, crop_principal_point
 from wildcam.cues.chromatic import chromatic_centre
@@ -480,6 +482,9 @@ def main() -> None:
     parser.add_argument("--long-side", type=int, help="network input long side (default: the weights' own)")
     parser.add_argument("--edit-interpolation", choices=sorted(EDIT_INTERPOLATIONS), default="bilinear",
                         help="OpenCV interpolation of the edits' enlargement (default: bilinear)")
+    parser.add_argument("--edit-convention", choices=sorted(RESIZE_CONVENTIONS), default="half_pixel",
+                        help="where the edits' resize samples the original (default: half_pixel, OpenCV's; "
+                        "paper_code: as the paper's released code edits; both need bilinear)")
     parser.add_argument("--edit-jpeg-quality", type=int, choices=range(1, 101), metavar="Q",
                         help="save the edited photos as JPEG at this quality (PIL, 4:2:0) before calibrating them, "
                         "as most edits are saved (default: not compressed)")
@@ -502,13 +507,14 @@ def main() -> None:
 
     weights_file = Path(args.weights) if args.weights else DEFAULT_WEIGHTS
     key = {"weights_sha256": sha256_of(weights_file), "max_per_source": args.max_per_source, "seed": args.seed,
-           "records": "exif, frame check, simple from full, trace v13 (threshold 12.8, EXIF frame rule, exactness, "
-                      "uniform, crop phase), crop lines, chromatic centre of every photo, "
+           "records": "exif, frame check, simple from full, trace v14 (threshold 12.8, EXIF frame rule, exactness, "
+                      "uniform, crop phase of three conventions), crop lines, chromatic centre of every photo, "
                       "own-frame EXIF of copies, turned field, vanishing-point segments",
            **({"long_side": args.long_side} if args.long_side else {}),
            **({"field_offset": cal.field_offset.to_card(), "field_offset_on": "4-DoF"}
               if cal.field_offset is not None else {}),
            **({"edit_interpolation": args.edit_interpolation} if args.edit_interpolation != "bilinear" else {}),
+           **({"edit_convention": args.edit_convention} if args.edit_convention != "half_pixel" else {}),
            **({"edit_jpeg_quality": args.edit_jpeg_quality} if args.edit_jpeg_quality else {}),
            **({"independent_edits": True} if args.independent_edits else {}),
            "sources": sorted(sources)}
@@ -540,7 +546,8 @@ def measure(cal: Calibrator, sources: dict[str, list], args: argparse.Namespace)
             item = load_image(record.path)
             rng = np.random.default_rng(edit_seed(args.seed, name, index, args.independent_edits))
             pixels, truth_edit, _ = random_resize_crop(
-                item.pixels, record.intr, rng, (1.0, 2.0), EDIT_INTERPOLATIONS[args.edit_interpolation]
+                item.pixels, record.intr, rng, (1.0, 2.0), EDIT_INTERPOLATIONS[args.edit_interpolation],
+                args.edit_convention,
             )
             if args.edit_jpeg_quality:
                 pixels = jpeg_round_trip(pixels, args.edit_jpeg_quality)

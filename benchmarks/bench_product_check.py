@@ -13,7 +13,7 @@ average e_f / e_b of the genuine photos with ``--camera auto`` (the default), ``
 replica and the product differ. Only at ``--seed 0``: the card was fitted on that draw, and at
 another seed ``--in-sample`` refits the settings on that seed's edits (seed 1 picks another
 grid point), so the two scripts no longer use the same settings.
-Run: ``python benchmarks/bench_product_check.py [--max-per-source 12] [--seed 0]``.
+Run: ``python benchmarks/bench_product_check.py [--max-per-source 12] [--seed 0] [--edit-convention C]``.
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ import numpy as np
 import torch
 
 from wildcam.calibrator import Calibrator
+from wildcam.camera import RESIZE_CONVENTIONS
 from wildcam.data.augment import random_resize_crop
 from wildcam.data.datasets import load_shared_sources
 from wildcam.io import LoadedImage, load_image
@@ -48,6 +49,8 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--independent-edits", action="store_true",
                         help="each photo's edit drawn on its own, as bench_calibration.py --independent-edits")
+    parser.add_argument("--edit-convention", choices=sorted(RESIZE_CONVENTIONS), default="half_pixel",
+                        help="where the edits' resize samples the original, as bench_calibration.py --edit-convention")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     start = time.perf_counter()
@@ -68,7 +71,8 @@ def main() -> None:
             record = records[index]
             item = load_image(record.path)
             rng = np.random.default_rng(edit_seed(args.seed, name, index, args.independent_edits))
-            pixels, truth_edit, _ = random_resize_crop(item.pixels, record.intr, rng, (1.0, 2.0))
+            pixels, truth_edit, _ = random_resize_crop(item.pixels, record.intr, rng, (1.0, 2.0),
+                                                     convention=args.edit_convention)
             edited = LoadedImage(pixels=pixels, path=item.path)  # no EXIF, as bench_calibration.py's edits
             photos = {"genuine": (item, record.intr), "edited": (edited, truth_edit)}
             for kind, camera in columns:

@@ -37,9 +37,12 @@ Averages are over sources, as in the paper.
 :mod:`wildcam.apps.restore` come from it) and scores them leave-one-source-out.
 
 ``--jpeg-quality Q`` saves every photo (edited and genuine alike) as JPEG at quality Q first, as most
-edits are saved.
+edits are saved. ``--edit-convention`` picks where the edits' resize samples the original
+(:data:`wildcam.camera.RESIZE_CONVENTIONS`; default OpenCV's ``half_pixel``, ``paper_code`` as the
+paper's released code edits its test images).
 
-Run: ``python benchmarks/bench_restore.py [--weights PATH] [--max-per-source 10] [--jpeg-quality Q] [--fit-tolerances]``
+Run: ``python benchmarks/bench_restore.py [--weights PATH] [--max-per-source 10] [--jpeg-quality Q]
+[--edit-convention C] [--fit-tolerances]``
 """
 
 from __future__ import annotations
@@ -67,6 +70,7 @@ from wildcam.apps.restore import (
     restore_unknown,
 )
 from wildcam.calibrator import Calibrator
+from wildcam.camera import RESIZE_CONVENTIONS
 from wildcam.cues.resampling import detect_resampling, undoes_enlargement
 from wildcam.data.augment import random_resize_crop, resize_long_side
 from wildcam.data.datasets import ImageRecord, load_image, load_shared_sources
@@ -101,7 +105,8 @@ def evaluate_source(name: str, records: list[ImageRecord], calibrator: Calibrato
         image, intr, _ = resize_long_side(load_image(record.path), record.intr, min(args.long_side,
                                                                                    max(record.intr.size)))
         if edited:
-            image, truth, T = random_resize_crop(image, intr, np.random.default_rng([args.seed, key, i]))
+            image, truth, T = random_resize_crop(image, intr, np.random.default_rng([args.seed, key, i]),
+                                                 convention=args.edit_convention)
         else:
             truth, T = intr, np.eye(3)
         if args.jpeg_quality is not None:  # every photo, so that compression itself tells nothing
@@ -210,6 +215,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--case1-tolerances", type=lambda v: tuple(float(x) for x in v.split(",")),
                         default=(SCALE_TOL, SHIFT_TOL), metavar="SCALE,SHIFT",
                         help=f"Case 1's tolerances for the acc1 column (default {SCALE_TOL},{SHIFT_TOL})")
+    parser.add_argument("--edit-convention", choices=sorted(RESIZE_CONVENTIONS), default="half_pixel",
+                        help="where the edits' resize samples the original (default: half_pixel, OpenCV's)")
     parser.add_argument("--jpeg-quality", type=int, choices=range(1, 101), metavar="Q",
                         help="save every photo, edited or genuine, as JPEG at quality Q before restoring it "
                         "(as most edits are saved; default: kept exact)")
@@ -225,6 +232,8 @@ def main(argv: list[str] | None = None) -> int:
         return float(np.mean(values)) if values else math.nan
 
     saved = "" if args.jpeg_quality is None else f", every photo saved as JPEG at quality {args.jpeg_quality}"
+    if args.edit_convention != "half_pixel":
+        saved += f", edits resized by the {args.edit_convention} convention"
     print(f"weights: {args.weights or 'shipped'}; {args.max_per_source} images per source, seed {args.seed}, "
           f"resampling trace {'used' if args.trace else 'ignored'}{saved}")
     header = (f"{'source':<22} {'n':>3} {'edit':>4} {'fail':>4} | {'mIoU':>6} {'base':>6} {'truepp':>6} "

@@ -10,12 +10,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from wildcam.camera import Intrinsics
+from wildcam.camera import RESIZE_CONVENTIONS, Intrinsics
 from wildcam.cues.crop_phase import CropOffsets, crop_offsets, offset_residuals, window_for
 from wildcam.cues.crop_position import place_at_points, place_principal_point
 from wildcam.cues.resampling import detect_resampling
 from wildcam.cues.resampling_signals import axis_lines
-from wildcam.data.augment import crop, resize_to
+from wildcam.data.augment import crop, resize_to, resize_with_convention
 
 
 def texture(rng: np.random.Generator, height: int, width: int) -> np.ndarray:
@@ -41,10 +41,29 @@ def test_the_true_offset_is_found_when_no_other_offset_shares_its_phases():
     found = crop_offsets(edited.astype(np.float32), n / 200)
     assert found is not None and found.enlarged_side == n and found.original_side == 200
     assert found.best_offset == 57
-    assert len(found.offsets) == n - 200 + 1 and found.log_likelihood.max() == 0.0
-    others = np.delete(found.log_likelihood, 57)
+    assert found.convention == "half_pixel" and len(found.models) == 1  # no other reading comes near
+    assert len(found.best.offsets) == n - 200 + 1 and found.log_likelihood.max() == 0.0
+    others = np.delete(found.best.log_likelihood, 57)
     assert others.max() < -3.0  # no other offset comes close
     assert found.residual_ratio > 10.0
+
+
+@pytest.mark.parametrize("convention", ["half_pixel", "align_corners", "paper_code"])
+def test_each_resize_convention_is_read_as_itself(convention):
+    """An enlargement made by each convention (in floating point, rounded once) is read with it,
+    at the true size and offset, and gives the principal point its map ``T`` gives."""
+    rng = np.random.default_rng(8)
+    image = texture(rng, 96, 200)
+    n, offset = 301, 57
+    big, T = resize_with_convention(image, n, 96, convention)
+    edited = big[:, offset:offset + 200].astype(np.float32)
+    factor = 1.0 / RESIZE_CONVENTIONS[convention].step(200, n)  # what the trace reads
+    found = crop_offsets(edited, factor)
+    assert found is not None and found.convention == convention
+    assert found.enlarged_side == n and found.best_offset == offset
+    c0 = 99.5
+    best = found.principal_points(c0)[int(np.argmax(found.log_likelihood))]
+    assert best == pytest.approx(T[0, 0] * c0 + T[0, 2] - offset, abs=1e-9)
 
 
 def test_offsets_a_whole_period_apart_cannot_be_told_apart():
@@ -54,7 +73,7 @@ def test_offsets_a_whole_period_apart_cannot_be_told_apart():
     edited = enlarged_crop(image, (n, 64), (31, 0))
     found = crop_offsets(edited.astype(np.float32), 1.5)
     assert found is not None
-    best = np.flatnonzero(found.log_likelihood > -1e-6)
+    best = np.flatnonzero(found.best.log_likelihood > -1e-6)
     assert 31 in best and np.all(best % 3 == 31 % 3)
 
 
@@ -141,7 +160,7 @@ def test_the_true_offset_always_scores_as_well_as_the_best(side0, stretch, where
         assert found is None or found.enlarged_side != n
         return
     assert found is not None and found.enlarged_side == n
-    assert found.log_likelihood[offset] > -1.0
+    assert found.best.log_likelihood[offset] > -1.0
 
 
 def test_the_calibration_places_an_edited_real_photo_by_its_phase(shipped_weights):

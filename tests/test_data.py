@@ -16,7 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from PIL import Image
 
-from wildcam.camera import Intrinsics
+from wildcam.camera import RESIZE_CONVENTIONS, Intrinsics
 from wildcam.data import augment as aug
 from wildcam.data.datasets import (
     CalibratedImages,
@@ -256,12 +256,13 @@ cameras = st.builds(
 )
 
 
-@settings(max_examples=40, deadline=None)
-@given(intr=cameras, seed=st.integers(0, 2**32 - 1))
-def test_random_resize_crop_keeps_geometry(intr, seed):
+@settings(max_examples=60, deadline=None)
+@given(intr=cameras, seed=st.integers(0, 2**32 - 1), convention=st.sampled_from(sorted(RESIZE_CONVENTIONS)))
+def test_random_resize_crop_keeps_geometry(intr, seed, convention):
+    """Under every resize convention: K' = T K, and the pixels moved by T."""
     rng = np.random.default_rng(seed)
     image = _ramp(intr.width, intr.height)
-    out, out_intr, T = aug.random_resize_crop(image, intr, rng)
+    out, out_intr, T = aug.random_resize_crop(image, intr, rng, convention=convention)
     assert out.shape == image.shape and out_intr.size == intr.size
     np.testing.assert_allclose(out_intr.K, T @ intr.K, atol=1e-9)
     assert out_intr.fx >= intr.fx - 1e-9 and out_intr.fy >= intr.fy - 1e-9  # only narrows the FoV
@@ -281,6 +282,20 @@ def test_random_resize_crop_keeps_geometry(intr, seed):
     ok &= (src_all[..., 1] >= 0) & (src_all[..., 1] <= intr.height - 1)
     np.testing.assert_allclose(out[..., 0][ok], src_all[..., 0][ok], atol=2e-3)
     np.testing.assert_allclose(out[..., 1][ok], src_all[..., 1][ok], atol=2e-3)
+
+
+def test_the_conventions_draw_the_same_edit_and_differ_by_a_fraction_of_a_pixel():
+    intr = Intrinsics(300.0, 300.0, 159.5, 119.5, 320, 240)
+    image = _ramp(320, 240)
+    edits = {c: aug.random_resize_crop(image, intr, np.random.default_rng(3), convention=c) for c in RESIZE_CONVENTIONS}
+    half = edits["half_pixel"][1]
+    for _, out_intr, _ in edits.values():
+        assert out_intr.fx / half.fx == pytest.approx(1.0, abs=3 / 320)  # one enlarged pixel at most
+        assert abs(out_intr.cx - half.cx) < 3.0
+    with pytest.raises(ValueError, match="unknown resize convention"):
+        aug.random_resize_crop(image, intr, np.random.default_rng(3), convention="nearest_corner")
+    with pytest.raises(ValueError, match="bilinear"):
+        aug.random_resize_crop(image, intr, np.random.default_rng(3), enlarge=cv2.INTER_CUBIC, convention="paper_code")
 
 
 @settings(max_examples=25, deadline=None)

@@ -23,7 +23,9 @@ from typing import Any
 import numpy as np
 
 __all__ = [
+    "RESIZE_CONVENTIONS",
     "Intrinsics",
+    "ResizeConvention",
     "colmap_cameras_text",
     "resize_transform",
     "crop_transform",
@@ -44,6 +46,61 @@ def crop_transform(x0: float, y0: float) -> np.ndarray:
 def pad_transform(left: float, top: float) -> np.ndarray:
     """3x3 pixel map of padding ``left`` columns and ``top`` rows: ``x' = x + left``."""
     return crop_transform(-left, -top)
+
+
+@dataclass(frozen=True)
+class ResizeConvention:
+    """Where a resize of one axis from ``side0`` to ``n`` pixels samples the original for the
+    resized frame's column ``t``: at ``u = (t + alpha) a + beta`` (the original's pixels, in the
+    convention above) with the step ``a = (side0 - original_less) / (n - resized_less)``. Resizing
+    tools differ here by fractions of a pixel; :func:`resize_transform` is ``half_pixel``'s.
+
+    >>> half = RESIZE_CONVENTIONS["half_pixel"]
+    >>> float(half.position(0, 640, 960)), half.transform(640, 960, 0).tolist()
+    (-0.16666666666666669, [1.5, 0.0, 0.25])
+    """
+
+    name: str
+    alpha: float
+    beta: float
+    original_less: int
+    resized_less: int
+
+    def step(self, original_side: int, resized_side: int) -> float:
+        """``a``: original pixels per resized pixel."""
+        return (original_side - self.original_less) / (resized_side - self.resized_less)
+
+    def resized_side(self, original_side: int, factor: float) -> int:
+        """The resized side ``n`` whose step is nearest ``1 / factor``."""
+        return round((original_side - self.original_less) * factor + self.resized_less)
+
+    def position(self, columns: Any, original_side: int, resized_side: int) -> np.ndarray:
+        """``u`` of the resized frame's ``columns`` (any real numbers), original pixels."""
+        step = self.step(original_side, resized_side)
+        return (np.asarray(columns, dtype=np.float64) + self.alpha) * step + self.beta
+
+    def transform(self, original_side: int, resized_side: int, offset: float = 0.0) -> np.ndarray:
+        """``(scale, 0, shift)``: the 1-D pixel map ``x' = scale x + shift`` from the original to
+        the resized frame cropped at ``offset`` (its first kept column), the inverse of
+        :meth:`position`; one row of a 3x3 ``delta_K``."""
+        step = self.step(original_side, resized_side)
+        return np.array([1.0 / step, 0.0, -self.beta / step - self.alpha - offset])
+
+
+#: resize conventions, by name:
+#:
+#: * ``half_pixel``: pixel centres at half-integers in both frames, ``a = side0 / n`` (OpenCV,
+#:   Pillow, scikit-image, TensorFlow 2, PyTorch ``interpolate(align_corners=False)``);
+#: * ``align_corners``: the first and last pixel centres of both frames meet,
+#:   ``a = (side0 - 1) / (n - 1)`` (PyTorch ``interpolate(align_corners=True)``, TensorFlow 1's
+#:   ``align_corners``);
+#: * ``paper_code``: the edit of the paper's released code (``grid_sample`` with
+#:   ``align_corners=True`` at half-pixel sampling points), ``u = (t + 0.5) (side0 - 1) / n``.
+RESIZE_CONVENTIONS: dict[str, ResizeConvention] = {
+    "half_pixel": ResizeConvention("half_pixel", 0.5, -0.5, 0, 0),
+    "align_corners": ResizeConvention("align_corners", 0.0, 0.0, 1, 1),
+    "paper_code": ResizeConvention("paper_code", 0.5, 0.0, 1, 0),
+}
 
 
 @dataclass(frozen=True)

@@ -10,15 +10,18 @@ gives. The least-squares residual of the photo's lines in that span is 8-bit rou
 true pair and grows with the phase error of a wrong one.
 
 :func:`crop_offsets` scores every offset the crop allows at the few sizes ``n`` next to the
-resampling trace's factor (:mod:`wildcam.cues.resampling`), on windows of
-:func:`window_for` columns: the residual of a window depends only on the phase of its first column,
-so one residual projector per phase of the enlarged frame serves every window and offset, and
-the scores are a matrix product. What it cannot tell apart: offsets ``n / gcd(n, side0)`` apart
-give the same phases (whole aliases), and offsets whose phases differ by less than the kernel's
-rounding (OpenCV's bilinear weights are multiples of 1/2048) or the noise of a JPEG re-save score
-alike. The answer is therefore a likelihood over the offsets, for the crop's placement to
-combine with the scene's evidence (:func:`wildcam.cues.crop_position.place_principal_point`),
-not a single offset.
+resampling trace's factor (:mod:`wildcam.cues.resampling`), on windows of :func:`window_for`
+columns: the residual of a window depends only on the phase of its middle (and the step
+``side0 / n``), so a table of each window's residual by phase, interpolated, scores every offset
+and size. Resizing tools place their samples differently (OpenCV's half-pixel centres,
+PyTorch's ``align_corners``, the paper's own code; :data:`~wildcam.camera.RESIZE_CONVENTIONS`):
+a convention and size that do not match the photo make its phases drift across the windows, so
+each is scored, and those that fit as well (two conventions that share a step do) are kept side
+by side. What it cannot tell apart: offsets ``n / gcd(n, side0)`` apart give the same phases
+(whole aliases), and offsets whose phases differ by less than the kernel's rounding (OpenCV's
+bilinear weights are multiples of 1/2048) or the noise of a JPEG re-save score alike. The answer
+is therefore a likelihood over the offsets, for the crop's placement to combine with the scene's
+evidence (:func:`wildcam.cues.crop_position.place_principal_point`), not a single offset.
 
 The bilinear kernel's phase is read; a photo that a bicubic kernel explains better gets no
 answer (:func:`fits_bicubic_better`). Other kernels, a shrink or a re-save make the scores
@@ -34,16 +37,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..camera import RESIZE_CONVENTIONS, ResizeConvention
+
 __all__ = [
+    "COARSE_BINS",
     "EFFECTIVE_SAMPLES",
+    "FINE_BINS",
+    "CONVENTION_PRIOR",
     "GATE_CANDIDATES",
+    "KEEP_LOG_LIKELIHOOD",
     "MAX_SAMPLES",
     "MAX_WINDOW",
     "KERNELS",
     "SIZE_SEARCH",
-    "SURE_RATIO",
     "WINDOW",
     "CropOffsets",
+    "ResizeModel",
     "crop_offsets",
     "fits_bicubic_better",
     "offset_residuals",
@@ -66,7 +75,16 @@ MAX_SAMPLES = 256
 #: ``SURE_RATIO`` (wrong sizes measured ratios up to 4.3 on the paper's edits of the folders no
 #: benchmark uses; right ones a median of 7 unsaved, 2 after a quality-90 re-save)
 SIZE_SEARCH = 1
-SURE_RATIO = 5.0
+#: phases per pixel of the tables :func:`crop_offsets` interpolates each window's residual in:
+#: the coarse one, at the trace's step, ranks the conventions and sizes; the fine one, at the
+#: best one's own step, gives the likelihood (a phase 1 / 512 px off costs about 1e-3 grey
+#: levels squared on a photo's typical gradient, under 8-bit rounding's 1 / 12)
+COARSE_BINS = 64
+FINE_BINS = 256
+#: a reading is read on the fine table and kept (:class:`CropOffsets`) unless its least residual
+#: on the coarse table gives it a log-likelihood under ``-KEEP_LOG_LIKELIHOOD`` there (tempered by
+#: the coarse table's best reading, as :data:`EFFECTIVE_SAMPLES`; at most twice the best's residual)
+KEEP_LOG_LIKELIHOOD = 50.0
 #: the log-likelihood of an offset is ``-N / 2`` times its residual's excess over the best
 #: offset's, relative to the best's: a Gaussian model of the residual with the best fit's
 #: variance, tempered, since 8-bit rounding and a JPEG re-save are neither independent nor
@@ -92,41 +110,84 @@ _PHASE_CHUNK = 256
 _RIDGE = 1e-6
 
 
+#: the prior probability of each resize convention (:data:`~wildcam.camera.RESIZE_CONVENTIONS`)
+#: among bilinear enlargements. Read with the wrong convention the phases drift across the photo:
+#: on edits made as the paper's code makes them (``paper_code``), the ``half_pixel`` model alone
+#: lowered restore Case 1's mIoU from 0.766 without the phase to 0.663 (session 44). Where two
+#: conventions share a step their offsets explain the phases alike and both are kept; the prior
+#: then weighs them (equal priors measured the same on the folders no benchmark uses)
+CONVENTION_PRIOR: dict[str, float] = {"half_pixel": 0.5, "align_corners": 0.25, "paper_code": 0.25}
+
+
 @dataclass(frozen=True)
-class CropOffsets:
-    """The likelihood of each crop offset along one axis (:func:`crop_offsets`).
+class ResizeModel:
+    """One reading of an axis's resize: its convention, enlarged size and the tempered
+    log-likelihood of each crop offset it allows (:func:`crop_offsets`)."""
 
-    Attributes:
-        enlarged_side: ``n``, the enlarged frame's side in pixels that fits best.
-        original_side: ``side0``, the genuine frame's side the factor refers to.
-        log_likelihood: ``(K,)`` tempered log-likelihood of each offset the crop allows,
-            ``0 .. n - side`` (:attr:`offsets`), 0 at the best.
-        residual_ratio: the median offset's residual over the best's (1: the phase says nothing).
-    """
-
+    convention: str
     enlarged_side: int
-    original_side: int
     log_likelihood: np.ndarray
-    residual_ratio: float
 
     @property
     def offsets(self) -> np.ndarray:
         """``(K,)`` int: the offsets ``0 .. n - side`` the crop allows, in the enlarged frame's pixels."""
         return np.arange(len(self.log_likelihood))
 
+    def principal_points(self, original_centre: float, original_side: int) -> np.ndarray:
+        """``(K,)`` the photo's principal point for each offset, pixels: the photo column ``x``
+        that samples the original (``original_side`` pixels) at ``original_centre``, ``u(o + x) = c0``."""
+        resize = RESIZE_CONVENTIONS[self.convention]
+        step = resize.step(original_side, self.enlarged_side)
+        return (original_centre - resize.beta) / step - resize.alpha - self.offsets
+
+
+@dataclass(frozen=True)
+class CropOffsets:
+    """The likelihood of each crop offset along one axis (:func:`crop_offsets`), over every
+    resize reading that fits nearly as well as the best (:class:`ResizeModel`; resize tools that
+    differ in convention but share a step explain the phases alike, so their offsets are kept
+    side by side, weighted by :data:`CONVENTION_PRIOR`).
+
+    Attributes:
+        original_side: ``side0``, the genuine frame's side the factor refers to.
+        models: the readings kept, the best first; their log-likelihoods are 0 at the best offset
+            of all.
+        residual_ratio: the best reading's median offset's residual over its best's (1: the
+            phase says nothing).
+    """
+
+    original_side: int
+    models: tuple[ResizeModel, ...]
+    residual_ratio: float
+
     @property
-    def scale(self) -> float:
-        """The enlargement ``n / side0`` of the best size."""
-        return self.enlarged_side / self.original_side
+    def log_likelihood(self) -> np.ndarray:
+        """``(K,)``: every kept reading's offsets' log-likelihoods, one after the other."""
+        return np.concatenate([m.log_likelihood for m in self.models])
 
     def principal_points(self, original_centre: float) -> np.ndarray:
-        """``(K,)`` the photo's principal point for each offset, pixels: ``(c0 + 0.5) s - 0.5 - o``."""
-        return (original_centre + 0.5) * self.scale - 0.5 - self.offsets
+        """``(K,)``: the photo's principal point for each entry of :attr:`log_likelihood`, pixels."""
+        return np.concatenate([m.principal_points(original_centre, self.original_side) for m in self.models])
+
+    @property
+    def best(self) -> ResizeModel:
+        """The reading of the best offset."""
+        return self.models[0]
+
+    @property
+    def enlarged_side(self) -> int:
+        """``n`` of the best reading."""
+        return self.best.enlarged_side
+
+    @property
+    def convention(self) -> str:
+        """The convention of the best reading (:data:`~wildcam.camera.RESIZE_CONVENTIONS`)."""
+        return self.best.convention
 
     @property
     def best_offset(self) -> int:
         """The offset of highest likelihood."""
-        return int(self.offsets[int(np.argmax(self.log_likelihood))])
+        return int(np.argmax(self.best.log_likelihood))
 
 
 def _cubic(a: float) -> Callable[[np.ndarray], np.ndarray]:
@@ -154,26 +215,25 @@ KERNELS: dict[str, tuple[int, Callable[[np.ndarray], np.ndarray]]] = {
 }
 
 
-def _residual_projectors(window: int, original_side: int, enlarged_side: int, starts: np.ndarray,
+def _residual_projectors(window: int, step: float, phases: np.ndarray,
                          kernel: str = "bilinear") -> tuple[np.ndarray, np.ndarray]:
     """``(projectors, dof)``: ``(T, window, window)`` ``I - D (D^T D)^-1 D^T`` for the design ``D``
-    of ``window`` consecutive enlarged-frame columns ``starts[t] ..`` of an enlargement
-    ``original_side -> enlarged_side`` with ``kernel`` (:data:`KERNELS`), and ``(T,)`` the
-    residual's degrees of freedom per line (``window`` less the original's columns ``D`` uses).
-    Taps beyond the original's first and last column fall on it (bilinear: the position is
-    clamped), as OpenCV does."""
+    of ``window`` consecutive photo columns that sample the original at
+    ``phases[t] + step * (i - (window - 1) / 2)`` (original pixels, ``i = 0 .. window - 1``: the
+    phase is the window's middle's; only its fractional part matters) with
+    ``kernel`` (:data:`KERNELS`), and ``(T,)`` the residual's degrees of freedom per line
+    (``window`` less the original's columns ``D`` uses). Positions are not clamped to the
+    original: near its borders a resize repeats its edge column, which the design's free column
+    beyond the edge fits exactly."""
     support, weight_of = KERNELS[kernel]
-    u = (starts[:, None] + np.arange(window)[None, :] + 0.5) * (original_side / enlarged_side) - 0.5
-    if support == 1:
-        u = np.clip(u, 0.0, original_side - 1.0)
+    u = np.mod(phases, 1.0)[:, None] + step * (np.arange(window)[None, :] - (window - 1) / 2.0)
     index = np.floor(u)[..., None] + np.arange(-support + 1, support + 1)  # (T, window, taps)
     weights = weight_of(u[..., None] - index)
-    index = np.clip(index, 0, original_side - 1).astype(np.int64)
-    index -= index.min(axis=(1, 2), keepdims=True)
+    index = (index - index.min(axis=(1, 2), keepdims=True)).astype(np.int64)
     width = int(index.max()) + 1
-    design = np.zeros((len(starts), window, width))
-    t, i = np.meshgrid(np.arange(len(starts)), np.arange(window), indexing="ij")
-    for tap in range(index.shape[2]):  # one entry per row and tap: taps that meet (at a border) add up
+    design = np.zeros((len(phases), window, width))
+    t, i = np.meshgrid(np.arange(len(phases)), np.arange(window), indexing="ij")
+    for tap in range(index.shape[2]):
         design[t, i, index[..., tap]] += weights[..., tap]
     transposed = np.transpose(design, (0, 2, 1))
     normal = transposed @ design + _RIDGE * np.eye(width)
@@ -195,48 +255,76 @@ def window_for(original_side: int, enlarged_side: int, kernel: str = "bilinear")
     return MAX_WINDOW if spare <= 0 else int(min(MAX_WINDOW, max(WINDOW, math.ceil(need / spare))))
 
 
+def _windows(signal: np.ndarray, window: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(starts, grams)``: the first photo column of each window of ``window`` columns
+    (``(J,)``) and the windows' Gram matrices of ``signal`` (``(side, samples)``), ``(J, window, window)``."""
+    starts = np.arange(0, signal.shape[0] - window + 1, window)
+    blocks = np.stack([signal[s:s + window] for s in starts])  # (J, window, samples)
+    return starts, blocks @ np.transpose(blocks, (0, 2, 1))
+
+
 def offset_residuals(signal: np.ndarray, enlarged_side: int, original_side: int,
                      window: int = WINDOW, kernel: str = "bilinear", *,
-                     offsets: np.ndarray | None = None, per_dof: bool = False) -> np.ndarray:
+                     offsets: np.ndarray | None = None, per_dof: bool = False,
+                     convention: str = "half_pixel") -> np.ndarray:
     """For each crop offset ``o`` (``offsets``; default: every one, ``0 .. n - side``), the
     squared residual of ``signal`` (``(side, samples)``: the photo's columns as rows) in the span
-    of the enlargement ``original_side -> enlarged_side`` with ``kernel`` cropped at ``o``,
-    summed over windows of ``window`` columns; with ``per_dof``, divided by its degrees of
+    of the enlargement ``original_side -> enlarged_side`` with ``kernel`` and ``convention`` (a
+    key of :data:`~wildcam.camera.RESIZE_CONVENTIONS`) cropped at ``o``, summed over windows of
+    ``window`` columns, each at its exact phase; with ``per_dof``, divided by its degrees of
     freedom (what compares kernels, whose designs use different numbers of the original's
     columns; within the bilinear kernel the plain sums measured better, see
     :data:`EFFECTIVE_SAMPLES`)."""
     side = signal.shape[0]
-    starts = np.arange(0, side - window + 1, window)
-    blocks = np.stack([signal[s:s + window] for s in starts])  # (J, window, samples)
-    grams = blocks @ np.transpose(blocks, (0, 2, 1))  # (J, window, window)
+    starts, grams = _windows(signal, window)
     chosen = np.arange(0, enlarged_side - side + 1) if offsets is None else np.asarray(offsets, dtype=np.int64)
     at = chosen[:, None] + starts[None, :]
-    phases, where = np.unique(at, return_inverse=True)  # only the enlarged-frame phases used
-    scores, dof = np.empty((len(phases), len(starts))), np.empty(len(phases))
+    columns, where = np.unique(at, return_inverse=True)  # only the enlarged-frame columns used
+    resize = RESIZE_CONVENTIONS[convention]
+    phases = resize.position(columns + (window - 1) / 2.0, original_side, enlarged_side)
+    step = resize.step(original_side, enlarged_side)
+    scores, dof = np.empty((len(columns), len(starts))), np.empty(len(columns))
     flat_grams = grams.reshape(len(starts), -1).T
-    for first in range(0, len(phases), _PHASE_CHUNK):  # in chunks: a 4000-px side at 64 columns is 1 GB at once
+    for first in range(0, len(columns), _PHASE_CHUNK):  # in chunks: a 4000-px side at 64 columns is 1 GB at once
         chunk = slice(first, first + _PHASE_CHUNK)
-        projectors, dof[chunk] = _residual_projectors(window, original_side, enlarged_side,
-                                                      phases[chunk].astype(np.float64), kernel)
+        projectors, dof[chunk] = _residual_projectors(window, step, phases[chunk], kernel)
         scores[chunk] = projectors.reshape(len(projectors), -1) @ flat_grams  # (P, J)
     where = where.reshape(at.shape)
     total = scores[where, np.arange(len(starts))[None, :]].sum(axis=1)
     return total / np.maximum(dof[where].sum(axis=1) * signal.shape[1], 1) if per_dof else total
 
 
+def _phase_table(grams: np.ndarray, window: int, step: float, bins: int) -> np.ndarray:
+    """``(J, bins)``: each window's bilinear residual (as :func:`offset_residuals`) at the
+    middle phases ``0, 1 / bins, ..`` of a design of ``step``."""
+    projectors, _ = _residual_projectors(window, step, np.arange(bins) / bins)
+    return grams.reshape(len(grams), -1) @ projectors.reshape(bins, -1).T
+
+
+def _tabled_residuals(table: np.ndarray, phases: np.ndarray) -> np.ndarray:
+    """``(K,)``: the sum over windows of ``table`` (``(J, bins)``, :func:`_phase_table`)
+    interpolated linearly, circularly, at ``phases`` (``(K, J)``, original pixels)."""
+    bins = table.shape[1]
+    x = np.mod(phases, 1.0) * bins
+    low = np.floor(x).astype(np.int64)
+    weight = x - low
+    rows = np.arange(table.shape[0])[None, :]
+    return ((1.0 - weight) * table[rows, low % bins] + weight * table[rows, (low + 1) % bins]).sum(axis=1)
+
+
 def fits_bicubic_better(signal: np.ndarray, enlarged_side: int, original_side: int,
-                        candidates: np.ndarray) -> bool:
+                        candidates: np.ndarray, convention: str = "half_pixel") -> bool:
     """Whether a bicubic enlargement (either of :data:`KERNELS`' bicubics) explains ``signal``
     (as for :func:`offset_residuals`) better than the bilinear one at the crop offsets
-    ``candidates`` (the bilinear fit's best), by the least residual per degree of freedom on one
-    window (False for a photo narrower than two of them). On an unsaved
+    ``candidates`` (the bilinear fit's best) under ``convention``, by the least residual per
+    degree of freedom on one window (False for a photo narrower than two of them). On an unsaved
     bilinear edit of a 640-px photo the bilinear model leaves 0.12 grey levels squared and the
     bicubics 0.2-0.65."""
     window = window_for(original_side, enlarged_side, "bicubic")
     if signal.shape[0] < 2 * window:
         return False
     least = {name: float(offset_residuals(signal, enlarged_side, original_side, window, name, offsets=candidates,
-                                          per_dof=True).min())
+                                          per_dof=True, convention=convention).min())
              for name in KERNELS}
     return min(least["bicubic"], least["bicubic_a05"]) < least["bilinear"]
 
@@ -246,13 +334,20 @@ def crop_offsets(lines: np.ndarray, factor: float, original_side: int | None = N
                  check_kernel: bool = True) -> CropOffsets | None:
     """The likelihood of every crop offset along one axis of an enlarged-and-cropped photo.
 
+    Every resize convention (:data:`~wildcam.camera.RESIZE_CONVENTIONS`) at the sizes next to
+    the trace's factor (a reading) is scored on a coarse table of each window's residual by phase
+    (:data:`COARSE_BINS`, at the step ``1 / factor``). The readings that fit nearly as well as the
+    best (:data:`KEEP_LOG_LIKELIHOOD`) are read again on a fine table at their own step
+    (:data:`FINE_BINS`), which gives their offsets' likelihoods, weighted by
+    :data:`CONVENTION_PRIOR`.
+
     Args:
         lines: ``(rows, side)`` grey levels along the axis (its rows for x, its columns for y;
             :func:`~wildcam.cues.resampling_signals.axis_lines`).
         factor: the axis's enlargement as the resampling trace reads it.
         original_side: the genuine frame's side (default: the photo's, the paper's edit).
-        size_search: sizes ``round(factor * original_side) +- size_search`` are tried too, unless
-            the trace's own size fits with a ratio over :data:`SURE_RATIO`.
+        size_search: per convention, the sizes within ``size_search`` of the one whose step is
+            ``1 / factor`` are tried.
         max_samples: at most this many lines are fitted.
         check_kernel: answer None where a bicubic enlargement fits the best size better than
             the bilinear one (:func:`fits_bicubic_better`): its phases are not the bilinear
@@ -262,34 +357,53 @@ def crop_offsets(lines: np.ndarray, factor: float, original_side: int | None = N
     Returns:
         None when the crop has no room (``n <= side``), the photo is narrower than two windows,
         its lines are flat (every offset fits alike) or (``check_kernel``) a bicubic kernel fits
-        better; else the :class:`CropOffsets` of the best-fitting size.
+        better; else the :class:`CropOffsets` of the readings kept.
     """
     rows, side = lines.shape
     side0 = side if original_side is None else int(original_side)
     if not math.isfinite(factor) or factor <= 1.0:
         return None
-    signal = np.asarray(lines[:: max(1, math.ceil(rows / max_samples))], dtype=np.float64).T
-    signal = signal - signal.mean()
-    centre = round(factor * side0)
-    best: tuple[float, int, np.ndarray] | None = None
-    for n in (centre, *range(centre - size_search, centre), *range(centre + 1, centre + size_search + 1)):
-        window = window_for(side0, n)
-        if n <= side or side < 2 * window:
-            continue
-        residual = offset_residuals(signal, n, side0, window)
-        if best is None or residual.min() < best[0]:
-            best = (float(residual.min()), n, residual)
-        if n == centre and np.median(residual) > SURE_RATIO * max(best[0], 1e-12):
-            break  # the trace's size fits with a clear best offset: no need to look beside it
-    if best is None:
+    window = window_for(side0, round(factor * side0))
+    if side < 2 * window:
         return None
-    least, n, residual = best
-    if check_kernel and fits_bicubic_better(signal, n, side0, np.argsort(residual)[:GATE_CANDIDATES]):
+    signal = np.asarray(lines[:: max(1, math.ceil(rows / max_samples))], dtype=np.float64).T
+    starts, grams = _windows(signal - signal.mean(), window)
+    middles = starts + (window - 1) / 2.0
+    coarse = _phase_table(grams, window, 1.0 / factor, COARSE_BINS)
+    readings: list[tuple[float, float, ResizeConvention, int]] = []
+    for resize in RESIZE_CONVENTIONS.values():
+        centre = resize.resized_side(side0, factor)
+        for n in range(max(centre - size_search, side + 1), centre + size_search + 1):
+            phases = resize.position(np.arange(n - side + 1)[:, None] + middles[None, :], side0, n)
+            residual = _tabled_residuals(coarse, phases)
+            readings.append((float(residual.min()), float(np.median(residual)), resize, n))
+    if not readings:
+        return None
+    readings.sort(key=lambda r: r[0])
+    least, median = max(readings[0][0], 1e-12), readings[0][1]
+    excess = KEEP_LOG_LIKELIHOOD / (0.5 * EFFECTIVE_SAMPLES * max(median / least - 1.0, 1e-9))
+    limit = least * (1.0 + min(excess, 1.0))
+    tables: dict[float, np.ndarray] = {}
+    fine = []
+    for _, _, resize, n in (r for r in readings if r[0] <= limit):
+        step = resize.step(side0, n)
+        if step not in tables:
+            tables[step] = _phase_table(grams, window, step, FINE_BINS)
+        phases = resize.position(np.arange(n - side + 1)[:, None] + middles[None, :], side0, n)
+        fine.append((_tabled_residuals(tables[step], phases), resize, n))
+    fine.sort(key=lambda r: float(r[0].min()))
+    residual, resize, n = fine[0]
+    least = float(residual.min())
+    if check_kernel and fits_bicubic_better(signal - signal.mean(), n, side0, np.argsort(residual)[:GATE_CANDIDATES],
+                                            resize.name):
         return None
     spread = float(np.median(residual)) - least
-    if not spread > 1e-9 * (1.0 + least):  # a flat photo, or one offset only: no phase to read
+    if not spread > 1e-9 * (1.0 + abs(least)):  # a flat photo, or one offset only: no phase to read
         return None
     least = max(least, 1e-9 * spread)
     ratio = float(np.median(residual) / least)
-    log_likelihood = -0.5 * EFFECTIVE_SAMPLES * (ratio - 1.0) * (residual - residual.min()) / least
-    return CropOffsets(n, side0, log_likelihood, ratio)
+    temper = 0.5 * EFFECTIVE_SAMPLES * (ratio - 1.0) / least
+    models = [(-temper * (r - least) + math.log(CONVENTION_PRIOR[c.name]), c, m) for r, c, m in fine]
+    top = max(float(ll.max()) for ll, _, _ in models)
+    models.sort(key=lambda m: -float(m[0].max()))
+    return CropOffsets(side0, tuple(ResizeModel(c.name, m, ll - top) for ll, c, m in models), ratio)

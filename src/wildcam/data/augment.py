@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from ..camera import Intrinsics, crop_transform, resize_transform
+from ..camera import RESIZE_CONVENTIONS, Intrinsics, crop_transform, resize_transform
 
 __all__ = [
     "AugmentConfig",
@@ -34,6 +34,7 @@ __all__ = [
     "random_hflip",
     "random_resize_crop",
     "resize_image",
+    "resize_with_convention",
     "resize_long_side",
     "resize_to",
     "train_resize_crop",
@@ -60,6 +61,37 @@ def resize_image(image: np.ndarray, width: int, height: int, enlarge: int = cv2.
         return image.copy()
     interp = cv2.INTER_AREA if width <= w and height <= h else enlarge
     return cv2.resize(image, (int(width), int(height)), interpolation=interp)
+
+
+def resize_with_convention(image: np.ndarray, width: int, height: int,
+                           convention: str) -> tuple[np.ndarray, np.ndarray]:
+    """``(resized, T)``: ``image`` (``(H, W[, C])``) resized bilinearly to ``width x height`` by a
+    resize ``convention`` (a key of :data:`~wildcam.camera.RESIZE_CONVENTIONS`), in floating point
+    and, for an integer image, rounded once (as PyTorch would resize and a file keep it), and the 3x3 map
+    ``T`` from the original's pixels to the resized image's. ``half_pixel`` is what
+    :func:`resize_image` does with OpenCV (which rounds its weights to 1/2048).
+
+    >>> ramp = np.tile(np.arange(5, dtype=np.uint8) * 50, (2, 1))
+    >>> resize_with_convention(ramp, 9, 2, "align_corners")[0][0].tolist()
+    [0, 25, 50, 75, 100, 125, 150, 175, 200]
+    """
+    resize = RESIZE_CONVENTIONS[convention]
+    h, w = image.shape[:2]
+    out = image.astype(np.float64)
+    for axis, side, new in ((1, w, width), (0, h, height)):
+        u = np.clip(resize.position(np.arange(new), side, new), 0.0, side - 1.0)
+        low = np.minimum(np.floor(u).astype(np.int64), side - 1)
+        high = np.minimum(low + 1, side - 1)
+        shape = [1] * out.ndim
+        shape[axis] = new
+        weight = (u - low).reshape(shape)
+        out = np.take(out, low, axis=axis) * (1.0 - weight) + np.take(out, high, axis=axis) * weight
+    (sx, _, dx), (sy, _, dy) = resize.transform(w, width), resize.transform(h, height)
+    T = np.array([[sx, 0.0, dx], [0.0, sy, dy], [0.0, 0.0, 1.0]])
+    if np.issubdtype(image.dtype, np.integer):
+        limits = np.iinfo(image.dtype)
+        out = np.clip(np.round(out), limits.min, limits.max)
+    return out.astype(image.dtype), T
 
 
 def resize_to(image: np.ndarray, intr: Intrinsics, width: int, height: int, enlarge: int = cv2.INTER_LINEAR) -> Edit:
@@ -123,25 +155,40 @@ def undistort(
 
 
 def random_resize_crop(image: np.ndarray, intr: Intrinsics, rng: np.random.Generator,
-                       scale_range: tuple[float, float] = (1.0, 2.0), enlarge: int = cv2.INTER_LINEAR) -> Edit:
+                       scale_range: tuple[float, float] = (1.0, 2.0), enlarge: int = cv2.INTER_LINEAR,
+                       convention: str = "half_pixel") -> Edit:
     """The paper's augmentation: resize each axis independently by ``U(*scale_range)``, then crop
     back to the original size at a uniformly random integer offset.
 
     The factors applied are those of the integer sizes, ``round(w * sx) / w``. ``scale_range``
     must start at ``>= 1`` (the crop must stay inside the image; see the module docstring on why
     there is no shrinking). ``enlarge``: the OpenCV interpolation (bilinear by default).
+    ``convention``: where the resize samples the original (:data:`~wildcam.camera.RESIZE_CONVENTIONS`):
+    ``half_pixel`` resizes with OpenCV; ``align_corners`` and ``paper_code`` (the paper's released
+    code, whose enlarged size is ``ceil(w * sx)``) resize bilinearly in floating point
+    (:func:`resize_with_convention`). The same ``rng`` state draws the same factors and offsets
+    under every convention.
     """
     _check(image, intr)
     lo, hi = scale_range
     if not 1.0 <= lo <= hi:
         raise ValueError(f"scale_range must satisfy 1 <= lo <= hi, got {scale_range}; wide views come "
                          "from panorama rendering, not from shrinking and padding")
+    if convention not in RESIZE_CONVENTIONS:
+        raise ValueError(f"unknown resize convention {convention!r}; choose from {sorted(RESIZE_CONVENTIONS)}")
+    if convention != "half_pixel" and enlarge != cv2.INTER_LINEAR:
+        raise ValueError(f"the {convention} convention is modelled for bilinear enlargements only")
     w, h = intr.width, intr.height
-    big_w = max(w, round(w * rng.uniform(lo, hi)))
-    big_h = max(h, round(h * rng.uniform(lo, hi)))
+    size = math.ceil if convention == "paper_code" else round
+    big_w = max(w, size(w * rng.uniform(lo, hi)))
+    big_h = max(h, size(h * rng.uniform(lo, hi)))
     x0 = int(rng.integers(0, big_w - w + 1))
     y0 = int(rng.integers(0, big_h - h + 1))
-    big, big_intr, t_resize = resize_to(image, intr, big_w, big_h, enlarge)
+    if convention == "half_pixel":
+        big, big_intr, t_resize = resize_to(image, intr, big_w, big_h, enlarge)
+    else:
+        big, t_resize = resize_with_convention(image, big_w, big_h, convention)
+        big_intr = intr.transformed(t_resize, big_w, big_h)
     out, out_intr, t_crop = crop(big, big_intr, x0, y0, w, h)
     return out, out_intr, t_crop @ t_resize
 
