@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from wildcam.camera import RESIZE_CONVENTIONS, Intrinsics
+from wildcam.camera import RESIZE_CONVENTIONS, Intrinsics, resize_transform
 from wildcam.cues.crop_phase import CropOffsets, crop_offsets, offset_residuals, window_for
 from wildcam.cues.crop_position import place_at_points, place_principal_point
 from wildcam.cues.resampling import detect_resampling
@@ -143,24 +143,29 @@ def test_genuine_and_whole_photo_traces_carry_no_offsets():
     assert detect_resampling(enlarged_crop(photo, (390, 300), (20, 30)), crop_phase=False).x.offsets is None
 
 
-@settings(max_examples=12, deadline=None)
-@given(side0=st.integers(64, 140), stretch=st.floats(1.1, 1.9), where=st.floats(0.0, 1.0), seed=st.integers(0, 99))
-def test_the_true_offset_always_scores_as_well_as_the_best(side0, stretch, where, seed):
-    """Offsets inside the interval: at its ends (0 and ``n - side``) the enlargement clamped the
-    photo's first or last column, which costs that offset's design a column (one more residual
-    degree of freedom); on photos this small that outweighs the phase (a known limit: the plain
-    sums measured better than sums per degree of freedom on real photos)."""
+@settings(max_examples=20, deadline=None)
+@given(side0=st.integers(64, 140), stretch=st.floats(1.1, 1.9), where=st.floats(0.0, 1.0), seed=st.integers(0, 99),
+       convention=st.sampled_from(sorted(RESIZE_CONVENTIONS)))
+def test_the_true_offset_always_scores_as_well_as_the_best(side0, stretch, where, seed, convention):
+    """Every offset, the interval's ends included (the design is not clamped to the original, so
+    an end offset, whose first or last column the resize clamped, loses nothing), under every
+    convention (``half_pixel`` by OpenCV, the others in floating point)."""
     rng = np.random.default_rng(seed)
-    n = round(side0 * stretch)
-    offset = 1 + round(where * (n - side0 - 2))
+    resize = RESIZE_CONVENTIONS[convention]
+    n = resize.resized_side(side0, stretch)
+    offset = round(where * (n - side0))
     image = texture(rng, 40, side0)
-    edited = enlarged_crop(image, (n, 40), (offset, 0))
-    found = crop_offsets(axis_lines(edited, 1), n / side0)
+    if convention == "half_pixel":
+        big, T = cv2.resize(image, (n, 40), interpolation=cv2.INTER_LINEAR), resize_transform(n / side0, 1.0)
+    else:
+        big, T = resize_with_convention(image, n, 40, convention)
+    found = crop_offsets(axis_lines(big[:, offset:offset + side0], 1), 1.0 / resize.step(side0, n))
     if side0 < 2 * window_for(side0, n):  # too narrow for the window a small factor needs
-        assert found is None or found.enlarged_side != n
         return
-    assert found is not None and found.enlarged_side == n
-    assert found.best.log_likelihood[offset] > -1.0
+    assert found is not None
+    truth = T[0, 0] * (side0 - 1) / 2 + T[0, 2] - offset
+    at_truth = np.abs(found.principal_points((side0 - 1) / 2) - truth) < 1e-6
+    assert found.log_likelihood[at_truth].max() > -1.0
 
 
 def test_the_calibration_places_an_edited_real_photo_by_its_phase(shipped_weights):

@@ -46,6 +46,7 @@ __all__ = [
     "CONVENTION_PRIOR",
     "GATE_CANDIDATES",
     "KEEP_LOG_LIKELIHOOD",
+    "KEEP_MIN_EXCESS",
     "MAX_SAMPLES",
     "MAX_WINDOW",
     "KERNELS",
@@ -83,8 +84,11 @@ COARSE_BINS = 64
 FINE_BINS = 256
 #: a reading is read on the fine table and kept (:class:`CropOffsets`) unless its least residual
 #: on the coarse table gives it a log-likelihood under ``-KEEP_LOG_LIKELIHOOD`` there (tempered by
-#: the coarse table's best reading, as :data:`EFFECTIVE_SAMPLES`; at most twice the best's residual)
+#: the coarse table's best reading, as :data:`EFFECTIVE_SAMPLES`), and is at least
+#: ``1 + KEEP_MIN_EXCESS`` times the best's (the coarse table's phase steps raise a sharp fit's
+#: residual unevenly: a property test found the true reading 1.005 times a twin's) and at most twice
 KEEP_LOG_LIKELIHOOD = 50.0
+KEEP_MIN_EXCESS = 0.5
 #: the log-likelihood of an offset is ``-N / 2`` times its residual's excess over the best
 #: offset's, relative to the best's: a Gaussian model of the residual with the best fit's
 #: variance, tempered, since 8-bit rounding and a JPEG re-save are neither independent nor
@@ -382,7 +386,7 @@ def crop_offsets(lines: np.ndarray, factor: float, original_side: int | None = N
     readings.sort(key=lambda r: r[0])
     least, median = max(readings[0][0], 1e-12), readings[0][1]
     excess = KEEP_LOG_LIKELIHOOD / (0.5 * EFFECTIVE_SAMPLES * max(median / least - 1.0, 1e-9))
-    limit = least * (1.0 + min(excess, 1.0))
+    limit = least * (1.0 + min(max(excess, KEEP_MIN_EXCESS), 1.0))
     tables: dict[float, np.ndarray] = {}
     fine = []
     for _, _, resize, n in (r for r in readings if r[0] <= limit):
