@@ -70,11 +70,9 @@ WINDOW = 16
 MAX_WINDOW = 64
 #: at most this many lines (rows for the x axis) are fitted, evenly spaced
 MAX_SAMPLES = 256
-#: enlarged sizes ``round(factor * side0) +- SIZE_SEARCH`` are tried (the trace's factor gives the
-#: size exactly on 90 % of the paper's edits' axes, within one pixel on 95 %), unless the trace's
-#: own size's best offset stands out with a :attr:`CropOffsets.residual_ratio` over
-#: ``SURE_RATIO`` (wrong sizes measured ratios up to 4.3 on the paper's edits of the folders no
-#: benchmark uses; right ones a median of 7 unsaved, 2 after a quality-90 re-save)
+#: per convention, the enlarged sizes within ``SIZE_SEARCH`` of the one whose step is
+#: ``1 / factor`` are tried (the trace's factor gives OpenCV's size exactly on 90 % of the paper's
+#: edits' axes, within one pixel on 95 %)
 SIZE_SEARCH = 1
 #: phases per pixel of the tables :func:`crop_offsets` interpolates each window's residual in:
 #: the coarse one, at the trace's step, ranks the conventions and sizes; the fine one, at the
