@@ -115,7 +115,8 @@ _RIDGE = 1e-6
 #: the prior probability of each resize convention (:data:`~wildcam.camera.RESIZE_CONVENTIONS`)
 #: among bilinear enlargements. Read with the wrong convention the phases drift across the photo:
 #: on edits made as the paper's code makes them (``paper_code``), the ``half_pixel`` model alone
-#: lowered restore Case 1's mIoU from 0.766 without the phase to 0.663 (session 44). Where two
+#: lowered restore Case 1's mIoU at 30 per folder from 0.742 without the phase to 0.660 (all three
+#: conventions: 0.871; session 44). Where two
 #: conventions share a step their offsets explain the phases alike and both are kept; the prior
 #: then weighs them (equal priors measured the same on the folders no benchmark uses)
 CONVENTION_PRIOR: dict[str, float] = {"half_pixel": 0.5, "align_corners": 0.25, "paper_code": 0.25}
@@ -369,15 +370,20 @@ def crop_offsets(lines: np.ndarray, factor: float, original_side: int | None = N
     if side < 2 * window:
         return None
     signal = np.asarray(lines[:: max(1, math.ceil(rows / max_samples))], dtype=np.float64).T
-    starts, grams = _windows(signal - signal.mean(), window)
+    signal = signal - signal.mean()  # a new array: the caller's lines stay as they are
+    starts, grams = _windows(signal, window)
     middles = starts + (window - 1) / 2.0
+
+    def phases(resize: ResizeConvention, n: int) -> np.ndarray:
+        """``(offsets, windows)``: where each window's middle samples the original, per offset."""
+        return resize.position(np.arange(n - side + 1)[:, None] + middles[None, :], side0, n)
+
     coarse = _phase_table(grams, window, 1.0 / factor, COARSE_BINS)
     readings: list[tuple[float, float, ResizeConvention, int]] = []
     for resize in RESIZE_CONVENTIONS.values():
         centre = resize.resized_side(side0, factor)
         for n in range(max(centre - size_search, side + 1), centre + size_search + 1):
-            phases = resize.position(np.arange(n - side + 1)[:, None] + middles[None, :], side0, n)
-            residual = _tabled_residuals(coarse, phases)
+            residual = _tabled_residuals(coarse, phases(resize, n))
             readings.append((float(residual.min()), float(np.median(residual)), resize, n))
     if not readings:
         return None
@@ -391,13 +397,11 @@ def crop_offsets(lines: np.ndarray, factor: float, original_side: int | None = N
         step = resize.step(side0, n)
         if step not in tables:
             tables[step] = _phase_table(grams, window, step, FINE_BINS)
-        phases = resize.position(np.arange(n - side + 1)[:, None] + middles[None, :], side0, n)
-        fine.append((_tabled_residuals(tables[step], phases), resize, n))
+        fine.append((_tabled_residuals(tables[step], phases(resize, n)), resize, n))
     fine.sort(key=lambda r: float(r[0].min()))
     residual, resize, n = fine[0]
     least = float(residual.min())
-    if check_kernel and fits_bicubic_better(signal - signal.mean(), n, side0, np.argsort(residual)[:GATE_CANDIDATES],
-                                            resize.name):
+    if check_kernel and fits_bicubic_better(signal, n, side0, np.argsort(residual)[:GATE_CANDIDATES], resize.name):
         return None
     spread = float(np.median(residual)) - least
     if not spread > 1e-9 * (1.0 + abs(least)):  # a flat photo, or one offset only: no phase to read
