@@ -12,7 +12,8 @@ the trace's factor. Printed: the axes read, the mean log mass of the true princi
 share above 0.1 mass, the posterior mean's error against the interval's middle's (in units of
 the interval), the best readings' conventions and the time per axis.
 
-Usage: ``python scripts/measure_crop_phase.py [--convention half_pixel] [--jpeg-quality 90] [--draws 1]``
+Usage: ``python scripts/measure_crop_phase.py [--convention half_pixel] [--interpolation bilinear]
+[--jpeg-quality 90] [--draws 1]``
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ from wildcam.data.augment import random_resize_crop
 from wildcam.io import jpeg_round_trip, load_image
 
 REPO = Path(__file__).resolve().parents[1]
+INTERPOLATIONS = {"bilinear": cv2.INTER_LINEAR, "bicubic": cv2.INTER_CUBIC}
 FOLDERS = ("tum_fr2_desk", "chessboard_opencv", "phone_fox", "cubefaces")
 
 
@@ -52,6 +54,8 @@ def main() -> None:
     parser.add_argument("--root", type=Path, default=REPO.parent / "shared" / "data" / "calibrated")
     parser.add_argument("--folders", nargs="*", default=list(FOLDERS))
     parser.add_argument("--convention", choices=sorted(RESIZE_CONVENTIONS), default="half_pixel")
+    parser.add_argument("--interpolation", choices=sorted(INTERPOLATIONS), default="bilinear",
+                        help="the enlargement's kernel (OpenCV; other than bilinear with half_pixel only)")
     parser.add_argument("--jpeg-quality", type=int, choices=range(1, 101), metavar="Q")
     parser.add_argument("--draws", type=int, default=1, help="edits per photo")
     parser.add_argument("--seed", type=int, default=7)
@@ -67,7 +71,8 @@ def main() -> None:
             h, w = image.shape[:2]
         genuine = Intrinsics.from_fov(60.0, w, h)
         for _ in range(args.draws):
-            edited, truth, _ = random_resize_crop(image, genuine, rng, convention=args.convention)
+            edited, truth, _ = random_resize_crop(image, genuine, rng, enlarge=INTERPOLATIONS[args.interpolation],
+                                                 convention=args.convention)
             if args.jpeg_quality:
                 edited = jpeg_round_trip(edited, args.jpeg_quality)
             trace, grey = detect_resampling(edited, crop_phase=False), to_grey(edited)
@@ -90,7 +95,8 @@ def main() -> None:
                 middles.append(abs((low + high) / 2 - true_c) / (high - low))
                 conventions[phase.convention] += 1
     saved = f", saved at JPEG quality {args.jpeg_quality}" if args.jpeg_quality else ""
-    print(f"{args.convention} edits{saved}: {len(log_mass)} axes read, {1e3 * np.mean(seconds):.0f} ms per axis")
+    print(f"{args.convention} {args.interpolation} edits{saved}: {len(log_mass)} axes read, "
+          f"{1e3 * np.mean(seconds):.0f} ms per axis")
     print(f"  mean log mass of the true principal point {np.mean(log_mass):.2f}, "
           f"share above 0.1 {np.mean(np.array(log_mass) > math.log(0.1)):.2f}")
     print(f"  |posterior mean - truth| / interval {np.mean(errors):.3f} (the interval's middle {np.mean(middles):.3f})")

@@ -149,7 +149,11 @@ def test_genuine_and_whole_photo_traces_carry_no_offsets():
 def test_the_true_offset_always_scores_as_well_as_the_best(side0, stretch, where, seed, convention):
     """Every offset, the interval's ends included (the design is not clamped to the original, so
     an end offset, whose first or last column the resize clamped, loses nothing), under every
-    convention (``half_pixel`` by OpenCV, the others in floating point)."""
+    convention (``half_pixel`` by OpenCV, the others in floating point): the true reading is kept,
+    its true offset fits as well as its best, and it gives the true principal point. Across
+    readings the truth may lose to a twin, another convention at the same step whose offset
+    samples within a few thousandths of a pixel of the same phases (its principal point a few
+    pixels away): 8-bit noise decides between them."""
     rng = np.random.default_rng(seed)
     resize = RESIZE_CONVENTIONS[convention]
     n = resize.resized_side(side0, stretch)
@@ -163,9 +167,11 @@ def test_the_true_offset_always_scores_as_well_as_the_best(side0, stretch, where
     if side0 < 2 * window_for(side0, n):  # too narrow for the window a small factor needs
         return
     assert found is not None
+    true = [m for m in found.models if (m.convention, m.enlarged_side) == (convention, n)]
+    assert len(true) == 1
+    assert true[0].log_likelihood[offset] > true[0].log_likelihood.max() - 1.0
     truth = T[0, 0] * (side0 - 1) / 2 + T[0, 2] - offset
-    at_truth = np.abs(found.principal_points((side0 - 1) / 2) - truth) < 1e-6
-    assert found.log_likelihood[at_truth].max() > -1.0
+    assert true[0].principal_points((side0 - 1) / 2, side0)[offset] == pytest.approx(truth, abs=1e-9)
 
 
 def test_the_calibration_places_an_edited_real_photo_by_its_phase(shipped_weights):
@@ -191,7 +197,7 @@ def test_the_calibration_places_an_edited_real_photo_by_its_phase(shipped_weight
 
 
 @pytest.mark.parametrize("kernel", ["opencv", "pillow"])
-def test_a_bicubic_enlargement_is_told_from_a_bilinear_one_and_left_unread(kernel):
+def test_a_bicubic_enlargement_is_told_from_a_bilinear_one_and_read_as_bicubic(kernel):
     from PIL import Image
 
     rng = np.random.default_rng(7)
@@ -202,8 +208,10 @@ def test_a_bicubic_enlargement_is_told_from_a_bilinear_one_and_left_unread(kerne
     else:
         big = np.asarray(Image.fromarray(image).resize((n, 80), Image.BICUBIC))
     edited = big[:, offset:offset + 200].astype(np.float32)
-    assert crop_offsets(edited, n / 200) is None
-    assert crop_offsets(edited, n / 200, check_kernel=False) is not None  # the bilinear reading it would give
+    found = crop_offsets(edited, n / 200)
+    assert found is not None and found.kernel == {"opencv": "bicubic", "pillow": "bicubic_a05"}[kernel]
+    assert found.enlarged_side == n and found.best_offset == offset
+    assert crop_offsets(edited, n / 200, kernel="bilinear").kernel == "bilinear"  # as the other axis asks
     bilinear = enlarged_crop(image, (n, 80), (offset, 0)).astype(np.float32)
     found = crop_offsets(bilinear, n / 200)
-    assert found is not None and found.best_offset == offset
+    assert found is not None and found.kernel == "bilinear" and found.best_offset == offset

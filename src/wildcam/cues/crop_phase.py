@@ -23,8 +23,8 @@ bilinear weights are multiples of 1/2048) or the noise of a JPEG re-save score a
 is therefore a likelihood over the offsets, for the crop's placement to combine with the scene's
 evidence (:func:`wildcam.cues.crop_position.place_principal_point`), not a single offset.
 
-The bilinear kernel's phase is read; a photo that a bicubic kernel explains better gets no
-answer (:func:`fits_bicubic_better`). Other kernels, a shrink or a re-save make the scores
+The phase is read with the bilinear kernel, or with one of two bicubics where one explains the
+photo better (:func:`best_kernel`). Other kernels, a shrink or a re-save make the scores
 flatter (:attr:`CropOffsets.log_likelihood` is tempered by how far the best fit stands out,
 :data:`EFFECTIVE_SAMPLES`), so the placement then leans on its other cues.
 """
@@ -55,7 +55,7 @@ __all__ = [
     "CropOffsets",
     "ResizeModel",
     "crop_offsets",
-    "fits_bicubic_better",
+    "best_kernel",
     "offset_residuals",
     "window_for",
 ]
@@ -91,15 +91,20 @@ KEEP_MIN_EXCESS = 0.5
 #: offset's, relative to the best's: a Gaussian model of the residual with the best fit's
 #: variance, tempered, since 8-bit rounding and a JPEG re-save are neither independent nor
 #: Gaussian. ``N = EFFECTIVE_SAMPLES * (ratio - 1)``, ``ratio`` the median offset's residual over
-#: the best's: a fit that stands out from the typical offset is trusted more. Fitted on folders no
+#: the best's: a fit that stands out from the typical offset is trusted more; but never more than
+#: the fit's residual degrees of freedom (since session 44: on a small photo a sharp fit made the
+#: truth 150 log units less likely than a twin reading a few thousandths of a pixel off in
+#: phase). Fitted on folders no
 #: benchmark uses (``tum_fr2_desk``, ``chessboard_opencv``, ``phone_fox``, ``cubefaces``; 10
 #: photos each, the paper's edit, unsaved and saved at JPEG quality 90): the mean log posterior
 #: of the true offset is -0.94 / -2.44 (unsaved / quality 90), against -1.53 / -2.63 for the best
 #: constant ``N`` (300) and about -5.5 for a uniform guess. Edits enlarged with OpenCV's bicubic
-#: or Lanczos kernel: 17 of 72 and 21 of 68 axes pass :func:`fits_bicubic_better`, at -1.68 and
-#: -5.33 (without that check all answer, at -5.5 and -4.9: no better than the uniform guess)
+#: kernel read with the bilinear model measured no better than the uniform guess (session 43);
+#: read with the bicubic one (session 44, ``scripts/measure_crop_phase.py --draws 2``) the mean
+#: log mass of the true principal point is -2.89 on 151 axes, where the bilinear-only phase read
+#: 35 of them at -5.40 (bilinear edits: -1.72 on 148 axes before, -1.73 on 149 now)
 EFFECTIVE_SAMPLES = 1000.0
-#: :func:`fits_bicubic_better` compares the kernels at the bilinear fit's ``GATE_CANDIDATES`` best
+#: :func:`best_kernel` compares the kernels at the bilinear fit's ``GATE_CANDIDATES`` best
 #: offsets, on the bicubic's :func:`window_for`. That stops at :data:`MAX_WINDOW`: under about 1.1
 #: a bicubic design nearly fills it (few residual degrees of freedom), so the comparison there is
 #: coarse. Leaving those axes unread instead measured slightly worse (restore Case 1 at 10 per
@@ -157,11 +162,13 @@ class CropOffsets:
             of all.
         residual_ratio: the best reading's median offset's residual over its best's (1: the
             phase says nothing).
+        kernel: the enlargement's kernel the phase was read with (:data:`KERNELS`).
     """
 
     original_side: int
     models: tuple[ResizeModel, ...]
     residual_ratio: float
+    kernel: str = "bilinear"
 
     @property
     def log_likelihood(self) -> np.ndarray:
@@ -297,10 +304,10 @@ def offset_residuals(signal: np.ndarray, enlarged_side: int, original_side: int,
     return total / np.maximum(dof[where].sum(axis=1) * signal.shape[1], 1) if per_dof else total
 
 
-def _phase_table(grams: np.ndarray, window: int, step: float, bins: int) -> np.ndarray:
-    """``(J, bins)``: each window's bilinear residual (as :func:`offset_residuals`) at the
-    middle phases ``0, 1 / bins, ..`` of a design of ``step``."""
-    projectors, _ = _residual_projectors(window, step, np.arange(bins) / bins)
+def _phase_table(grams: np.ndarray, window: int, step: float, bins: int, kernel: str = "bilinear") -> np.ndarray:
+    """``(J, bins)``: each window's residual (as :func:`offset_residuals`) at the middle phases
+    ``0, 1 / bins, ..`` of a design of ``step`` with ``kernel``."""
+    projectors, _ = _residual_projectors(window, step, np.arange(bins) / bins, kernel)
     return grams.reshape(len(grams), -1) @ projectors.reshape(bins, -1).T
 
 
@@ -315,62 +322,31 @@ def _tabled_residuals(table: np.ndarray, phases: np.ndarray) -> np.ndarray:
     return ((1.0 - weight) * table[rows, low % bins] + weight * table[rows, (low + 1) % bins]).sum(axis=1)
 
 
-def fits_bicubic_better(signal: np.ndarray, enlarged_side: int, original_side: int,
-                        candidates: np.ndarray, convention: str = "half_pixel") -> bool:
-    """Whether a bicubic enlargement (either of :data:`KERNELS`' bicubics) explains ``signal``
-    (as for :func:`offset_residuals`) better than the bilinear one at the crop offsets
-    ``candidates`` (the bilinear fit's best) under ``convention``, by the least residual per
-    degree of freedom on one window (False for a photo narrower than two of them). On an unsaved
-    bilinear edit of a 640-px photo the bilinear model leaves 0.12 grey levels squared and the
-    bicubics 0.2-0.65."""
+def best_kernel(signal: np.ndarray, enlarged_side: int, original_side: int,
+                candidates: np.ndarray, convention: str = "half_pixel") -> str:
+    """Which of :data:`KERNELS` explains ``signal`` (as for :func:`offset_residuals`) best at the
+    crop offsets ``candidates`` (the bilinear fit's best) under ``convention``, by the least
+    residual per degree of freedom on the bicubic's window ("bilinear" for a photo narrower than
+    two of them). On an unsaved bilinear edit of a 640-px photo the bilinear model leaves 0.12
+    grey levels squared and the bicubics 0.2-0.65."""
     window = window_for(original_side, enlarged_side, "bicubic")
     if signal.shape[0] < 2 * window:
-        return False
+        return "bilinear"
     least = {name: float(offset_residuals(signal, enlarged_side, original_side, window, name, offsets=candidates,
                                           per_dof=True, convention=convention).min())
              for name in KERNELS}
-    return min(least["bicubic"], least["bicubic_a05"]) < least["bilinear"]
+    return min(least, key=lambda name: (least[name], name != "bilinear"))
 
 
-def crop_offsets(lines: np.ndarray, factor: float, original_side: int | None = None, *,
-                 size_search: int = SIZE_SEARCH, max_samples: int = MAX_SAMPLES,
-                 check_kernel: bool = True) -> CropOffsets | None:
-    """The likelihood of every crop offset along one axis of an enlarged-and-cropped photo.
-
-    Every resize convention (:data:`~wildcam.camera.RESIZE_CONVENTIONS`) at the sizes next to
-    the trace's factor (a reading) is scored on a coarse table of each window's residual by phase
-    (:data:`COARSE_BINS`, at the step ``1 / factor``). The readings that fit nearly as well as the
-    best (:data:`KEEP_LOG_LIKELIHOOD`) are read again on a fine table at their own step
-    (:data:`FINE_BINS`), which gives their offsets' likelihoods, weighted by
-    :data:`CONVENTION_PRIOR`.
-
-    Args:
-        lines: ``(rows, side)`` grey levels along the axis (its rows for x, its columns for y;
-            :func:`~wildcam.cues.resampling_signals.axis_lines`).
-        factor: the axis's enlargement as the resampling trace reads it.
-        original_side: the genuine frame's side (default: the photo's, the paper's edit).
-        size_search: per convention, the sizes within ``size_search`` of the one whose step is
-            ``1 / factor`` are tried.
-        max_samples: at most this many lines are fitted.
-        check_kernel: answer None where a bicubic enlargement fits the best size better than
-            the bilinear one (:func:`fits_bicubic_better`): its phases are not the bilinear
-            model's, which reads them no better than a uniform guess, some with confidence and
-            wrongly (:data:`EFFECTIVE_SAMPLES`).
-
-    Returns:
-        None when the crop has no room (``n <= side``), the photo is narrower than two windows,
-        its lines are flat (every offset fits alike) or (``check_kernel``) a bicubic kernel fits
-        better; else the :class:`CropOffsets` of the readings kept.
-    """
-    rows, side = lines.shape
-    side0 = side if original_side is None else int(original_side)
-    if not math.isfinite(factor) or factor <= 1.0:
-        return None
-    window = window_for(side0, round(factor * side0))
+def _readings(signal: np.ndarray, side0: int, factor: float, kernel: str,
+              size_search: int) -> list[tuple[np.ndarray, ResizeConvention, int]] | None:
+    """The readings :func:`crop_offsets` keeps, best first: each one's residual per offset on
+    the fine table, its convention and enlarged size; None when the photo is narrower than two
+    windows or no size leaves the crop room."""
+    side = signal.shape[0]
+    window = window_for(side0, round(factor * side0), kernel)
     if side < 2 * window:
         return None
-    signal = np.asarray(lines[:: max(1, math.ceil(rows / max_samples))], dtype=np.float64).T
-    signal = signal - signal.mean()  # a new array: the caller's lines stay as they are
     starts, grams = _windows(signal, window)
     middles = starts + (window - 1) / 2.0
 
@@ -378,7 +354,7 @@ def crop_offsets(lines: np.ndarray, factor: float, original_side: int | None = N
         """``(offsets, windows)``: where each window's middle samples the original, per offset."""
         return resize.position(np.arange(n - side + 1)[:, None] + middles[None, :], side0, n)
 
-    coarse = _phase_table(grams, window, 1.0 / factor, COARSE_BINS)
+    coarse = _phase_table(grams, window, 1.0 / factor, COARSE_BINS, kernel)
     readings: list[tuple[float, float, ResizeConvention, int]] = []
     for resize in RESIZE_CONVENTIONS.values():
         centre = resize.resized_side(side0, factor)
@@ -396,20 +372,71 @@ def crop_offsets(lines: np.ndarray, factor: float, original_side: int | None = N
     for _, _, resize, n in (r for r in readings if r[0] <= limit):
         step = resize.step(side0, n)
         if step not in tables:
-            tables[step] = _phase_table(grams, window, step, FINE_BINS)
+            tables[step] = _phase_table(grams, window, step, FINE_BINS, kernel)
         fine.append((_tabled_residuals(tables[step], phases(resize, n)), resize, n))
     fine.sort(key=lambda r: float(r[0].min()))
-    residual, resize, n = fine[0]
-    least = float(residual.min())
-    if check_kernel and fits_bicubic_better(signal, n, side0, np.argsort(residual)[:GATE_CANDIDATES], resize.name):
+    return fine
+
+
+def crop_offsets(lines: np.ndarray, factor: float, original_side: int | None = None, *,
+                 size_search: int = SIZE_SEARCH, max_samples: int = MAX_SAMPLES,
+                 kernel: str | None = None) -> CropOffsets | None:
+    """The likelihood of every crop offset along one axis of an enlarged-and-cropped photo.
+
+    Every resize convention (:data:`~wildcam.camera.RESIZE_CONVENTIONS`) at the sizes next to
+    the trace's factor (a reading) is scored on a coarse table of each window's residual by phase
+    (:data:`COARSE_BINS`, at the step ``1 / factor``). The readings that fit nearly as well as the
+    best (:data:`KEEP_LOG_LIKELIHOOD`) are read again on a fine table at their own step
+    (:data:`FINE_BINS`), which gives their offsets' likelihoods, weighted by
+    :data:`CONVENTION_PRIOR`. The bilinear kernel's readings come first; where a bicubic kernel
+    fits the best of them better (:func:`best_kernel`), the phase is read with that kernel.
+
+    Args:
+        lines: ``(rows, side)`` grey levels along the axis (its rows for x, its columns for y;
+            :func:`~wildcam.cues.resampling_signals.axis_lines`).
+        factor: the axis's enlargement as the resampling trace reads it.
+        original_side: the genuine frame's side (default: the photo's, the paper's edit).
+        size_search: per convention, the sizes within ``size_search`` of the one whose step is
+            ``1 / factor`` are tried.
+        max_samples: at most this many lines are fitted.
+        kernel: read with this kernel of :data:`KERNELS` (the other axis's, which one tool
+            enlarged alike); default: the one that fits best (:func:`best_kernel`). A bicubic
+            enlargement's phases are not the bilinear model's, which reads them no better than a
+            uniform guess, some with confidence and wrongly (:data:`EFFECTIVE_SAMPLES`).
+
+    Returns:
+        None when the crop has no room (``n <= side``), the photo is narrower than two windows or
+        its lines are flat (every offset fits alike); else the :class:`CropOffsets` of the
+        readings kept.
+    """
+    rows, side = lines.shape
+    side0 = side if original_side is None else int(original_side)
+    if not math.isfinite(factor) or factor <= 1.0:
         return None
+    signal = np.asarray(lines[:: max(1, math.ceil(rows / max_samples))], dtype=np.float64).T
+    signal = signal - signal.mean()  # a new array: the caller's lines stay as they are
+    fine = _readings(signal, side0, factor, kernel or "bilinear", size_search)
+    if fine is None:
+        return None
+    residual, resize, n = fine[0]
+    if kernel is None:
+        kernel = best_kernel(signal, n, side0, np.argsort(residual)[:GATE_CANDIDATES], resize.name)
+        if kernel != "bilinear":
+            fine = _readings(signal, side0, factor, kernel, size_search)
+            if fine is None:
+                return None
+            residual, resize, n = fine[0]
+    least = float(residual.min())
     spread = float(np.median(residual)) - least
     if not spread > 1e-9 * (1.0 + abs(least)):  # a flat photo, or one offset only: no phase to read
         return None
     least = max(least, 1e-9 * spread)
     ratio = float(np.median(residual) / least)
-    temper = 0.5 * EFFECTIVE_SAMPLES * (ratio - 1.0) / least
+    window = window_for(side0, round(factor * side0), kernel)  # as _readings chose it
+    columns = math.floor((window - 1) * resize.step(side0, n)) + 2 * KERNELS[kernel][0]
+    dof = max(window - columns, 1) * (side // window) * signal.shape[1]  # the fit's residual degrees of freedom
+    temper = 0.5 * min(EFFECTIVE_SAMPLES * (ratio - 1.0), dof) / least
     models = [(-temper * (r - least) + math.log(CONVENTION_PRIOR[c.name]), c, m) for r, c, m in fine]
     top = max(float(ll.max()) for ll, _, _ in models)
     models.sort(key=lambda m: -float(m[0].max()))
-    return CropOffsets(side0, tuple(ResizeModel(c.name, m, ll - top) for ll, c, m in models), ratio)
+    return CropOffsets(side0, tuple(ResizeModel(c.name, m, ll - top) for ll, c, m in models), ratio, kernel)

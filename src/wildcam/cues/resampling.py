@@ -499,18 +499,18 @@ def detect_resampling(
         return trace.set_aside(WHOLE_PHOTO_REASON)
     if crop_phase:
         x = _with_offsets(x, lines[1])
-        trace = ResamplingTrace(x=x, y=_with_offsets(y, lines[0], check_kernel=x.offsets is None))
+        trace = ResamplingTrace(x=x, y=_with_offsets(y, lines[0], kernel=x.offsets.kernel if x.offsets else None))
     return trace
 
 
-def _with_offsets(trace: AxisTrace, lines: np.ndarray, check_kernel: bool = True) -> AxisTrace:
+def _with_offsets(trace: AxisTrace, lines: np.ndarray, kernel: str | None = None) -> AxisTrace:
     """``trace`` with :attr:`AxisTrace.offsets` when it is detected and read within 2 (an alias
     reads a whole photo upscaled, not a crop; see :attr:`ResamplingTrace.beyond_2x`). One tool
-    enlarged both axes, so the second axis skips the kernel check (``check_kernel``) the first
-    one passed."""
+    enlarged both axes, so the second axis is read with the ``kernel`` the first one's phase
+    chose (None: its own choice, :func:`~wildcam.cues.crop_phase.best_kernel`)."""
     if not trace.detected or trace.aliased:
         return trace
-    return dataclasses.replace(trace, offsets=crop_offsets(lines, trace.factor, check_kernel=check_kernel))
+    return dataclasses.replace(trace, offsets=crop_offsets(lines, trace.factor, kernel=kernel))
 
 
 #: why :func:`detect_resampling` sets aside a trace that :func:`resampled_as_a_whole` finds
