@@ -339,10 +339,11 @@ def best_kernel(signal: np.ndarray, enlarged_side: int, original_side: int,
 
 
 def _readings(signal: np.ndarray, side0: int, factor: float, kernel: str,
-              size_search: int) -> list[tuple[np.ndarray, ResizeConvention, int]] | None:
-    """The readings :func:`crop_offsets` keeps, best first: each one's residual per offset on
-    the fine table, its convention and enlarged size; None when the photo is narrower than two
-    windows or no size leaves the crop room."""
+              size_search: int) -> tuple[list[tuple[np.ndarray, ResizeConvention, int]], int] | None:
+    """``(readings, window)``: the readings :func:`crop_offsets` keeps, best first (each one's
+    residual per offset on the fine table, its convention and enlarged size), and the window
+    they were fitted on; None when the photo is narrower than two windows or no size leaves the
+    crop room."""
     side = signal.shape[0]
     window = window_for(side0, round(factor * side0), kernel)
     if side < 2 * window:
@@ -375,7 +376,7 @@ def _readings(signal: np.ndarray, side0: int, factor: float, kernel: str,
             tables[step] = _phase_table(grams, window, step, FINE_BINS, kernel)
         fine.append((_tabled_residuals(tables[step], phases(resize, n)), resize, n))
     fine.sort(key=lambda r: float(r[0].min()))
-    return fine
+    return fine, window
 
 
 def crop_offsets(lines: np.ndarray, factor: float, original_side: int | None = None, *,
@@ -415,24 +416,24 @@ def crop_offsets(lines: np.ndarray, factor: float, original_side: int | None = N
         return None
     signal = np.asarray(lines[:: max(1, math.ceil(rows / max_samples))], dtype=np.float64).T
     signal = signal - signal.mean()  # a new array: the caller's lines stay as they are
-    fine = _readings(signal, side0, factor, kernel or "bilinear", size_search)
-    if fine is None:
+    read = _readings(signal, side0, factor, kernel or "bilinear", size_search)
+    if read is None:
         return None
-    residual, resize, n = fine[0]
+    residual, resize, n = read[0][0]
     if kernel is None:
         kernel = best_kernel(signal, n, side0, np.argsort(residual)[:GATE_CANDIDATES], resize.name)
         if kernel != "bilinear":
-            fine = _readings(signal, side0, factor, kernel, size_search)
-            if fine is None:
+            read = _readings(signal, side0, factor, kernel, size_search)
+            if read is None:
                 return None
-            residual, resize, n = fine[0]
+            residual, resize, n = read[0][0]
+    fine, window = read
     least = float(residual.min())
     spread = float(np.median(residual)) - least
     if not spread > 1e-9 * (1.0 + abs(least)):  # a flat photo, or one offset only: no phase to read
         return None
     least = max(least, 1e-9 * spread)
     ratio = float(np.median(residual) / least)
-    window = window_for(side0, round(factor * side0), kernel)  # as _readings chose it
     columns = math.floor((window - 1) * resize.step(side0, n)) + 2 * KERNELS[kernel][0]
     dof = max(window - columns, 1) * (side // window) * signal.shape[1]  # the fit's residual degrees of freedom
     temper = 0.5 * min(EFFECTIVE_SAMPLES * (ratio - 1.0), dof) / least

@@ -80,7 +80,7 @@ def resize_with_convention(image: np.ndarray, width: int, height: int,
     out = image.astype(np.float64)
     for axis, side, new in ((1, w, width), (0, h, height)):
         u = np.clip(resize.position(np.arange(new), side, new), 0.0, side - 1.0)
-        low = np.minimum(np.floor(u).astype(np.int64), side - 1)
+        low = np.floor(u).astype(np.int64)  # u is clipped: low <= side - 1
         high = np.minimum(low + 1, side - 1)
         shape = [1] * out.ndim
         shape[axis] = new
