@@ -16,7 +16,9 @@ For every undistorted source of ``../shared/data/calibrated`` except the trainin
 
 Prints per-source means, their average over sources (each source counts once), the signed
 median f_hat / f of fused, the share of photos whose vanishing points are trusted (probability
-of being right >= 0.5), and the end-to-end time per 640x480 photo. The fusion's confidence
+of being right >= 0.5), where the edited photos' ``f-full`` error comes from (per source: the
+photos whose trace has the edit's factors, their e_f, and the focal of their shrunk-back copy
+against the genuine photos' own), and the end-to-end time per 640x480 photo. The fusion's confidence
 parameters are fitted leave-one-source-out: each source's fused row uses parameters fitted on
 the other sources only; the parameters fitted on all sources are printed (and written with
 ``--json``) for the weights' card. Like ``wildcam calibrate``, the fused rows use a photo's
@@ -581,6 +583,45 @@ def traced(cal: Calibrator, item: LoadedImage, rec: dict, seed: int) -> dict:
     return out
 
 
+#: a trace's factors are "right" when both are within this (relative) of the edit's
+TRACE_RIGHT = 0.02
+
+
+def edit_breakdown(recs: list[dict], params: dict) -> dict[str, float]:
+    """Where one source's edited ``f-full`` error comes from (``params``: its held-out fit): the
+    photos whose trace's factors are right (:data:`TRACE_RIGHT`; both axes, an undetected one
+    counting as 1), their e_f, and their answer's focal divided by the trace's factors (the
+    shrunk-back copy's focal, the original's) against the original's, as a mean ``|log|``; next to
+    the genuine photos' ``f-simple`` mean ``|log f_hat / f|``."""
+    right, errors, copy_logs, genuine_logs = 0, [], [], []
+    for r in recs:
+        genuine, edited = r["genuine"], r["edited"]
+        g, t = genuine["truth"], edited["truth"]
+        scale = edited["trace"].scale if edited["trace"].detected else (1.0, 1.0)
+        true_scale = (t.fx / g.fx, t.fy / g.fy)
+        k = variant(edited, "f-full", params)[0]
+        kg = variant(genuine, "f-simple", params)[0]
+        genuine_logs.append(abs(math.log(kg.fx / g.fx)))
+        if all(abs(a / b - 1.0) <= TRACE_RIGHT for a, b in zip(scale, true_scale, strict=True)):
+            right += 1
+            errors.append(e_f(k, t))
+            copy_logs.append(abs(math.log(math.sqrt(k.fx * k.fy / (scale[0] * scale[1]) / (g.fx * g.fy)))))
+    return {"right": right, "n": len(recs), "e_f_right": float(np.mean(errors)) if errors else math.nan,
+            "copy_log": float(np.mean(copy_logs)) if copy_logs else math.nan,
+            "genuine_log": float(np.mean(genuine_logs))}
+
+
+def print_edit_breakdown(data: dict[str, list[dict]], loso: dict[str, dict]) -> None:
+    """Per source, :func:`edit_breakdown` with its held-out fit: whether the trace or the copy's
+    focal makes the edited photos' error."""
+    print(f"\nedited f-full, photos whose trace's factors are within {TRACE_RIGHT:.0%} of the edit's:")
+    print(f"  {'source':28} right/n  their e_f  copy |log f0|  genuine |log f|")
+    for name, recs in data.items():
+        b = edit_breakdown(recs, loso[name])
+        print(f"  {name[:28]:28} {b['right']:3d}/{b['n']:<3d}  {b['e_f_right']:9.3f}  {b['copy_log']:13.3f}"
+              f"  {b['genuine_log']:15.3f}")
+
+
 def main_tables(cal: Calibrator, data: dict[str, list[dict]], args: argparse.Namespace) -> None:
     """Fit the fusion (all sources, and leave-one-source-out), print the tables, time, write JSON."""
     shipped = fit_params(data)
@@ -630,6 +671,7 @@ def main_tables(cal: Calibrator, data: dict[str, list[dict]], args: argparse.Nam
         f"  worst source for fused vs FoV-60: {worst[0]} ({worst[1]['genuine']['fused'][0]:.3f} vs "
         f"{worst[1]['genuine']['fov60'][0]:.3f})"
     )
+    print_edit_breakdown(data, loso)
     if args.no_timing:
         if args.json:
             Path(args.json).write_text(json.dumps({"fusion": shipped, "table": table}, indent=1))
