@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
+from conftest import faint_noise
 from PIL import Image
 
 import wildcam.train as training
@@ -543,3 +544,29 @@ def test_when_the_batch_workers_fail_the_batches_go_on_here(monkeypatch):
         got = list(training_batches(stream, 4, 0, 3, workers=4))
     assert [b.step for b in got] == [0, 1, 2]
     assert all(torch.equal(a.images, b.images) for a, b in zip(expected, got, strict=True))
+
+
+def test_validation_measures_how_far_the_field_follows_a_crop():
+    """A network that draws one centred pinhole of a fixed field of view over whatever it sees
+    (the global slope alone) reads a crop's focal shorter by the crop's fraction: crop exponent 1.
+    A crop-invariant field would score 0 (``evaluate``'s ``crop_exponent``)."""
+    from wildcam.model import IncidenceNet
+    from wildcam.training_validation import CROP_CHECK_FRACTION, ValidationSet, centred_crop, evaluate
+
+    image = faint_noise(480, 640)
+    crop = centred_crop(image, CROP_CHECK_FRACTION)
+    assert crop.shape[:2] == (336, 448)
+    np.testing.assert_array_equal(crop, image[72:408, 96:544])
+    assert centred_crop(image[:20, :20], 0.5).shape[:2] == (16, 16)  # never under 16 px a side
+
+    net = IncidenceNet(pretrained=False, global_slope=True).eval()
+    with torch.no_grad():
+        for parameter in net.head.parameters():
+            parameter.zero_()
+        net.slope[-1].weight.zero_()
+        net.slope[-1].bias.copy_(torch.tensor([0.6, 0.6]))  # tangent 0.6 at half the long side
+    truth = Intrinsics.from_fov(2 * math.degrees(math.atan(0.6)), 640, 480)
+    result = evaluate(net, ValidationSet([("drawn", image, truth)]), long_side=160)
+    assert result["e_f_simple"] < 0.02  # the whole image's pinhole is recovered ...
+    assert result["crop_exponent"] == pytest.approx(1.0, abs=0.02)  # ... and the crop's shrinks with it
+    assert result["per_source"]["drawn"]["crop_exponent"] == result["crop_exponent"]

@@ -330,7 +330,8 @@ def _train(cfg: TrainConfig, stop: StopRequest) -> Path:
             record[name] = result
             print(
                 f"  val {name}: e_f simple {result['e_f_simple']:.3f} full {result['e_f_full']:.3f} "
-                f"e_b full {result['e_b_full']:.3f} failed {result['failed']:.2f} (images seen {images_seen})",
+                f"e_b full {result['e_b_full']:.3f} failed {result['failed']:.2f} "
+                f"crop exponent {result['crop_exponent']:.2f} (images seen {images_seen})",
                 flush=True,
             )
         _log(run_dir, record)

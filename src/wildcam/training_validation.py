@@ -1,9 +1,10 @@
 """Validation during training: fixed held-out images (real photos of cameras not trained on,
 rendered views of held-out panoramas) and their per-source e_f / e_b through the one field -> K
-path of inference (:func:`evaluate`)."""
+path of inference (:func:`evaluate`), and how far the field follows a crop (``crop_exponent``)."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -21,7 +22,11 @@ from .training_data import TrainingStream
 if TYPE_CHECKING:
     from .training_config import TrainConfig
 
-__all__ = ["ValidationSet", "evaluate", "real_validation_set", "view_validation_set"]
+__all__ = ["CROP_CHECK_FRACTION", "ValidationSet", "centred_crop", "evaluate", "real_validation_set",
+           "view_validation_set"]
+
+#: the centred crop (fraction of each side) on which :func:`evaluate` checks the field's invariance
+CROP_CHECK_FRACTION = 0.7
 
 
 @dataclass
@@ -56,20 +61,39 @@ def view_validation_set(cfg: TrainConfig, panoramas: list[Path]) -> ValidationSe
     return ValidationSet(items)
 
 
+def centred_crop(image: np.ndarray, fraction: float) -> np.ndarray:
+    """The centred crop of ``fraction`` of each side of ``image`` (``(H, W[, C])``; at least 16
+    pixels a side): the view of a longer lens, whose focal in pixels is the photo's own."""
+    height, width = image.shape[:2]
+    w, h = min(width, max(16, round(width * fraction))), min(height, max(16, round(height * fraction)))
+    x0, y0 = (width - w) // 2, (height - h) // 2
+    return np.ascontiguousarray(image[y0 : y0 + h, x0 : x0 + w])
+
+
 def evaluate(network: IncidenceNet, data: ValidationSet, long_side: int = 320) -> dict[str, Any]:
-    """Per-source mean e_f (1-DoF and 4-DoF) and e_b (4-DoF), their mean over sources, and the
-    median signed focal ratio."""
+    """Per-source mean e_f (1-DoF and 4-DoF) and e_b (4-DoF), their mean over sources, the
+    median signed focal ratio, and ``crop_exponent``: the mean of
+    ``log(f_crop / f_whole) / log(CROP_CHECK_FRACTION)`` of the field's 1-DoF focals on each image
+    and on its centred crop (:data:`CROP_CHECK_FRACTION`). A crop keeps the focal, so an
+    invariant field scores 0; 1 is a field that reads any view as one of the same field of view.
+    The shipped model scores 0.38 on six photos of each benchmark folder (0.17-0.69 per folder;
+    docs/model_history.md, "Session 45")."""
     from .calibrator import Calibrator  # the one field -> K path, shared with inference
 
     calibrator = Calibrator(network=network, long_side=long_side, device=next(network.parameters()).device)
     per_source: dict[str, dict[str, list[float]]] = {}
     fields = calibrator.predict_fields([image for _, image, _ in data.items])
-    for (source, image, truth), (field_, cell_to_pixel) in zip(data.items, fields, strict=True):
+    crops = [centred_crop(image, CROP_CHECK_FRACTION) for _, image, _ in data.items]
+    crop_fields = calibrator.predict_fields(crops)
+    for (source, image, truth), (field_, cell_to_pixel), crop, (crop_field, crop_to_pixel) in zip(
+        data.items, fields, crops, crop_fields, strict=True
+    ):
         stats = per_source.setdefault(
-            source, {"e_f_simple": [], "e_f_full": [], "e_b_full": [], "ratio": [], "failed": []}
+            source, {"e_f_simple": [], "e_f_full": [], "e_b_full": [], "ratio": [], "failed": [], "crop_exponent": []}
         )
         size = (image.shape[1], image.shape[0])
         for camera, key in (("simple", "e_f_simple"), ("full", "e_f_full")):
+            solved = True
             try:
                 _, full, simple = Calibrator.solve_field(field_, cell_to_pixel, size, camera)
                 est = (simple if camera == "simple" else full).intrinsics
@@ -77,15 +101,32 @@ def evaluate(network: IncidenceNet, data: ValidationSet, long_side: int = 320) -
             except CalibrationError:  # counted, and scored as the FoV-60 guess
                 est = Intrinsics.from_fov(60.0, *size)
                 stats["failed"].append(1.0)
+                solved = False
             stats[key].append(e_f(est, truth))
             if camera == "full":
                 stats["e_b_full"].append(e_b(est, truth))
-            else:
-                stats["ratio"].append(est.fx / truth.fx)
+                continue
+            stats["ratio"].append(est.fx / truth.fx)
+            if not solved:  # no whole-image focal to compare the crop's with
+                continue
+            try:
+                crop_simple = Calibrator.solve_field(crop_field, crop_to_pixel, (crop.shape[1], crop.shape[0]),
+                                                     "simple")[2]
+            except CalibrationError:
+                continue
+            if crop_simple is not None:
+                stats["crop_exponent"].append(
+                    math.log(crop_simple.intrinsics.fx / est.fx) / math.log(CROP_CHECK_FRACTION))
     table = {
-        s: {k: float(np.mean(v)) if k != "ratio" else float(np.median(v)) for k, v in d.items()}
+        s: {k: (float(np.mean(v)) if k != "ratio" else float(np.median(v))) if v else math.nan for k, v in d.items()}
         for s, d in per_source.items()
     }
-    keys = ("e_f_simple", "e_f_full", "e_b_full", "failed")
-    summary = {k: float(np.mean([t[k] for t in table.values()])) for k in keys}
+    keys = ("e_f_simple", "e_f_full", "e_b_full", "failed", "crop_exponent")
+    summary = {k: _mean_of_finite([t[k] for t in table.values()]) for k in keys}
     return {"per_source": table, **summary}
+
+
+def _mean_of_finite(values: list[float]) -> float:
+    """The mean of the finite ``values`` (a source without any measurement is NaN), NaN if none."""
+    finite = [v for v in values if math.isfinite(v)]
+    return float(np.mean(finite)) if finite else math.nan
