@@ -35,6 +35,7 @@ import torch
 
 from wildcam.calibrator import Calibrator
 from wildcam.camera import Intrinsics
+from wildcam.data.augment import centred_crop
 from wildcam.data.datasets import load_shared_sources
 from wildcam.data.panorama import load_equirect, render_view, rotation_from_ypr
 from wildcam.data.panorama_views import panorama_paths
@@ -47,14 +48,6 @@ SHARED = REPO.parent / "shared" / "data"
 #: folders that are not the benchmark's held-out cameras (training data, or distorted)
 NOT_BENCHMARKED = ("cubefaces", "phone_fox", "chessboard_opencv", "tum_fr2_desk")
 METHODS = ("fused", "field", "fov60")
-
-
-def centred_crop(pixels: np.ndarray, truth: Intrinsics, fraction: float) -> tuple[np.ndarray, Intrinsics]:
-    """The centred crop of ``fraction`` of each side (same aspect, own pixels) and its K."""
-    height, width = pixels.shape[:2]
-    w, h = max(16, round(width * fraction)), max(16, round(height * fraction))
-    x0, y0 = (width - w) // 2, (height - h) // 2
-    return np.ascontiguousarray(pixels[y0 : y0 + h, x0 : x0 + w]), truth.cropped(x0, y0, w, h)
 
 
 def estimates(cal: Calibrator, image: np.ndarray, truth: Intrinsics, seed: int,
@@ -96,7 +89,7 @@ def crop_rows(cal: Calibrator, fractions: list[float], per_source: int, seed: in
             record = records[index]
             pixels = load_image(record.path).pixels
             for fraction in fractions:
-                image, truth = centred_crop(pixels, record.intr, fraction)
+                image, truth, _ = centred_crop(pixels, record.intr, fraction)
                 ks = estimates(cal, image, truth, seed, failures, f"{record.path.name} crop {fraction:.2f}")
                 errors = {m: e_f(k, truth) for m, k in ks.items()}
                 ratios = {m: math.sqrt(k.fx * k.fy / (truth.fx * truth.fy)) for m, k in ks.items()}

@@ -550,14 +550,18 @@ def test_validation_measures_how_far_the_field_follows_a_crop():
     """A network that draws one centred pinhole of a fixed field of view over whatever it sees
     (the global slope alone) reads a crop's focal shorter by the crop's fraction: crop exponent 1.
     A crop-invariant field would score 0 (``evaluate``'s ``crop_exponent``)."""
+    from wildcam.data.augment import centred_crop
     from wildcam.model import IncidenceNet
-    from wildcam.training_validation import CROP_CHECK_FRACTION, ValidationSet, centred_crop, evaluate
+    from wildcam.training_validation import CROP_CHECK_FRACTION, ValidationSet, evaluate
 
     image = faint_noise(480, 640)
-    crop = centred_crop(image, CROP_CHECK_FRACTION)
+    k = Intrinsics(500.0, 500.0, 319.5, 239.5, 640, 480)
+    crop, crop_k, _ = centred_crop(image, k, CROP_CHECK_FRACTION)
     assert crop.shape[:2] == (336, 448)
     np.testing.assert_array_equal(crop, image[72:408, 96:544])
-    assert centred_crop(image[:20, :20], 0.5).shape[:2] == (16, 16)  # never under 16 px a side
+    assert (crop_k.fx, crop_k.cx, crop_k.cy) == (500.0, 223.5, 167.5)  # the focal kept, still centred
+    small = centred_crop(image[:20, :20], Intrinsics(20.0, 20.0, 9.5, 9.5, 20, 20), 0.5)[0]
+    assert small.shape[:2] == (16, 16)  # never under 16 px a side
 
     net = IncidenceNet(pretrained=False, global_slope=True).eval()
     with torch.no_grad():

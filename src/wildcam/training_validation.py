@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .camera import Intrinsics
-from .data.augment import PhotometricConfig
+from .data.augment import PhotometricConfig, centred_crop
 from .data.datasets import load_image, load_shared_sources
 from .metrics import e_b, e_f
 from .model.network import IncidenceNet
@@ -22,8 +22,7 @@ from .training_data import TrainingStream
 if TYPE_CHECKING:
     from .training_config import TrainConfig
 
-__all__ = ["CROP_CHECK_FRACTION", "ValidationSet", "centred_crop", "evaluate", "real_validation_set",
-           "view_validation_set"]
+__all__ = ["CROP_CHECK_FRACTION", "ValidationSet", "evaluate", "real_validation_set", "view_validation_set"]
 
 #: the centred crop (fraction of each side) on which :func:`evaluate` checks the field's invariance
 CROP_CHECK_FRACTION = 0.7
@@ -61,15 +60,6 @@ def view_validation_set(cfg: TrainConfig, panoramas: list[Path]) -> ValidationSe
     return ValidationSet(items)
 
 
-def centred_crop(image: np.ndarray, fraction: float) -> np.ndarray:
-    """The centred crop of ``fraction`` of each side of ``image`` (``(H, W[, C])``; at least 16
-    pixels a side): the view of a longer lens, whose focal in pixels is the photo's own."""
-    height, width = image.shape[:2]
-    w, h = min(width, max(16, round(width * fraction))), min(height, max(16, round(height * fraction)))
-    x0, y0 = (width - w) // 2, (height - h) // 2
-    return np.ascontiguousarray(image[y0 : y0 + h, x0 : x0 + w])
-
-
 def evaluate(network: IncidenceNet, data: ValidationSet, long_side: int = 320) -> dict[str, Any]:
     """Per-source mean e_f (1-DoF and 4-DoF) and e_b (4-DoF), their mean over sources, the
     median signed focal ratio, and ``crop_exponent``: the mean of
@@ -83,7 +73,7 @@ def evaluate(network: IncidenceNet, data: ValidationSet, long_side: int = 320) -
     calibrator = Calibrator(network=network, long_side=long_side, device=next(network.parameters()).device)
     per_source: dict[str, dict[str, list[float]]] = {}
     fields = calibrator.predict_fields([image for _, image, _ in data.items])
-    crops = [centred_crop(image, CROP_CHECK_FRACTION) for _, image, _ in data.items]
+    crops = [centred_crop(image, truth, CROP_CHECK_FRACTION)[0] for _, image, truth in data.items]
     crop_fields = calibrator.predict_fields(crops)
     for (source, image, truth), (field_, cell_to_pixel), crop, (crop_field, crop_to_pixel) in zip(
         data.items, fields, crops, crop_fields, strict=True
@@ -92,31 +82,25 @@ def evaluate(network: IncidenceNet, data: ValidationSet, long_side: int = 320) -
             source, {"e_f_simple": [], "e_f_full": [], "e_b_full": [], "ratio": [], "failed": [], "crop_exponent": []}
         )
         size = (image.shape[1], image.shape[0])
+        whole_focal = None  # the 1-DoF focal that the crop's is compared with
         for camera, key in (("simple", "e_f_simple"), ("full", "e_f_full")):
-            solved = True
             try:
                 _, full, simple = Calibrator.solve_field(field_, cell_to_pixel, size, camera)
                 est = (simple if camera == "simple" else full).intrinsics
                 stats["failed"].append(0.0)
+                if camera == "simple":
+                    whole_focal = est.fx
             except CalibrationError:  # counted, and scored as the FoV-60 guess
                 est = Intrinsics.from_fov(60.0, *size)
                 stats["failed"].append(1.0)
-                solved = False
             stats[key].append(e_f(est, truth))
             if camera == "full":
                 stats["e_b_full"].append(e_b(est, truth))
-                continue
-            stats["ratio"].append(est.fx / truth.fx)
-            if not solved:  # no whole-image focal to compare the crop's with
-                continue
-            try:
-                crop_simple = Calibrator.solve_field(crop_field, crop_to_pixel, (crop.shape[1], crop.shape[0]),
-                                                     "simple")[2]
-            except CalibrationError:
-                continue
-            if crop_simple is not None:
-                stats["crop_exponent"].append(
-                    math.log(crop_simple.intrinsics.fx / est.fx) / math.log(CROP_CHECK_FRACTION))
+            else:
+                stats["ratio"].append(est.fx / truth.fx)
+        crop_focal = _simple_focal(crop_field, crop_to_pixel, (crop.shape[1], crop.shape[0]))
+        if whole_focal is not None and crop_focal is not None:
+            stats["crop_exponent"].append(math.log(crop_focal / whole_focal) / math.log(CROP_CHECK_FRACTION))
     table = {
         s: {k: (float(np.mean(v)) if k != "ratio" else float(np.median(v))) if v else math.nan for k, v in d.items()}
         for s, d in per_source.items()
@@ -130,3 +114,14 @@ def _mean_of_finite(values: list[float]) -> float:
     """The mean of the finite ``values`` (a source without any measurement is NaN), NaN if none."""
     finite = [v for v in values if math.isfinite(v)]
     return float(np.mean(finite)) if finite else math.nan
+
+
+def _simple_focal(field: np.ndarray, cell_to_pixel: np.ndarray, size: tuple[int, int]) -> float | None:
+    """The field's 1-DoF focal (pixels) for an image of ``size``, or None when no camera fits."""
+    from .calibrator import Calibrator
+
+    try:
+        simple = Calibrator.solve_field(field, cell_to_pixel, size, "simple")[2]
+    except CalibrationError:
+        return None
+    return None if simple is None else simple.intrinsics.fx

@@ -28,6 +28,7 @@ __all__ = [
     "AugmentConfig",
     "PhotometricConfig",
     "augment_image",
+    "centred_crop",
     "crop",
     "hflip",
     "photometric_jitter",
@@ -126,6 +127,14 @@ def crop(image: np.ndarray, intr: Intrinsics, x0: int, y0: int, width: int, heig
         raise ValueError(f"crop {width}x{height}+{x0}+{y0} leaves the {intr.width}x{intr.height} image")
     out = image[y0 : y0 + height, x0 : x0 + width].copy()
     return out, intr.cropped(x0, y0, width, height), crop_transform(x0, y0)
+
+
+def centred_crop(image: np.ndarray, intr: Intrinsics, fraction: float) -> Edit:
+    """:func:`crop` of the centred window of ``fraction`` of each side (at least 16 pixels a
+    side, at most the image): the view of a longer lens, whose focal in pixels is the photo's own."""
+    w = min(intr.width, max(16, round(intr.width * fraction)))
+    h = min(intr.height, max(16, round(intr.height * fraction)))
+    return crop(image, intr, (intr.width - w) // 2, (intr.height - h) // 2, w, h)
 
 
 def undistort(
