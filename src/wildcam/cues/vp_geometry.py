@@ -259,6 +259,28 @@ def _rodrigues(w: np.ndarray) -> np.ndarray:
     return np.eye(3) + math.sin(theta) / theta * k + (1.0 - math.cos(theta)) / theta**2 * (k @ k)
 
 
+def _rodrigues_batch(w: np.ndarray) -> np.ndarray:
+    """``(B, 3, 3)`` rotations ``exp([w_b]x)`` of rotation vectors ``w`` ``(B, 3)``, as
+    :func:`_rodrigues` of each."""
+    theta = np.sqrt((w * w).sum(axis=1))
+    k = np.zeros((len(w), 3, 3))
+    k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
+    k[:, 1, 0], k[:, 2, 0], k[:, 2, 1] = w[:, 2], -w[:, 1], w[:, 0]
+    small = theta < 1e-12
+    t = np.where(small, 1.0, theta)
+    a = np.where(small, 1.0, np.sin(t) / t)[:, None, None]
+    b = np.where(small, 0.0, (1.0 - np.cos(t)) / t**2)[:, None, None]
+    return np.eye(3) + a * k + b * (k @ k)
+
+
+def _frames_KR(f: np.ndarray, R: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """``(B, 3, 3)`` ``K_b R_b`` (columns: the frame's VPs) of frames of focals ``f`` ``(B,)``,
+    rotations ``R`` ``(B, 3, 3)`` and principal points ``c`` ``(B, 2)`` (normalised frame)."""
+    KR = R.copy()
+    KR[:, :2, :] = f[:, None, None] * R[:, :2, :] + c[:, :, None] * R[:, 2:3, :]
+    return KR
+
+
 def _frame_vps(f: float, R: np.ndarray, c: np.ndarray | None = None) -> np.ndarray:
     """``(3, 3)`` rows = homogeneous VPs ``K R e_k`` (normalised frame)."""
     K = np.array([[f, 0.0, 0.0], [0.0, f, 0.0], [0.0, 0.0, 1.0]])
@@ -292,6 +314,57 @@ def _contributions(s: _Segments, vps: np.ndarray, tau: float) -> tuple[np.ndarra
     best = np.argmin(r, axis=1)
     rmin = r[np.arange(len(best)), best]
     return s.length * np.clip(1.0 - (rmin / tau) ** 2, 0.0, None), np.where(rmin < tau, best, -1)
+
+
+def _frames_labels(s: _Segments, f: np.ndarray, R: np.ndarray, c: np.ndarray,
+                   tau: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(best, inlier)``, both ``(n, B)``: each segment's nearest VP (0, 1, 2) in each of ``B``
+    frames (as :func:`_frames_KR`) and whether its residual is under ``tau`` (the labels of
+    :func:`_contributions`, frame by frame)."""
+    vps = np.swapaxes(_frames_KR(f, R, c), 1, 2).reshape(-1, 3)
+    r = _residuals(s, vps).reshape(len(s.length), len(f), 3)
+    best = np.argmin(r, axis=2)
+    return best, np.take_along_axis(r, best[..., None], axis=2)[..., 0] < tau
+
+
+def _frames_residual_jacobian(s: _Segments, lab: np.ndarray, f: np.ndarray, R: np.ndarray,
+                              c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_residual_jacobian` (principal point free) of every segment in each of ``B``
+    frames at once: ``lab`` ``(n, B)`` the VP (0, 1, 2) each segment is measured against in
+    each frame, ``f`` ``(B,)``, ``R`` ``(B, 3, 3)``, ``c`` ``(B, 2)``. Returns the signed
+    residuals ``(n, B)`` and the Jacobian ``(n, B, 6)`` with respect to
+    ``(log f, w, cx, cy)``."""
+    B = len(f)
+    KR = _frames_KR(f, R, c)
+    frame = np.arange(B)[None, :]
+    v = np.swapaxes(KR, 1, 2)[frame, lab]  # (n, B, 3)
+    mx, my = s.mid[:, :1], s.mid[:, 1:]
+    ux, uy = v[..., 0] - mx * v[..., 2], v[..., 1] - my * v[..., 2]
+    den = np.sqrt(ux * ux + uy * uy)
+    ok = den > 1e-12
+    den = np.where(ok, den, 1.0)
+    r = (s.q[:, None, :] * v).sum(axis=2) / den
+    drdv = s.q[:, None, :] / den[..., None] - (r / den**2)[..., None] * np.stack([ux, uy, -(mx * ux + my * uy)], axis=2)
+    dV = np.zeros((B, 3, 3, 6))  # (frame, VP, component, parameter)
+    dV[:, :, 0, 0], dV[:, :, 1, 0] = f[:, None] * R[:, 0, :], f[:, None] * R[:, 1, :]
+    for k, cross in enumerate(_AXIS_CROSS):
+        dV[:, k, :, 1:4] = -KR @ cross
+    dV[:, :, 0, 4] = R[:, 2, :]
+    dV[:, :, 1, 5] = R[:, 2, :]
+    D = np.swapaxes(drdv, 0, 1)  # (B, n, 3)
+    J0, J1, J2 = (np.swapaxes(D @ dV[:, k], 0, 1) for k in range(3))  # (n, B, 6) against each VP
+    J = np.where((lab == 0)[..., None], J0, np.where((lab == 1)[..., None], J1, J2))
+    ok &= np.isfinite(r)
+    return np.where(ok, r, 0.0), np.where(ok[..., None], J, 0.0)
+
+
+#: ``[e_k]x`` for the three axes: d/dw_j of ``K R exp([w]x) e_k`` at ``w = 0`` is
+#: ``K R (e_j x e_k)``, the columns of ``-K R [e_k]x``
+_AXIS_CROSS = (
+    np.array([[0.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]),
+    np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 0.0], [-1.0, 0.0, 0.0]]),
+    np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]]),
+)
 
 
 def _residual_jacobian(sub: _Segments, lab: np.ndarray, f: float, R: np.ndarray, c: np.ndarray,

@@ -18,14 +18,13 @@ import numpy as np
 from .vanishing import VanishingPointOptions, VanishingPointResult
 from .vp_geometry import (
     _frame_vps,
+    _frames_labels,
+    _frames_residual_jacobian,
     _Normaliser,
     _prepare,
-    _residual_jacobian,
     _residuals,
-    _rodrigues,
-    _score,
+    _rodrigues_batch,
     _Segments,
-    _take,
 )
 
 __all__ = ["PrincipalPointEstimate", "camera_roll", "principal_point_given_focal"]
@@ -127,8 +126,9 @@ def principal_point_given_focal(
     tau = VanishingPointOptions().inlier_threshold
     f = focal / norm.scale
     mean = np.zeros(2) if prior is None else (np.asarray(prior, dtype=np.float64) - norm.centre) / norm.scale
-    fits = [_fit_principal_point(s, f, np.array(result.rotation, dtype=np.float64), mean + start * prior_sigma, mean,
-                                 prior_sigma, tau, iterations, focal_sigma, roll_sigma) for start in _PP_STARTS]
+    fits = _fit_principal_points(s, f, np.array(result.rotation, dtype=np.float64),
+                                 mean + np.stack(_PP_STARTS) * prior_sigma, mean, prior_sigma, tau, iterations,
+                                 focal_sigma, roll_sigma)
     found = [fit for fit in fits if fit is not None]
     if not found:
         return None
@@ -154,50 +154,72 @@ class _PointFit(NamedTuple):
     f: float  # the focal (the given one unless it was fitted)
 
 
-def _fit_principal_point(s: _Segments, f: float, R: np.ndarray, c: np.ndarray, mean: np.ndarray, prior_sigma: float,
-                         tau: float, iterations: int, focal_sigma: float | None = None,
-                         roll_sigma: float | None = None) -> _PointFit | None:
-    """One start of :func:`principal_point_given_focal` from ``c``, or None with under 8 inliers;
-    with ``focal_sigma`` the focal is fitted too, with a log-normal prior about ``f``; with
-    ``roll_sigma`` the camera's roll has a zero-mean prior (:func:`_roll_jacobian`)."""
-    H, n, noise2 = None, 0, 1.0
-    f0, free = f, focal_sigma is not None
+def _fit_principal_points(s: _Segments, f: float, R: np.ndarray, starts: np.ndarray, mean: np.ndarray,
+                          prior_sigma: float, tau: float, iterations: int, focal_sigma: float | None = None,
+                          roll_sigma: float | None = None) -> list[_PointFit | None]:
+    """The fits of :func:`principal_point_given_focal` from each of ``starts`` ``(B, 2)`` at once
+    (one start each, vectorised over the starts; each start's steps are its own): None for a
+    start that is left with under 8 inliers. With ``focal_sigma`` the focal is fitted too, with
+    a log-normal prior about ``f``; with ``roll_sigma`` the camera's roll has a zero-mean prior
+    (:func:`_roll_jacobian`)."""
+    B = len(starts)
+    free = focal_sigma is not None
+    n_par = 6 if free else 5
+    fs, Rs, cs = np.full(B, float(f)), np.repeat(R[None], B, axis=0), np.array(starts, dtype=np.float64)
+    H = np.zeros((B, n_par, n_par))
+    n, noise2 = np.zeros(B, dtype=np.int64), np.ones(B)
+    alive = np.ones(B, dtype=bool)
     for scale in _PP_ANNEALING:  # a wide inlier band first: the centred frame's labels are off
         band = scale * tau
+        active = alive.copy()
         for _ in range(iterations):
-            _, labels = _score(s, _frame_vps(f, R, c), band)
-            inl = np.flatnonzero(labels >= 0)
-            n = len(inl)
-            if n < 8:
-                return None
-            sub, lab = _take(s, inl), labels[inl]
-            r0, J = _residual_jacobian(sub, lab, f, R, c, True)
-            if not free:
-                J = J[:, 1:]  # the focal is known: (rotation, c)
-            w = sub.length * np.clip(1.0 - (r0 / band) ** 2, 0.0, None) ** 2
-            noise2 = float((w * r0**2).sum() / max(w.sum(), 1e-300)) + 1e-12  # residual variance
-            H = np.einsum("mi,m,mj->ij", J, w, J) / noise2
-            g = np.einsum("mi,m->i", J, w * r0) / noise2
-            H[-2:, -2:] += np.eye(2) / prior_sigma**2
-            g[-2:] += (c - mean) / prior_sigma**2
-            if free:
-                H[0, 0] += 1.0 / focal_sigma**2
-                g[0] += math.log(f / f0) / focal_sigma**2
-            if roll_sigma is not None:
-                roll, J_roll = _roll_jacobian(R)
-                H[-5:-2, -5:-2] += np.outer(J_roll, J_roll) / roll_sigma**2
-                g[-5:-2] += J_roll * roll / roll_sigma**2
-            H += 1e-9 * np.trace(H) * np.eye(len(g))  # a direction without segments leaves a rotation free
-            step = -np.linalg.solve(H, g)
-            if free:
-                f *= math.exp(float(np.clip(step[0], -0.3, 0.3)))
-            R = R @ _rodrigues(step[-5:-2])
-            c = c + np.clip(step[-2:], -0.1, 0.1)
-            if np.abs(step).max() < 1e-6:
+            best, inlier = _frames_labels(s, fs[active], Rs[active], cs[active], band)
+            idx = np.flatnonzero(active)
+            counts = inlier.sum(axis=0)
+            enough = counts >= 8
+            alive[idx[~enough]] = active[idx[~enough]] = False
+            idx, best, inlier, counts = idx[enough], best[:, enough], inlier[:, enough], counts[enough]
+            if not len(idx):
                 break
-    assert H is not None
-    sd = np.sqrt(np.clip(np.diag(np.linalg.inv(H))[-2:], 0.0, None))  # the last step's regularised H
-    return _PointFit(c, sd, n, noise2, R, f)
+            n[idx] = counts
+            r0, J = _frames_residual_jacobian(s, best, fs[idx], Rs[idx], cs[idx])
+            r0, J = np.where(inlier, r0, 0.0), np.where(inlier[..., None], J, 0.0)
+            if not free:
+                J = J[..., 1:]  # the focal is known: (rotation, c)
+            w = s.length[:, None] * np.clip(1.0 - (r0 / band) ** 2, 0.0, None) ** 2 * inlier
+            noise2[idx] = (w * r0**2).sum(axis=0) / np.maximum(w.sum(axis=0), 1e-300) + 1e-12  # residual variance
+            Jw = np.transpose(J * w[..., None], (1, 2, 0))  # (B, n_par, n)
+            Hb = Jw @ np.transpose(J, (1, 0, 2)) / noise2[idx, None, None]
+            g = (Jw @ r0.T[..., None])[..., 0] / noise2[idx, None]
+            Hb[:, -2:, -2:] += np.eye(2) / prior_sigma**2
+            g[:, -2:] += (cs[idx] - mean) / prior_sigma**2
+            if free:
+                Hb[:, 0, 0] += 1.0 / focal_sigma**2
+                g[:, 0] += np.log(fs[idx] / f) / focal_sigma**2
+            if roll_sigma is not None:
+                for j, b in enumerate(idx):
+                    roll, J_roll = _roll_jacobian(Rs[b])
+                    Hb[j, -5:-2, -5:-2] += np.outer(J_roll, J_roll) / roll_sigma**2
+                    g[j, -5:-2] += J_roll * roll / roll_sigma**2
+            # a direction without segments leaves a rotation free
+            Hb += 1e-9 * np.trace(Hb, axis1=1, axis2=2)[:, None, None] * np.eye(n_par)
+            step = -np.linalg.solve(Hb, g[..., None])[..., 0]
+            H[idx] = Hb
+            if free:
+                fs[idx] *= np.exp(np.clip(step[:, 0], -0.3, 0.3))
+            Rs[idx] = Rs[idx] @ _rodrigues_batch(step[:, -5:-2])
+            cs[idx] += np.clip(step[:, -2:], -0.1, 0.1)
+            active[idx[np.abs(step).max(axis=1) < 1e-6]] = False
+            if not active.any():
+                break
+    fits: list[_PointFit | None] = []
+    for b in range(B):
+        if not alive[b]:
+            fits.append(None)
+            continue
+        sd = np.sqrt(np.clip(np.diag(np.linalg.inv(H[b]))[-2:], 0.0, None))  # the last step's regularised H
+        fits.append(_PointFit(cs[b], sd, int(n[b]), float(noise2[b]), Rs[b], float(fs[b])))
+    return fits
 
 
 def camera_roll(R: np.ndarray) -> float:
