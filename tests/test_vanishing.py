@@ -24,7 +24,8 @@ from wildcam.cues.vanishing import (
     orthocentre_and_focal,
     segment_vp_residuals,
 )
-from wildcam.cues.vp_principal_point import camera_roll, principal_point_given_focal
+from wildcam.cues.vp_geometry import _Normaliser, _prepare
+from wildcam.cues.vp_principal_point import _fit_principal_points, camera_roll, principal_point_given_focal
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "calibrated"  # as in conftest.py
 W, H = 640, 480
@@ -428,6 +429,35 @@ def test_principal_point_with_an_uncertain_focal_corrects_the_focal():
     assert pinned is not None and (pinned.cx, pinned.cy) == pytest.approx((fixed.cx, fixed.cy), abs=0.05)
     with pytest.raises(ValueError, match="focal_sigma"):
         principal_point_given_focal(res, f, focal_sigma=0.0)
+
+
+@pytest.mark.parametrize("priors", [{}, {"focal_sigma": 0.3}, {"roll_sigma": 0.05}])
+def test_principal_point_starts_fitted_together_are_each_fitted_alone(priors):
+    """The fit runs its starts as one batch: each start's steps and convergence are its own, so
+    the batch gives what each start gives alone, to rounding (a noisy, cluttered scene at a
+    focal 15 % short, where the starts settle in different basins). Starts far outside the
+    frame are left out: there a near-singular fit amplifies rounding until the rotations part."""
+    rng = np.random.default_rng(21)
+    K = camera(480.0, 400.0, 180.0)
+    segs = box_scene_segments(K, rotation(0.7, -0.2, 0.05), rng, noise=0.7, clutter=60)
+    res = estimate_from_segments(segs, W, H, seed=0)
+    norm = _Normaliser(W, H)
+    s = _prepare(norm.segments(np.asarray(res.segments, dtype=np.float64)))
+    f, R = 0.85 * 480.0 / norm.scale, np.array(res.rotation, dtype=np.float64)
+    starts = np.array([[0.0, 0.0], [0.6, 0.0], [-0.6, 0.3], [0.0, -0.9], [1.2, -0.6]])
+    args = (np.zeros(2), 0.5, VanishingPointOptions().inlier_threshold, 8, priors.get("focal_sigma"),
+            priors.get("roll_sigma"))
+    together = _fit_principal_points(s, f, R, starts, *args)
+    assert all(fit is not None for fit in together)
+    assert len({round(float(fit.c[0]), 3) for fit in together}) >= 4  # not one basin for all
+    for start, fit in zip(starts, together, strict=True):
+        (alone,) = _fit_principal_points(s, f, R, start[None], *args)
+        assert alone is not None
+        np.testing.assert_allclose(fit.c, alone.c, atol=1e-12)
+        np.testing.assert_allclose(fit.R, alone.R, atol=1e-12)
+        np.testing.assert_allclose(fit.sd, alone.sd, rtol=1e-9)
+        assert fit.n_inliers == alone.n_inliers
+        assert fit.f == pytest.approx(alone.f, rel=1e-12) and fit.noise2 == pytest.approx(alone.noise2, rel=1e-9)
 
 
 def test_camera_roll_of_a_rotation():

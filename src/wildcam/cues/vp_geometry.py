@@ -386,10 +386,8 @@ def _residual_jacobian(sub: _Segments, lab: np.ndarray, f: float, R: np.ndarray,
     n_par = 6 if with_pp else 4
     dV = np.zeros((3, 3, n_par))
     dV[:, 0, 0], dV[:, 1, 0] = f * R[0], f * R[1]
-    # d/dw_j of K R exp([w]x) e_k at w = 0 is K R (e_j x e_k): the columns of -K R [e_k]x
-    dV[0, :, 1:4] = -KR @ np.array([[0.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
-    dV[1, :, 1:4] = -KR @ np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 0.0], [-1.0, 0.0, 0.0]])
-    dV[2, :, 1:4] = -KR @ np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    for k, cross in enumerate(_AXIS_CROSS):
+        dV[k, :, 1:4] = -KR @ cross
     if with_pp:
         dV[:, 0, 4] = R[2]
         dV[:, 1, 5] = R[2]
