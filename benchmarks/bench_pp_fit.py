@@ -32,16 +32,14 @@ import torch
 from wildcam.cues.crop_position import crop_lines
 from wildcam.cues.resampling import detect_resampling
 from wildcam.cues.vanishing import VanishingPointOptions, VanishingPointResult
-from wildcam.cues.vp_geometry import _Normaliser, _prepare
-from wildcam.cues.vp_principal_point import _PP_STARTS, _fit_principal_points
+from wildcam.cues.vp_principal_point import _PP_PRIOR_SIGMA, _PP_STARTS, _fit_principal_points, _fit_problem
 from wildcam.data.augment import random_resize_crop
 from wildcam.data.datasets import load_shared_sources
 from wildcam.io import load_image
 
 ROOT = Path(__file__).resolve().parents[2] / "shared" / "data" / "calibrated"
 FOCAL_SIGMA = 0.2
-PRIOR_SIGMA = 0.3  # principal_point_given_focal's default
-ITERATIONS = 8
+ITERATIONS = 8  # principal_point_given_focal's default
 
 
 def edited_fits(root: Path, per_folder: int, seed: int) -> list[tuple[VanishingPointResult, float]]:
@@ -67,17 +65,12 @@ def edited_fits(root: Path, per_folder: int, seed: int) -> list[tuple[VanishingP
     return cases
 
 
-def fit_inputs(vp: VanishingPointResult, focal: float) -> tuple:
-    """The arguments :func:`principal_point_given_focal` gives ``_fit_principal_points``, starts apart."""
-    width, height = vp.intrinsics.size
-    norm = _Normaliser(width, height)
-    s = _prepare(norm.segments(np.asarray(vp.segments, dtype=np.float64)))
-    f = focal / norm.scale
-    R = np.array(vp.rotation, dtype=np.float64)
-    mean = np.zeros(2)
-    starts = mean + np.stack(_PP_STARTS) * PRIOR_SIGMA
-    rest = (mean, PRIOR_SIGMA, VanishingPointOptions().inlier_threshold, ITERATIONS, FOCAL_SIGMA, None)
-    return s, f, R, starts, rest, norm.scale
+def fit_inputs(vp: VanishingPointResult, focal: float) -> tuple[tuple, float]:
+    """``(arguments of _fit_principal_points, pixels per normalised unit)``, as
+    :func:`principal_point_given_focal` builds them (:func:`_fit_problem`, the default prior)."""
+    problem = _fit_problem(vp, focal, None, _PP_PRIOR_SIGMA)
+    return ((problem.s, problem.f, problem.R, problem.starts, problem.mean, _PP_PRIOR_SIGMA,
+             VanishingPointOptions().inlier_threshold, ITERATIONS, FOCAL_SIGMA, None), problem.norm.scale)
 
 
 def one_at_a_time(s, f: float, R: np.ndarray, starts: np.ndarray, *rest) -> list:
@@ -107,8 +100,7 @@ def main() -> None:
     cases = edited_fits(args.root, args.per_folder, args.seed)
     batched, alone, dc, df = [], [], 0.0, 0.0
     for vp, focal in cases:
-        s, f, R, starts, rest, scale = fit_inputs(vp, focal)
-        inputs = (s, f, R, starts, *rest)
+        inputs, scale = fit_inputs(vp, focal)
         t_batch, together = best_time(_fit_principal_points, inputs, args.repeat)
         t_alone, one_by_one = best_time(one_at_a_time, inputs, args.repeat)
         batched.append(t_batch)

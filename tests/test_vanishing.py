@@ -24,8 +24,12 @@ from wildcam.cues.vanishing import (
     orthocentre_and_focal,
     segment_vp_residuals,
 )
-from wildcam.cues.vp_geometry import _Normaliser, _prepare
-from wildcam.cues.vp_principal_point import _fit_principal_points, camera_roll, principal_point_given_focal
+from wildcam.cues.vp_principal_point import (
+    _fit_principal_points,
+    _fit_problem,
+    camera_roll,
+    principal_point_given_focal,
+)
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "calibrated"  # as in conftest.py
 W, H = 640, 480
@@ -441,12 +445,9 @@ def test_principal_point_starts_fitted_together_are_each_fitted_alone(priors):
     K = camera(480.0, 400.0, 180.0)
     segs = box_scene_segments(K, rotation(0.7, -0.2, 0.05), rng, noise=0.7, clutter=60)
     res = estimate_from_segments(segs, W, H, seed=0)
-    norm = _Normaliser(W, H)
-    s = _prepare(norm.segments(np.asarray(res.segments, dtype=np.float64)))
-    f, R = 0.85 * 480.0 / norm.scale, np.array(res.rotation, dtype=np.float64)
+    _, s, f, R, mean, _ = _fit_problem(res, 0.85 * 480.0, None, 0.5)
     starts = np.array([[0.0, 0.0], [0.6, 0.0], [-0.6, 0.3], [0.0, -0.9], [1.2, -0.6]])
-    args = (np.zeros(2), 0.5, VanishingPointOptions().inlier_threshold, 8, priors.get("focal_sigma"),
-            priors.get("roll_sigma"))
+    args = (mean, 0.5, VanishingPointOptions().inlier_threshold, 8, priors.get("focal_sigma"), priors.get("roll_sigma"))
     together = _fit_principal_points(s, f, R, starts, *args)
     assert all(fit is not None for fit in together)
     assert len({round(float(fit.c[0]), 3) for fit in together}) >= 4  # not one basin for all

@@ -32,6 +32,9 @@ __all__ = ["PrincipalPointEstimate", "camera_roll", "principal_point_given_focal
 #: inlier bands of :func:`principal_point_given_focal`, in multiples of the options'
 #: ``inlier_threshold``, widest first
 _PP_ANNEALING = (8.0, 4.0, 2.0, 1.0)
+#: the prior's standard deviation on the principal point (half long sides) by default: about the
+#: spread of a crop's principal point in the paper's edits
+_PP_PRIOR_SIGMA = 0.3
 #: starting principal points of :func:`principal_point_given_focal`, in prior sigmas from the
 #: prior mean: the fit from the centre can settle in a wrong basin
 _PP_STARTS = tuple(np.array(p, dtype=np.float64) for p in ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1)))
@@ -62,7 +65,7 @@ def principal_point_given_focal(
     focal: float,
     *,
     prior: tuple[float, float] | None = None,
-    prior_sigma: float = 0.3,
+    prior_sigma: float = _PP_PRIOR_SIGMA,
     iterations: int = 8,
     focal_sigma: float | None = None,
     roll_sigma: float | None = None,
@@ -120,15 +123,9 @@ def principal_point_given_focal(
         raise ValueError(f"roll_sigma must be positive and finite, got {roll_sigma}")
     if result.rotation is None or result.intrinsics is None or len(result.segments) < 8:
         return None
-    width, height = result.intrinsics.size
-    norm = _Normaliser(width, height)
-    s = _prepare(norm.segments(np.asarray(result.segments, dtype=np.float64)))
+    norm, s, f, R, mean, starts = _fit_problem(result, focal, prior, prior_sigma)
     tau = VanishingPointOptions().inlier_threshold
-    f = focal / norm.scale
-    mean = np.zeros(2) if prior is None else (np.asarray(prior, dtype=np.float64) - norm.centre) / norm.scale
-    fits = _fit_principal_points(s, f, np.array(result.rotation, dtype=np.float64),
-                                 mean + np.stack(_PP_STARTS) * prior_sigma, mean, prior_sigma, tau, iterations,
-                                 focal_sigma, roll_sigma)
+    fits = _fit_principal_points(s, f, R, starts, mean, prior_sigma, tau, iterations, focal_sigma, roll_sigma)
     found = [fit for fit in fits if fit is not None]
     if not found:
         return None
@@ -141,6 +138,29 @@ def principal_point_given_focal(
     c_px = norm.centre + best.c * norm.scale
     return PrincipalPointEstimate(float(c_px[0]), float(c_px[1]), float(sd[0]), float(sd[1]), best.n_inliers,
                                   float(best.f * norm.scale))
+
+
+class _FitProblem(NamedTuple):
+    """What :func:`_fit_principal_points` is given, in the normalised frame of ``norm``."""
+
+    norm: _Normaliser
+    s: _Segments  # the Manhattan frame's segments
+    f: float  # the focal
+    R: np.ndarray  # (3, 3) the frame's rotation, where every start begins
+    mean: np.ndarray  # (2,) the prior's mean
+    starts: np.ndarray  # (B, 2) the starting principal points (:data:`_PP_STARTS` about the mean)
+
+
+def _fit_problem(result: VanishingPointResult, focal: float, prior: tuple[float, float] | None,
+                 prior_sigma: float) -> _FitProblem:
+    """:func:`principal_point_given_focal`'s arguments (``result`` with a Manhattan frame, focal
+    in pixels, the prior's mean in pixels or None for the centre) in the fit's normalised units."""
+    width, height = result.intrinsics.size
+    norm = _Normaliser(width, height)
+    s = _prepare(norm.segments(np.asarray(result.segments, dtype=np.float64)))
+    mean = np.zeros(2) if prior is None else (np.asarray(prior, dtype=np.float64) - norm.centre) / norm.scale
+    return _FitProblem(norm, s, focal / norm.scale, np.array(result.rotation, dtype=np.float64), mean,
+                       mean + np.stack(_PP_STARTS) * prior_sigma)
 
 
 class _PointFit(NamedTuple):
@@ -182,8 +202,7 @@ def _fit_principal_points(s: _Segments, f: float, R: np.ndarray, starts: np.ndar
             if not len(idx):
                 break
             n[idx] = counts
-            r0, J = _frames_residual_jacobian(s, best, fs[idx], Rs[idx], cs[idx])
-            r0, J = np.where(inlier, r0, 0.0), np.where(inlier[..., None], J, 0.0)
+            r0, J = _frames_residual_jacobian(s, best, fs[idx], Rs[idx], cs[idx])  # outliers: weight 0 below
             if not free:
                 J = J[..., 1:]  # the focal is known: (rotation, c)
             w = s.length[:, None] * np.clip(1.0 - (r0 / band) ** 2, 0.0, None) ** 2 * inlier
